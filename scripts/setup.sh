@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Create .venv (Python 3.11+) and install segctl with its test tools. Idempotent.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python_bin="${PYTHON:-$(command -v python3.11 || command -v python3)}"
+if [ ! -x .venv/bin/python ]; then
+  "$python_bin" -m venv .venv
+fi
+# torch 2.13.0 first: on this project's machines it is a local CPU build (no download).
+.venv/bin/python -m pip install --quiet --disable-pip-version-check "torch==2.13.0" 2>&1 | grep -v "is ignored" || true
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -e ".[dev]" 2>&1 | grep -v "is ignored" || true
+.venv/bin/python -c "import segctl, torch, numba, h5py" || { echo "setup failed" >&2; exit 1; }

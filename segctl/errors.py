@@ -1,0 +1,25 @@
+"""Errors a user can act on, with the exit code the CLI gives for each.
+
+Exit 2: the input is wrong (usage, config, data file, run reference); exit 1: the run
+itself failed (numerical fault, disk error). Both print one message, never a traceback.
+"""
+
+from __future__ import annotations
+
+
+class SegctlError(Exception):
+    """A failure with a message meant for the user."""
+
+    exit_code = 1
+
+
+class InputError(SegctlError):
+    """Bad input: config, overrides, data files, run references. Exit code 2."""
+
+    exit_code = 2
+
+
+class RunFailed(SegctlError):
+    """The computation failed (e.g. non-finite weights). Exit code 1."""
+
+    exit_code = 1

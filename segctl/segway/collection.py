@@ -1,0 +1,105 @@
+"""Closed-loop data collection (thesis Section 4.1.2): episodes of the observer-based LQR.
+
+Takes a `CollectConfig`, returns plain arrays; knows nothing of files or the run store.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from segctl.config import CollectConfig
+from segctl.segway.control import FeedbackController, design_controller, simulate_closed_loop
+from segctl.segway.dynamics import substeps_for
+from segctl.segway.references import reference_with_rate
+
+
+@dataclass
+class CollectedData:
+    """One row per sample; `state` columns are alpha, beta, alpha_dot, beta_dot."""
+
+    time: np.ndarray
+    state: np.ndarray
+    state_estimate: np.ndarray
+    input: np.ndarray
+    reference: np.ndarray
+    episode: np.ndarray
+
+
+def controller_for(config: CollectConfig) -> FeedbackController:
+    c = config.controller
+    return design_controller(
+        config.segway,
+        config.sample_time,
+        np.array(c.state_weights),
+        c.input_weight,
+        np.array(c.process_noise),
+        np.array(c.measurement_noise),
+    )
+
+
+def held_noise(rng: np.random.Generator, samples: int, std: float, hold: int) -> np.ndarray:
+    """Gaussian excitation with each value held for `hold` samples (zero-order hold)."""
+    values = rng.normal(0.0, std, size=-(-samples // hold)) if std > 0 else np.zeros(-(-samples // hold))
+    return np.repeat(values, hold)[:samples]
+
+
+def collect(
+    config: CollectConfig, on_episode: Callable[[int], None] | None = None
+) -> CollectedData:
+    """Simulate `config.episodes` closed-loop episodes and stack them."""
+    rng = np.random.default_rng(config.seed)
+    controller = controller_for(config)
+    samples = int(round(config.duration / config.sample_time))
+    time = np.arange(samples) * config.sample_time
+    reference, reference_rate = reference_with_rate(config.reference, time)
+    substeps = substeps_for(config.sample_time, config.max_substep)
+    p = config.segway.as_array()
+    c = config.controller
+    parts: list[CollectedData] = []
+    for episode in range(config.episodes):
+        spread = np.array(config.initial_state_spread)
+        initial = np.array(config.initial_state) + rng.uniform(-1.0, 1.0, 4) * spread
+        noise = rng.normal(size=(samples, 2)) * np.array(c.measurement_noise_std)
+        excitation = held_noise(rng, samples, c.excitation_std, c.excitation_hold)
+        controller_on = np.ones(samples, dtype=np.bool_)
+        states, estimates, inputs = simulate_closed_loop(
+            initial, np.zeros(4), reference, reference_rate, noise, excitation, controller_on,
+            controller.ad, controller.bd, controller.lqr_gain, controller.observer_gain,
+            config.sample_time, substeps, p,
+        )
+        parts.append(
+            CollectedData(time, states, estimates, inputs, reference, np.full(samples, episode, dtype=np.int32))
+        )
+        if on_episode is not None:
+            on_episode(episode)
+    return CollectedData(*(np.concatenate([getattr(part, f) for part in parts]) for f in CollectedData.__dataclass_fields__))
+
+
+def collection_summary(data: CollectedData, settle_time: float = 5.0) -> dict[str, float]:
+    """Headline figures of `segctl collect` (see issue 2).
+
+    estimation_error_ratio: per state variable, the observer's RMS error after
+    `settle_time` divided by that variable's RMS; the worst variable is reported.
+    """
+    settled = data.time >= settle_time
+    if not settled.any():
+        settled = np.ones_like(settled)
+    error = data.state_estimate[settled] - data.state[settled]
+    error_rms = np.sqrt(np.mean(error**2, axis=0))
+    state_rms = np.sqrt(np.mean(data.state[settled] ** 2, axis=0))
+    ratios = error_rms / np.maximum(state_rms, 1e-12)
+    tracking = data.state[:, 1] - data.reference
+    return {
+        "tracking_rms": float(np.sqrt(np.mean(tracking**2))),
+        "reference_rms": float(np.sqrt(np.mean(data.reference**2))),
+        "estimation_error_ratio": float(ratios.max()),
+        "estimation_error_ratio_per_variable": {
+            name: float(r) for name, r in zip(("alpha", "beta", "alpha_dot", "beta_dot"), ratios)
+        },
+        "peak_abs_alpha": float(np.max(np.abs(data.state[:, 0]))),
+        "peak_abs_u": float(np.max(np.abs(data.input))),
+        "samples": int(len(data.time)),
+    }

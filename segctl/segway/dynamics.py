@@ -1,0 +1,142 @@
+"""Equations of motion of the link + wheel segway and a fixed-step integrator.
+
+State x = [alpha, beta, alpha_dot, beta_dot] (thesis Eq. 3.1.5); input u is clipped to
+[-u_max, u_max] and scaled to the motor voltage V = N_s / u_max * u (segway-model.md).
+All kernels are numba-compiled and read the parameters as the flat array of
+`SegwayParameters.as_array()`, so the learner's inner loop can call them directly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from segctl.segway.parameters import SegwayParameters
+
+# Indices into the parameter array (see PARAMETER_ORDER).
+_IB, _MB, _IW, _MW, _G, _L, _R, _BG, _BJ, _KT, _KE, _RM, _NG, _NS, _UMAX = range(15)
+
+DEFAULT_MAX_SUBSTEP = 0.02 / 18
+"""Largest RK4 sub-step (s). 18 per 0.02 s: 16 reach 1.03e-4 at the corners of the required range (alpha_dot -7.4, beta_dot 18.4, saturated input), above the 1e-4 bound of segway-model.md; 18 give 6e-5."""
+
+
+@njit(cache=True)
+def motor_voltage(u: float, p: np.ndarray) -> float:
+    """V = (N_s / u_max) * clip(u, -u_max, u_max): the input scaling of segway-model.md."""
+    u_max = p[_UMAX]
+    return p[_NS] / u_max * min(max(u, -u_max), u_max)
+
+
+@njit(cache=True)
+def motor_torque(voltage: float, relative_velocity: float, p: np.ndarray) -> float:
+    """Geared DC motor: tau = N_g K_t / R_m * (V - N_g k_e (beta_dot - alpha_dot))."""
+    return p[_NG] * p[_KT] / p[_RM] * (voltage - p[_NG] * p[_KE] * relative_velocity)
+
+
+@njit(cache=True)
+def accelerations(
+    alpha: float, alpha_dot: float, beta_dot: float, u: float, p: np.ndarray
+) -> tuple[float, float]:
+    """Solve Eq. 3.1.4, M(q) q_dd + C(q, q_d) q_d + G(q) = B tau + F_ext, for q_dd.
+
+    With c = 0 (thesis Eq. 3.1.1 to 3.1.4) and the two typos of the thesis's F_ext
+    corrected as in segway-model.md. Returns (alpha_dd, beta_dd).
+    """
+    m_b, l, r = p[_MB], p[_L], p[_R]
+    relative_velocity = beta_dot - alpha_dot
+    tau = motor_torque(motor_voltage(u, p), relative_velocity, p)
+    cos_a = math.cos(alpha)
+    sin_a = math.sin(alpha)
+    m11 = m_b * l * l + p[_IB]
+    m12 = m_b * r * l * cos_a
+    m22 = (p[_MW] + m_b) * r * r + p[_IW]
+    joint = 2.0 * p[_BJ] * relative_velocity
+    # right-hand side B tau + F_ext - C q_d - G
+    rhs1 = -2.0 * tau + joint + m_b * p[_G] * l * sin_a
+    rhs2 = 2.0 * tau - 2.0 * p[_BG] * beta_dot - joint + m_b * r * l * alpha_dot * alpha_dot * sin_a
+    det = m11 * m22 - m12 * m12
+    return (m22 * rhs1 - m12 * rhs2) / det, (m11 * rhs2 - m12 * rhs1) / det
+
+
+@njit(cache=True)
+def state_derivative(state: np.ndarray, u: float, p: np.ndarray) -> np.ndarray:
+    """x_dot = f(x, u) for x = [alpha, beta, alpha_dot, beta_dot] (Eq. 3.1.4 as a first-order system)."""
+    alpha_dd, beta_dd = accelerations(state[0], state[2], state[3], u, p)
+    return np.array([state[2], state[3], alpha_dd, beta_dd])
+
+
+@njit(cache=True)
+def rk4_step(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarray) -> np.ndarray:
+    """Advance one sample time dt with `substeps` classic RK4 steps, input held (zero-order hold)."""
+    h = dt / substeps
+    a, b, ad, bd = state[0], state[1], state[2], state[3]
+    for _ in range(substeps):
+        k1a, k1b = accelerations(a, ad, bd, u, p)
+        k2a, k2b = accelerations(a + 0.5 * h * ad, ad + 0.5 * h * k1a, bd + 0.5 * h * k1b, u, p)
+        ad2, bd2 = ad + 0.5 * h * k1a, bd + 0.5 * h * k1b
+        k3a, k3b = accelerations(a + 0.5 * h * ad2, ad + 0.5 * h * k2a, bd + 0.5 * h * k2b, u, p)
+        ad3, bd3 = ad + 0.5 * h * k2a, bd + 0.5 * h * k2b
+        k4a, k4b = accelerations(a + h * ad3, ad + h * k3a, bd + h * k3b, u, p)
+        ad4, bd4 = ad + h * k3a, bd + h * k3b
+        a += h / 6.0 * (ad + 2.0 * ad2 + 2.0 * ad3 + ad4)
+        b += h / 6.0 * (bd + 2.0 * bd2 + 2.0 * bd3 + bd4)
+        ad += h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
+        bd += h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
+    return np.array([a, b, ad, bd])
+
+
+@njit(cache=True)
+def rk4_step_batch(
+    states: np.ndarray, inputs: np.ndarray, dt: float, substeps: int, p: np.ndarray
+) -> np.ndarray:
+    """`rk4_step` for a batch: states (N, 4), inputs (N,) -> next states (N, 4)."""
+    out = np.empty_like(states)
+    for i in range(states.shape[0]):
+        out[i] = rk4_step(states[i], inputs[i], dt, substeps, p)
+    return out
+
+
+def substeps_for(dt: float, max_substep: float = DEFAULT_MAX_SUBSTEP) -> int:
+    """The fewest RK4 sub-steps that keep each sub-step at or below `max_substep`."""
+    return max(1, math.ceil(dt / max_substep - 1e-9))
+
+
+def step(
+    state: np.ndarray,
+    u: float,
+    dt: float,
+    params: SegwayParameters,
+    max_substep: float = DEFAULT_MAX_SUBSTEP,
+) -> np.ndarray:
+    """One sample of the segway, from plain Python: x_{k+1} = F(x_k, u_k)."""
+    x = np.asarray(state, dtype=np.float64)
+    p = params.as_array()
+    n = substeps_for(dt, max_substep)
+    if x.ndim == 2:
+        u_arr = np.broadcast_to(np.asarray(u, dtype=np.float64), (x.shape[0],)).copy()
+        return rk4_step_batch(x, u_arr, dt, n, p)
+    return rk4_step(x, float(u), dt, n, p)
+
+
+def mechanical_energy(state: np.ndarray, params: SegwayParameters) -> np.ndarray:
+    """Kinetic plus potential energy, 1/2 q_d' M(q) q_d + m_b g l cos(alpha) (J).
+
+    Conserved when friction, back EMF and input are off; used to test the equations.
+    """
+    x = np.atleast_2d(np.asarray(state, dtype=np.float64))
+    alpha, alpha_dot, beta_dot = x[:, 0], x[:, 2], x[:, 3]
+    m_b, l, r = params.link_mass, params.link_half_length, params.wheel_radius
+    m11 = m_b * l * l + params.link_inertia
+    m12 = m_b * r * l * np.cos(alpha)
+    m22 = (params.wheel_mass + m_b) * r * r + params.wheel_inertia
+    kinetic = 0.5 * (m11 * alpha_dot**2 + 2.0 * m12 * alpha_dot * beta_dot + m22 * beta_dot**2)
+    potential = m_b * params.gravity * l * np.cos(alpha)
+    energy = kinetic + potential
+    return energy if np.ndim(state) == 2 else energy[0]
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle to [-pi, pi), as the link angle is wherever it is observed or rewarded."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi

@@ -1,0 +1,100 @@
+"""Gymnasium environment `segctl/Segway-v0`: the link + wheel segway of thesis Section 3.1.
+
+## Observation
+The full state `[alpha, beta, alpha_dot, beta_dot]` as float64, alpha wrapped to [-pi, pi)
+(rad, rad, rad/s, rad/s). Learners that see a subset pick its columns themselves.
+
+## Action
+Box(-1, 1, (1,)); the input is u = u_max * action with u_max = 5 (motor voltage
+V = N_s / u_max * u, segway-model.md).
+
+## Reward
+Eq. 3.1.6, r = -x' Q x - P u^2, over the `observed` variables of the next state, with
+alpha wrapped. Defaults: link + wheel velocity, Q = diag(3, 0.1, 0.1), P = 0.01 (Eq. 3.1.14).
+
+## Start state and episode end
+[-pi/8, 0, 0, 0] unless `reset(options={"state": [alpha, beta, alpha_dot, beta_dot]})`.
+One step is 0.02 s; truncated after 400 steps (8 s); never terminated: there is no floor,
+a fallen link swings down and hangs at |alpha| = pi.
+
+## Version history
+- v0: first version.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from segctl.segway.dynamics import DEFAULT_MAX_SUBSTEP, rk4_step, substeps_for
+from segctl.segway.parameters import SegwayParameters
+from segctl.segway.reward import observed_indices, quadratic_reward, weight_matrix, wrapped
+
+THESIS_START_STATE = (-np.pi / 8, 0.0, 0.0, 0.0)
+LINK_WHEEL_OBSERVED = ("alpha", "alpha_dot", "beta_dot")
+
+
+class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
+    """The segway as a Gymnasium environment (see the module docstring)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        observed: tuple[str, ...] | list[str] = LINK_WHEEL_OBSERVED,
+        state_weights: list[float] | list[list[float]] | None = None,
+        input_weight: float = 0.01,
+        sample_time: float = 0.02,
+        max_steps: int = 400,
+        start_state: tuple[float, ...] | list[float] = THESIS_START_STATE,
+        parameters: SegwayParameters | dict[str, float] | None = None,
+        max_substep: float = DEFAULT_MAX_SUBSTEP,
+    ) -> None:
+        self.observed = tuple(observed)
+        self.indices = observed_indices(self.observed)
+        default_q = {3: [3.0, 0.1, 0.1], 2: [3.0, 0.3]}.get(len(self.indices), [1.0] * len(self.indices))
+        self.q = weight_matrix(state_weights if state_weights is not None else default_q, len(self.indices))
+        self.input_weight = float(input_weight)
+        if sample_time <= 0 or max_steps < 1:
+            raise ValueError("sample_time must be positive and max_steps at least 1")
+        self.sample_time = float(sample_time)
+        self.max_steps = int(max_steps)
+        self.start_state = np.asarray(start_state, dtype=np.float64)
+        if isinstance(parameters, dict):
+            parameters = SegwayParameters(**parameters)
+        self.parameters = parameters or SegwayParameters()
+        self._p = self.parameters.as_array()
+        self.u_max = self.parameters.max_input
+        self._substeps = substeps_for(self.sample_time, max_substep)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        high = np.array([np.pi, np.inf, np.inf, np.inf])
+        self.observation_space = gym.spaces.Box(-high, high, dtype=np.float64)
+        self.state = self.start_state.copy()
+        self.steps = 0
+
+    def _observation(self) -> np.ndarray:
+        observation = self.state.copy()
+        observation[0] = wrapped(observation[0])
+        return observation
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        start = (options or {}).get("state", self.start_state)
+        start = np.asarray(start, dtype=np.float64)
+        if start.shape != (4,) or not np.all(np.isfinite(start)):
+            raise ValueError("options['state'] must be 4 finite numbers [alpha, beta, alpha_dot, beta_dot]")
+        self.state = start.copy()
+        self.steps = 0
+        return self._observation(), {"state": self.state.copy()}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        u = self.u_max * float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
+        self.state = rk4_step(self.state, u, self.sample_time, self._substeps, self._p)
+        self.steps += 1
+        reward = quadratic_reward(self.state, u, self.indices, self.q, self.input_weight)
+        truncated = self.steps >= self.max_steps
+        return self._observation(), float(reward), False, truncated, {"state": self.state.copy(), "u": u}
