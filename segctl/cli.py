@@ -90,6 +90,80 @@ def collect(config: ConfigOption = None, set_: SetOption = None, seed: SeedOptio
     _guarded(body)
 
 
+RunReference = Annotated[str, typer.Argument(help="Run path, id, unique id prefix, or 'latest'.")]
+
+
+@app.command("train-ac")
+def train_ac(
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    seed: SeedOption = None,
+    resume: Annotated[Optional[str], typer.Option("--resume", help="Continue this train-ac run from its checkpoint.")] = None,
+) -> None:
+    """Learn to balance with the actor-critic of Algorithm 1 on normalised RBFs."""
+
+    def body() -> None:
+        from segctl.commands.train_ac import run_train_ac
+        from segctl.config import TrainAcConfig, load_config
+        from segctl.errors import InputError
+        from segctl.runner import execute
+        from segctl.runs import resolve_run
+
+        root = _root()
+        if resume is None:
+            validated = load_config(TrainAcConfig, config, set_, seed)
+            run, summary = execute("train-ac", validated, run_train_ac, root)
+        else:
+            previous = resolve_run(root, resume, "train-ac")
+            from segctl.runs import is_stale
+
+            info = previous.info()
+            if info.get("status") == "running" and not is_stale(info):
+                raise InputError(f"run {previous.id} is still running (pid {info.get('pid')}); stop it before resuming")
+            stored = TrainAcConfig.model_validate(previous.config())
+            if config is not None or set_ or seed is not None:
+                requested = load_config(TrainAcConfig, config, set_, seed)
+                if requested != stored:
+                    raise InputError(f"--resume {previous.id}: the config differs from the run's; resume takes the run's own config")
+            run, summary = execute(
+                "train-ac", stored, lambda c, r: run_train_ac(c, r, resume=True), root, run=previous
+            )
+        _print_summary(run, summary)
+
+    _guarded(body)
+
+
+@app.command()
+def evaluate(
+    reference: RunReference,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    seed: SeedOption = None,
+) -> None:
+    """Greedy rollouts of a train-ac policy against the saturated discrete LQR."""
+
+    def body() -> None:
+        from segctl.commands.evaluate import run_evaluate_policy
+        from segctl.config import EvaluateConfig, load_config
+        from segctl.runner import execute
+        from segctl.runs import resolve_run
+
+        root = _root()
+        validated = load_config(EvaluateConfig, config, set_, seed)
+        target = resolve_run(root, reference, "train-ac")
+        if target.info().get("status") != "completed":
+            from segctl.errors import InputError
+
+            raise InputError(f"run {target.id} is {target.info().get('status')}, not completed: nothing to evaluate")
+        run, summary = execute(
+            "evaluate", validated, lambda c, r: run_evaluate_policy(c, r, target), root,
+            parents=[target.id],
+        )
+        _print_summary(run, summary)
+
+    _guarded(body)
+
+
 @runs_app.command("list")
 def runs_list(
     command: Annotated[Optional[str], typer.Option("--command", help="Only runs of this command.")] = None,

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from segctl.errors import InputError
 from segctl.segway.dynamics import DEFAULT_MAX_SUBSTEP
-from segctl.segway.parameters import SegwayParameters
+from segctl.segway.parameters import STATE_NAMES, SegwayParameters
 from segctl.segway.references import Reference, StepsReference
 
 NonNegative = Annotated[float, Field(ge=0)]
@@ -152,3 +152,123 @@ def load_config(
     if seed is not None:
         data["seed"] = seed
     return validate_config(model, data)
+
+
+THESIS_START_STATE = [-0.39269908169872414, 0.0, 0.0, 0.0]  # [-pi/8, 0, 0, 0]
+
+
+class FeatureConfig(StrictModel):
+    """Normalised RBF grid (Eq. 2.1.17 to 2.1.21), one entry per observed (or code) dimension."""
+
+    counts: list[Annotated[int, Field(ge=1)]] = Field(default_factory=lambda: [30, 30], min_length=1)
+    ranges: list[tuple[float, float]] | Literal["auto"] = Field(
+        default_factory=lambda: [(-3.141592653589793, 3.141592653589793), (-25.0, 25.0)],
+        description="[low, high] per dimension, or 'auto' from the encoder's stored code ranges",
+    )
+    widths: list[Positive] | Literal["auto"] = Field(
+        default_factory=lambda: [0.035, 2.5],
+        description="B's diagonal (variances), or 'auto': (width_overlap * spacing)^2",
+    )
+    active: Annotated[int, Field(ge=1)] = Field(5, description="centres used per dimension at each state")
+    width_overlap: Positive = Field(0.9, description="auto widths: std / grid spacing (thesis presets: 0.86-0.92)")
+    auto_margin: NonNegative = Field(0.1, description="auto ranges: fraction of the 1-99 % range added each side")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "FeatureConfig":
+        n = len(self.counts)
+        if self.ranges != "auto":
+            if len(self.ranges) != n:
+                raise ValueError(f"ranges has {len(self.ranges)} entries but counts has {n}")
+            for low, high in self.ranges:
+                if not high > low:
+                    raise ValueError(f"range [{low}, {high}] is empty: high must exceed low")
+        if self.widths != "auto" and len(self.widths) != n:
+            raise ValueError(f"widths has {len(self.widths)} entries but counts has {n}")
+        return self
+
+
+class RewardConfig(StrictModel):
+    """Eq. 3.1.6: r = -x' Q x - P u^2 over the observed physical variables."""
+
+    state_weights: list[NonNegative] | list[list[float]] = Field(
+        default_factory=lambda: [3.0, 0.3], description="Q: its diagonal, or the full matrix"
+    )
+    input_weight: NonNegative = Field(0.01, description="P")
+
+
+class LearningConfig(StrictModel):
+    """Algorithm 1's rates and exploration (Tables 3.2, 3.3)."""
+
+    discount: Annotated[float, Field(gt=0, lt=1)] = 0.97
+    trace_decay: Annotated[float, Field(ge=0, lt=1)] = Field(0.65, description="lambda")
+    critic_rate: Positive = 0.5
+    actor_rate: Positive = 0.0035
+    exploration_variance: NonNegative = 0.5
+    exploration_every: Annotated[int, Field(ge=1)] = 3
+    trace_tolerance: Annotated[float, Field(gt=0, lt=1)] = Field(
+        1e-4, description="trace entries with (lambda gamma)^age below this are dropped"
+    )
+
+
+class TrialConfig(StrictModel):
+    duration: Positive = 8.0
+    sample_time: Positive = 0.02
+    start_state: list[float] = Field(default_factory=lambda: list(THESIS_START_STATE), min_length=4, max_length=4)
+    random_first_input: bool = True
+
+    @model_validator(mode="after")
+    def _fits(self) -> "TrialConfig":
+        if self.sample_time >= self.duration:
+            raise ValueError(f"sample_time ({self.sample_time}) must be smaller than duration ({self.duration})")
+        return self
+
+
+class BalanceConfig(StrictModel):
+    """'Balanced': |alpha| < threshold throughout the last `window` seconds of a greedy trial."""
+
+    window: Positive = 2.0
+    threshold: Positive = 0.1
+
+
+class TrainAcConfig(StrictModel):
+    """`segctl train-ac`: Algorithm 1 (Algorithm 3 with `--encoder`)."""
+
+    seed: int = 0
+    trials: Annotated[int, Field(ge=1)] = 200
+    eval_every: Annotated[int, Field(ge=1)] = Field(5, description="greedy evaluation every K trials")
+    checkpoint_every: Annotated[int, Field(ge=1)] = 50
+    observed: list[str] = Field(default_factory=lambda: ["alpha", "alpha_dot"], min_length=1)
+    features: FeatureConfig = Field(default_factory=FeatureConfig)
+    reward: RewardConfig = Field(default_factory=RewardConfig)
+    learning: LearningConfig = Field(default_factory=LearningConfig)
+    trial: TrialConfig = Field(default_factory=TrialConfig)
+    balance: BalanceConfig = Field(default_factory=BalanceConfig)
+    segway: SegwayParameters = Field(default_factory=SegwayParameters)
+    max_substep: Positive = DEFAULT_MAX_SUBSTEP
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "TrainAcConfig":
+        unknown = [name for name in self.observed if name not in STATE_NAMES]
+        if unknown:
+            raise ValueError(f"observed variable(s) {unknown} do not exist; choose from {list(STATE_NAMES)}")
+        if len(set(self.observed)) != len(self.observed):
+            raise ValueError(f"observed variables repeat: {self.observed}")
+        q = self.reward.state_weights
+        n = len(self.observed)
+        size_ok = len(q) == n and (all(isinstance(v, (int, float)) for v in q) or all(len(row) == n for row in q))
+        if not size_ok:
+            raise ValueError(f"reward.state_weights must match the {n} observed variables {self.observed}")
+        return self
+
+
+class EvaluateConfig(StrictModel):
+    """`segctl evaluate`: greedy rollouts against the saturated discrete LQR."""
+
+    seed: int = 0
+    random_starts: Annotated[int, Field(ge=0)] = 20
+    max_start_angle: Annotated[float, Field(gt=0, le=3.141592653589793)] = Field(
+        0.5, description="random starts: |alpha| up to this (rad), other variables zero"
+    )
+    lqr_beta_weight: NonNegative = Field(
+        0.0, description="LQR only: weight on beta (0 drops it, as the reward does)"
+    )

@@ -1,0 +1,80 @@
+"""Learning and speed of `train-ac` presets over seeds (issue 3 targets).
+
+    .venv/bin/python benchmarks/learning.py configs/ac-link.toml --seeds 5
+    .venv/bin/python benchmarks/learning.py configs/ac-link-wheel.toml --seeds 5 --jobs 2
+
+Per seed: first balanced greedy trial, final greedy return, ms per learning trial. Then
+the median, how many seeds balanced within the budget, and the LQR's return on the same
+reward. ms per trial is only meaningful with --jobs 1 (one learner on the machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from segctl.config import TrainAcConfig, apply_overrides, read_toml, validate_config
+from segctl.rl.policy import LqrPolicy, rollout
+from segctl.rl.training import Trainer, learner_settings
+from segctl.commands.evaluate import env_for
+from segctl.segway.reward import weight_matrix
+
+
+def train_one(preset: str, overrides: list[str], seed: int) -> dict[str, Any]:
+    config = validate_config(TrainAcConfig, apply_overrides(read_toml(Path(preset)), overrides + [f"seed={seed}"]))
+    trainer = Trainer(config, learner_settings(config))
+    started = time.perf_counter()
+    while trainer.trials_done < config.trials:
+        trainer.next_trial()
+    summary = trainer.summary()
+    summary["seed"] = seed
+    summary["wall_seconds"] = time.perf_counter() - started
+    return summary
+
+
+def lqr_return(preset: str, overrides: list[str]) -> float:
+    config = validate_config(TrainAcConfig, apply_overrides(read_toml(Path(preset)), overrides))
+    lqr = LqrPolicy.for_reward(config.observed, weight_matrix(config.reward.state_weights, len(config.observed)),
+                               config.reward.input_weight, config.trial.sample_time, config.segway)
+    return rollout(lqr, env_for(config), np.array(config.trial.start_state)).total_reward
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("preset")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--set", action="append", default=[], dest="overrides")
+    parser.add_argument("--json", type=Path, help="also write the results here")
+    args = parser.parse_args()
+    seeds = list(range(args.seeds))
+    with ProcessPoolExecutor(args.jobs) as pool:
+        results = list(pool.map(train_one, [args.preset] * len(seeds), [args.overrides] * len(seeds), seeds))
+    reference = lqr_return(args.preset, args.overrides)
+    trials = results[0]["trials"]
+    firsts = [r["first_balanced_trial"] for r in results]
+    for r in results:
+        print(f"seed {r['seed']}: first balanced {r['first_balanced_trial']}, final greedy return "
+              f"{r['final_greedy_return']:.1f}, {r['ms_per_trial']:.2f} ms/trial, {r['wall_seconds']:.1f} s")
+    balanced_firsts = sorted(f if f is not None else float("inf") for f in firsts)
+    median = statistics.median(balanced_firsts)
+    finals = [r["final_greedy_return"] for r in results]
+    print(f"{args.preset} {' '.join(args.overrides)}")
+    print(f"  features {results[0]['features']}, trace window {results[0]['trace_window']}")
+    print(f"  median first balanced trial: {median}; balanced by trial {trials}: {sum(f is not None for f in firsts)}/{len(firsts)}")
+    print(f"  final greedy return: median {statistics.median(finals):.1f} (LQR {reference:.1f}, ratio {statistics.median(finals) / reference:.2f})")
+    print(f"  ms per trial: median {statistics.median(r['ms_per_trial'] for r in results):.2f} (jobs={args.jobs})")
+    if args.json:
+        args.json.write_text(json.dumps({"preset": args.preset, "overrides": args.overrides, "results": results,
+                                         "lqr_return": reference}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

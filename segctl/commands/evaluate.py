@@ -1,0 +1,84 @@
+"""`segctl evaluate <train-ac run>`: greedy rollouts against the saturated discrete LQR."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import h5py
+import numpy as np
+
+from segctl.config import EvaluateConfig, TrainAcConfig
+from segctl.rl.actor_critic import balanced
+from segctl.rl.policy import LqrPolicy, Policy, Trajectory, load_policy, rollout
+from segctl.runs import Run
+from segctl.segway.env import SegwayEnv
+from segctl.segway.reward import weight_matrix
+
+
+def evaluation_starts(config: EvaluateConfig, thesis_start: list[float]) -> np.ndarray:
+    """The thesis start state, then `random_starts` seeded ones with |alpha| <= max_start_angle."""
+    rng = np.random.default_rng(config.seed)
+    starts = [np.array(thesis_start)]
+    for alpha in rng.uniform(-config.max_start_angle, config.max_start_angle, config.random_starts):
+        starts.append(np.array([alpha, 0.0, 0.0, 0.0]))
+    return np.array(starts)
+
+
+def env_for(trained: TrainAcConfig) -> SegwayEnv:
+    """The environment of a training config: same reward, sampling time, trial length, model."""
+    return SegwayEnv(
+        observed=trained.observed,
+        state_weights=trained.reward.state_weights,
+        input_weight=trained.reward.input_weight,
+        sample_time=trained.trial.sample_time,
+        max_steps=int(round(trained.trial.duration / trained.trial.sample_time)),
+        parameters=trained.segway,
+        max_substep=trained.max_substep,
+    )
+
+
+def compare_policies(
+    policies: dict[str, Policy], env: SegwayEnv, starts: np.ndarray
+) -> dict[str, list[Trajectory]]:
+    """Every policy from every start, through the one rollout path."""
+    return {name: [rollout(policy, env, start) for start in starts] for name, policy in policies.items()}
+
+
+def run_evaluate_policy(config: EvaluateConfig, run: Run, policy_run: Run) -> dict[str, Any]:
+    trained = TrainAcConfig.model_validate(policy_run.config())
+    policy = load_policy(policy_run.artifact("policy.npz"))
+    env = env_for(trained)
+    lqr = LqrPolicy.for_reward(
+        trained.observed, weight_matrix(trained.reward.state_weights, len(trained.observed)),
+        trained.reward.input_weight, trained.trial.sample_time, trained.segway, config.lqr_beta_weight,
+    )
+    starts = evaluation_starts(config, trained.trial.start_state)
+    results = compare_policies({"policy": policy, "lqr": lqr}, env, starts)
+    window, threshold = trained.balance.window, trained.balance.threshold
+    rows = []
+    for i, start in enumerate(starts):
+        row: dict[str, Any] = {"start_alpha": float(start[0]), "thesis_start": i == 0}
+        for name, trajectories in results.items():
+            trajectory = trajectories[i]
+            row[f"{name}_return"] = trajectory.total_reward
+            row[f"{name}_balanced"] = balanced(trajectory.states, trained.trial.sample_time, window, threshold)
+        rows.append(row)
+        run.log_metrics(row)
+    with h5py.File(run.artifact("rollouts.h5"), "w") as handle:
+        handle.attrs["starts"] = starts
+        for name, trajectories in results.items():
+            group = handle.create_group(name)
+            group.create_dataset("states", data=np.stack([t.states for t in trajectories]))
+            group.create_dataset("inputs", data=np.stack([t.inputs for t in trajectories]))
+            group.create_dataset("rewards", data=np.stack([t.rewards for t in trajectories]))
+            group["states"].attrs["columns"] = ["alpha", "beta", "alpha_dot", "beta_dot"]
+    policy_return, lqr_return = rows[0]["policy_return"], rows[0]["lqr_return"]
+    return {
+        "success_rate": float(np.mean([r["policy_balanced"] for r in rows])),
+        "lqr_success_rate": float(np.mean([r["lqr_balanced"] for r in rows])),
+        "policy_return": policy_return,
+        "lqr_return": lqr_return,
+        "return_ratio": policy_return / lqr_return if lqr_return else None,
+        "starts": len(rows),
+        "table": rows,
+    }

@@ -1,0 +1,118 @@
+"""A frozen MLP encoder as flat arrays, evaluated inside the learner's compiled loop.
+
+Algorithm 3, line 9 runs every new state through the auto-encoder's encoder. The torch
+model is exported once to plain arrays (`EncoderArrays`), so the learner needs no torch
+and no Python call per step. With no encoder, the arrays are empty and the observation
+is the chosen columns of the state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+ACTIVATIONS = {"identity": 0, "sigmoid": 1, "tanh": 2, "relu": 3, "elu": 4}
+
+
+@dataclass(frozen=True)
+class EncoderArrays:
+    """Layers y = act(W x + b), the last one linear; inputs standardised by (x - mean) / scale."""
+
+    weights: np.ndarray  # all W matrices, row-major, concatenated
+    biases: np.ndarray  # all b vectors, concatenated
+    shapes: np.ndarray  # (layers, 2): out, in of each layer
+    activation: int
+    input_mean: np.ndarray
+    input_scale: np.ndarray
+
+    @classmethod
+    def none(cls) -> "EncoderArrays":
+        return cls(np.zeros(0), np.zeros(0), np.zeros((0, 2), dtype=np.int64), 0, np.zeros(0), np.ones(0))
+
+    @classmethod
+    def from_layers(
+        cls, layers: list[tuple[np.ndarray, np.ndarray]], activation: str, mean: np.ndarray, scale: np.ndarray
+    ) -> "EncoderArrays":
+        return cls(
+            np.concatenate([np.ascontiguousarray(w, dtype=np.float64).ravel() for w, _ in layers]),
+            np.concatenate([np.asarray(b, dtype=np.float64) for _, b in layers]),
+            np.array([w.shape for w, _ in layers], dtype=np.int64),
+            ACTIVATIONS[activation],
+            np.asarray(mean, dtype=np.float64),
+            np.asarray(scale, dtype=np.float64),
+        )
+
+    @property
+    def enabled(self) -> bool:
+        return self.shapes.shape[0] > 0
+
+    @property
+    def code_size(self) -> int:
+        return int(self.shapes[-1, 0]) if self.enabled else 0
+
+    def kernel_arrays(self) -> tuple:
+        return self.weights, self.biases, self.shapes, self.activation, self.input_mean, self.input_scale
+
+    def encode(self, states: np.ndarray) -> np.ndarray:
+        """Codes of a batch of full states (N, 4) -> (N, code_size), as the learner computes them."""
+        states = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        out = np.empty((states.shape[0], self.code_size))
+        for i in range(states.shape[0]):
+            encode_state(states[i], *self.kernel_arrays(), out[i])
+        return out
+
+
+@njit(cache=True)
+def _activate(value: float, activation: int) -> float:
+    if activation == 1:
+        return 1.0 / (1.0 + math.exp(-value))
+    if activation == 2:
+        return math.tanh(value)
+    if activation == 3:
+        return max(value, 0.0)
+    if activation == 4:
+        return value if value > 0.0 else math.expm1(value)
+    return value
+
+
+@njit(cache=True)
+def encode_state(
+    state: np.ndarray,
+    weights: np.ndarray,
+    biases: np.ndarray,
+    shapes: np.ndarray,
+    activation: int,
+    input_mean: np.ndarray,
+    input_scale: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """out = encoder(state): standardise, then each layer act(W x + b), the last linear."""
+    width = state.shape[0]
+    for i in range(shapes.shape[0]):
+        width = max(width, shapes[i, 0])
+    current = np.empty(width)
+    following = np.empty(width)
+    n_in = state.shape[0]
+    for j in range(n_in):
+        current[j] = (state[j] - input_mean[j]) / input_scale[j]
+    w_offset = 0
+    b_offset = 0
+    layers = shapes.shape[0]
+    for layer in range(layers):
+        n_out = shapes[layer, 0]
+        n_in = shapes[layer, 1]
+        last = layer == layers - 1
+        for r in range(n_out):
+            total = biases[b_offset + r]
+            row = w_offset + r * n_in
+            for c in range(n_in):
+                total += weights[row + c] * current[c]
+            following[r] = total if last else _activate(total, activation)
+        w_offset += n_out * n_in
+        b_offset += n_out
+        current, following = following, current
+    for j in range(out.shape[0]):
+        out[j] = current[j]

@@ -1,0 +1,190 @@
+"""Policies as functions of the full state, and the one rollout path they all share.
+
+`rollout` steps `segctl/Segway-v0` with any `Policy` (the learned RBF actor, the
+saturated discrete LQR, a policy from another library), so every method is judged by
+the same dynamics, reward and balance test. The RBF policy is stored as `policy.npz`:
+plain arrays only, loaded with `allow_pickle=False`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from segctl.errors import InputError
+from segctl.rl.encoder_kernel import EncoderArrays
+from segctl.rl.features import RbfGrid
+from segctl.segway.control import discrete_lqr, discretise, linearise
+from segctl.segway.env import SegwayEnv
+from segctl.segway.parameters import STATE_NAMES, SegwayParameters
+from segctl.segway.reward import observe, observed_indices
+
+POLICY_FORMAT = 1
+
+
+class Policy(Protocol):
+    def input(self, state: np.ndarray) -> float:
+        """The input u for a full state [alpha, beta, alpha_dot, beta_dot]."""
+
+
+@dataclass
+class RbfPolicy:
+    """pi(x) = sat(vartheta' phi(x)) (Eq. 2.1.19), phi on the observed variables or the code."""
+
+    grid: RbfGrid
+    actor: np.ndarray
+    critic: np.ndarray
+    observed: tuple[str, ...]
+    u_max: float
+    encoder: EncoderArrays
+    metadata: dict[str, Any]
+
+    def observation(self, state: np.ndarray) -> np.ndarray:
+        full = np.asarray(state, dtype=np.float64)
+        if self.encoder.enabled:
+            wrapped_state = full.copy()
+            wrapped_state[0] = (wrapped_state[0] + np.pi) % (2 * np.pi) - np.pi
+            return self.encoder.encode(wrapped_state)[0]
+        out = np.empty(len(self.observed))
+        observe(full, observed_indices(self.observed), out)
+        return out
+
+    def input(self, state: np.ndarray) -> float:
+        value = self.grid.values_sparse(self.actor, self.observation(state))
+        return float(np.clip(value, -self.u_max, self.u_max))
+
+    def value(self, state: np.ndarray) -> float:
+        return self.grid.values_sparse(self.critic, self.observation(state))
+
+
+@dataclass
+class LqrPolicy:
+    """The saturated discrete LQR on the reward's own weights: u = sat(-K x)."""
+
+    gain: np.ndarray  # on [alpha, beta, alpha_dot, beta_dot]; zero where a state is dropped
+    u_max: float
+
+    @classmethod
+    def for_reward(
+        cls,
+        observed: list[str] | tuple[str, ...],
+        state_weights: np.ndarray,
+        input_weight: float,
+        sample_time: float,
+        params: SegwayParameters,
+        beta_weight: float = 0.0,
+    ) -> "LqrPolicy":
+        """LQR for Q, P of Eq. 3.1.6 at the learner's sampling time.
+
+        beta does not enter the dynamics, so with no weight on it it is dropped from the
+        design (the discrete Riccati equation has no solution otherwise).
+        """
+        q_full = np.zeros((4, 4))
+        indices = observed_indices(observed)
+        q_full[np.ix_(indices, indices)] = state_weights
+        if beta_weight > 0:
+            q_full[1, 1] += beta_weight
+        keep = [i for i in range(4) if i != 1 or q_full[1, 1] > 0]
+        a_matrix, b_vector = linearise(params)
+        ad, bd = discretise(a_matrix[np.ix_(keep, keep)], b_vector[keep], sample_time)
+        gain_kept = discrete_lqr(ad, bd, q_full[np.ix_(keep, keep)], max(input_weight, 1e-8))
+        gain = np.zeros(4)
+        gain[keep] = gain_kept
+        return cls(gain, params.max_input)
+
+    def input(self, state: np.ndarray) -> float:
+        x = np.asarray(state, dtype=np.float64).copy()
+        x[0] = (x[0] + np.pi) % (2 * np.pi) - np.pi
+        return float(np.clip(-self.gain @ x, -self.u_max, self.u_max))
+
+
+@dataclass
+class Trajectory:
+    states: np.ndarray  # (steps + 1, 4)
+    inputs: np.ndarray  # (steps,)
+    rewards: np.ndarray  # (steps,)
+
+    @property
+    def total_reward(self) -> float:
+        return float(np.sum(self.rewards))
+
+
+def rollout(policy: Policy, env: SegwayEnv, start_state: np.ndarray) -> Trajectory:
+    """One greedy episode of `policy` in `env` from `start_state`."""
+    env.reset(options={"state": np.asarray(start_state, dtype=np.float64)})
+    states = [env.state.copy()]
+    inputs, rewards = [], []
+    truncated = False
+    while not truncated:
+        u = policy.input(env.state)
+        _, reward, _, truncated, info = env.step(np.array([u / env.u_max]))
+        states.append(info["state"])
+        inputs.append(info["u"])
+        rewards.append(reward)
+    return Trajectory(np.array(states), np.array(inputs), np.array(rewards))
+
+
+def save_policy(
+    path: Path,
+    grid: RbfGrid,
+    actor: np.ndarray,
+    critic: np.ndarray,
+    observed: list[str],
+    u_max: float,
+    encoder: EncoderArrays,
+    metadata: dict[str, Any],
+) -> None:
+    """Write policy.npz (plain arrays only) via a temp file and a rename."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as handle:
+        np.savez(
+            handle,
+            format=np.array(POLICY_FORMAT),
+            actor=actor, critic=critic,
+            lows=grid.lows, highs=grid.highs, counts=grid.counts, widths=grid.widths, active=grid.active,
+            observed=np.array(observed, dtype=np.str_),
+            u_max=np.array(u_max),
+            encoder_weights=encoder.weights, encoder_biases=encoder.biases, encoder_shapes=encoder.shapes,
+            encoder_activation=np.array(encoder.activation),
+            encoder_mean=encoder.input_mean, encoder_scale=encoder.input_scale,
+            metadata=np.array(json.dumps(metadata)),
+        )
+    tmp.replace(path)
+
+
+def load_policy(path: Path) -> RbfPolicy:
+    """Read policy.npz without unpickling anything; a malformed file is an InputError."""
+    if not path.is_file():
+        raise InputError(f"policy file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in data.files}
+    except ValueError as error:
+        raise InputError(f"{path} is not a plain-array policy (refused to unpickle): {error}") from None
+    except (OSError, EOFError) as error:
+        raise InputError(f"{path} is not a readable policy file: {error}") from None
+    required = {"format", "actor", "critic", "lows", "highs", "counts", "widths", "active", "observed", "u_max"}
+    missing = sorted(required - arrays.keys())
+    if missing:
+        raise InputError(f"{path} lacks {', '.join(missing)}")
+    if int(arrays["format"]) != POLICY_FORMAT:
+        raise InputError(f"{path} has policy format {int(arrays['format'])}; this segctl reads {POLICY_FORMAT}")
+    grid = RbfGrid(arrays["lows"], arrays["highs"], arrays["counts"].astype(np.int64), arrays["widths"],
+                   arrays["active"].astype(np.int64))
+    if arrays["actor"].shape != (grid.size,) or arrays["critic"].shape != (grid.size,):
+        raise InputError(f"{path}: weights do not match the feature layout ({grid.size} features)")
+    observed = tuple(str(name) for name in arrays["observed"])
+    if any(name not in STATE_NAMES for name in observed):
+        raise InputError(f"{path}: unknown observed variables {observed}")
+    encoder = EncoderArrays.none()
+    if "encoder_shapes" in arrays and arrays["encoder_shapes"].shape[0] > 0:
+        encoder = EncoderArrays(
+            arrays["encoder_weights"], arrays["encoder_biases"], arrays["encoder_shapes"].astype(np.int64),
+            int(arrays["encoder_activation"]), arrays["encoder_mean"], arrays["encoder_scale"],
+        )
+    metadata = json.loads(str(arrays["metadata"])) if "metadata" in arrays else {}
+    return RbfPolicy(grid, arrays["actor"], arrays["critic"], observed, float(arrays["u_max"]), encoder, metadata)

@@ -1,0 +1,188 @@
+"""The learning loop around Algorithm 1: trials, greedy evaluations, checkpoints as arrays.
+
+Knows nothing of files: `Trainer.next_trial()` returns one metrics record, and
+`Trainer.state()` / `Trainer.restore()` give and take everything needed to continue
+bit-for-bit (weights, random generator, evaluations so far).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import numpy as np
+
+from segctl.config import TrainAcConfig
+from segctl.rl.actor_critic import ActorCritic, LearnerSettings, TrialResult, balanced, trace_window
+from segctl.rl.encoder_kernel import EncoderArrays
+from segctl.rl.features import RbfGrid
+from segctl.segway.dynamics import substeps_for
+from segctl.segway.reward import observed_indices, weight_matrix
+
+
+def build_grid(config: TrainAcConfig, code_ranges: list[tuple[float, float]] | None = None) -> RbfGrid:
+    """The RBF grid of the config; 'auto' ranges and widths come from `code_ranges` (1 and 99 % points)."""
+    features = config.features
+    if features.ranges == "auto":
+        if code_ranges is None:
+            raise ValueError("features.ranges = 'auto' needs stored code ranges (train-ac --encoder)")
+        ranges = [auto_range(low, high, features.auto_margin) for low, high in code_ranges]
+    else:
+        ranges = [tuple(r) for r in features.ranges]
+    lows = [low for low, _ in ranges]
+    highs = [high for _, high in ranges]
+    if features.widths == "auto":
+        widths = auto_widths(lows, highs, features.counts, features.width_overlap)
+    else:
+        widths = list(features.widths)
+    return RbfGrid.build(lows, highs, features.counts, widths, [features.active] * len(features.counts))
+
+
+def auto_range(low: float, high: float, margin: float) -> tuple[float, float]:
+    """A grid range: the stored percentile range widened by `margin` of its width on each side."""
+    span = max(high - low, 1e-9)
+    return low - margin * span, high + margin * span
+
+
+def auto_widths(lows: list[float], highs: list[float], counts: list[int], overlap: float) -> list[float]:
+    """Variances with std = overlap * grid spacing, the rule the thesis's presets follow."""
+    widths = []
+    for low, high, count in zip(lows, highs, counts):
+        spacing = (high - low) / max(count - 1, 1)
+        widths.append((overlap * spacing) ** 2)
+    return widths
+
+
+def learner_settings(
+    config: TrainAcConfig, encoder: EncoderArrays | None = None, grid: RbfGrid | None = None
+) -> LearnerSettings:
+    encoder = encoder or EncoderArrays.none()
+    grid = grid or build_grid(config)
+    indices = observed_indices(config.observed)
+    learning = config.learning
+    steps = int(round(config.trial.duration / config.trial.sample_time))
+    return LearnerSettings(
+        grid=grid,
+        observed_indices=indices,
+        state_weights=weight_matrix(config.reward.state_weights, len(indices)),
+        input_weight=config.reward.input_weight,
+        discount=learning.discount,
+        trace_decay=learning.trace_decay,
+        critic_rate=learning.critic_rate,
+        actor_rate=learning.actor_rate,
+        trace_window=trace_window(learning.trace_decay, learning.discount, learning.trace_tolerance),
+        sample_time=config.trial.sample_time,
+        substeps=substeps_for(config.trial.sample_time, config.max_substep),
+        steps=steps,
+        segway=config.segway.as_array(),
+        encoder=encoder,
+    )
+
+
+class Trainer:
+    """Runs trials one at a time and keeps what a checkpoint needs."""
+
+    def __init__(self, config: TrainAcConfig, settings: LearnerSettings):
+        self.config = config
+        self.settings = settings
+        self.learner = ActorCritic(settings)
+        self.rng = np.random.default_rng(config.seed)
+        self.trials_done = 0
+        self.evaluations: list[tuple[int, bool, float]] = []  # (trial, balanced, greedy return)
+        self.learning_seconds = 0.0
+        self.last_greedy: TrialResult | None = None
+        ActorCritic(settings).greedy_trial(self.start_state)  # compile or load the kernel outside the timings
+
+    @property
+    def start_state(self) -> np.ndarray:
+        return np.array(self.config.trial.start_state)
+
+    def _exploration(self) -> np.ndarray:
+        """Delta u_k: Gaussian with the configured variance at every N-th step, zero otherwise."""
+        learning = self.config.learning
+        steps = self.settings.steps
+        noise = self.rng.normal(0.0, np.sqrt(learning.exploration_variance), steps + 1)
+        mask = np.zeros(steps + 1)
+        mask[:: learning.exploration_every] = 1.0
+        return noise * mask
+
+    def is_balanced(self, result: TrialResult) -> bool:
+        b = self.config.balance
+        return balanced(result.states, self.settings.sample_time, b.window, b.threshold)
+
+    def next_trial(self) -> dict[str, Any]:
+        """Run the next learning trial (and a greedy evaluation when due); its metrics record."""
+        u_max = self.config.segway.max_input
+        exploration = self._exploration()
+        first_input = self.rng.uniform(-u_max, u_max) if self.config.trial.random_first_input else None
+        started = time.perf_counter()
+        result = self.learner.trial(self.start_state, exploration, first_input, learn=True)
+        seconds = time.perf_counter() - started
+        self.learning_seconds += seconds
+        self.trials_done += 1
+        trial = self.trials_done
+        if result.failed_step:
+            raise FloatingPointError(f"non-finite values at trial {trial}, step {result.failed_step}")
+        n = self.settings.steps
+        record: dict[str, Any] = {
+            "trial": trial,
+            "return": result.total_reward,
+            "mean_abs_td": float(np.mean(np.abs(result.td_errors[:n]))),
+            "final_td": float(result.td_errors[n - 1]),
+            "final_state": result.states[-1].tolist(),
+            "balanced": self.is_balanced(result),
+            "seconds": seconds,
+        }
+        if trial % self.config.eval_every == 0 or trial == self.config.trials:
+            greedy = self.learner.greedy_trial(self.start_state)
+            if greedy.failed_step:
+                raise FloatingPointError(f"non-finite values in the greedy evaluation after trial {trial}")
+            self.last_greedy = greedy
+            greedy_balanced = self.is_balanced(greedy)
+            self.evaluations.append((trial, greedy_balanced, greedy.total_reward))
+            record["greedy_return"] = greedy.total_reward
+            record["greedy_balanced"] = greedy_balanced
+        return record
+
+    def first_balanced_trial(self) -> int | None:
+        """The first trial from which every later greedy evaluation balanced (None if the last did not)."""
+        first = None
+        for trial, is_balanced, _ in self.evaluations:
+            if is_balanced and first is None:
+                first = trial
+            elif not is_balanced:
+                first = None
+        return first
+
+    def summary(self) -> dict[str, Any]:
+        final = self.evaluations[-1] if self.evaluations else None
+        return {
+            "first_balanced_trial": self.first_balanced_trial(),
+            "final_greedy_return": final[2] if final else None,
+            "final_greedy_balanced": final[1] if final else None,
+            "ms_per_trial": 1000.0 * self.learning_seconds / max(self.trials_done, 1),
+            "trials": self.trials_done,
+            "features": self.settings.grid.size,
+            "active_features": self.settings.grid.max_active,
+            "trace_window": self.settings.trace_window,
+        }
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Everything needed to continue exactly where this trainer is."""
+        meta = {
+            "trials_done": self.trials_done,
+            "rng": self.rng.bit_generator.state,
+            "evaluations": self.evaluations,
+            "learning_seconds": self.learning_seconds,
+        }
+        return {"critic": self.learner.critic, "actor": self.learner.actor, "meta": np.array(json.dumps(meta))}
+
+    def restore(self, state: dict[str, np.ndarray]) -> None:
+        meta = json.loads(str(state["meta"]))
+        self.learner.critic[:] = state["critic"]
+        self.learner.actor[:] = state["actor"]
+        self.trials_done = int(meta["trials_done"])
+        self.rng.bit_generator.state = meta["rng"]
+        self.evaluations = [(int(t), bool(b), float(r)) for t, b, r in meta["evaluations"]]
+        self.learning_seconds = float(meta["learning_seconds"])

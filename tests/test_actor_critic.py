@@ -1,0 +1,141 @@
+"""Algorithm 1 against a direct dense implementation, learning, determinism, resume."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from segctl.config import TrainAcConfig, validate_config
+from segctl.rl.actor_critic import ActorCritic, trace_window
+from segctl.rl.policy import RbfPolicy, rollout
+from segctl.commands.evaluate import env_for
+from segctl.rl.encoder_kernel import EncoderArrays
+from segctl.rl.training import Trainer, learner_settings
+from segctl.segway.dynamics import rk4_step
+from segctl.segway.reward import observed_indices
+
+SMALL = {
+    "observed": ["alpha", "alpha_dot"],
+    "features": {"counts": [5, 4], "ranges": [[-1.0, 1.0], [-6.0, 6.0]], "widths": [0.2, 4.0], "active": 5},
+    "trial": {"duration": 0.1, "sample_time": 0.02},
+    "learning": {"critic_rate": 0.5, "actor_rate": 0.05, "trace_decay": 0.65},
+}
+
+
+def dense_algorithm_1(config: TrainAcConfig, settings, exploration: np.ndarray, first_input: float):
+    """Algorithm 1 written out with full feature vectors and a full (untruncated) trace."""
+    grid = settings.grid
+    u_max = config.segway.max_input
+    learning = config.learning
+    theta = np.zeros(grid.size)
+    vartheta = np.zeros(grid.size)
+    trace = np.zeros(grid.size)
+    idx = observed_indices(config.observed)
+
+    def phi(state: np.ndarray) -> np.ndarray:
+        observation = state[idx].copy()
+        observation[0] = (observation[0] + np.pi) % (2 * np.pi) - np.pi
+        return grid.dense(observation)
+
+    def sat(value: float) -> float:
+        return float(np.clip(value, -u_max, u_max))
+
+    x = np.array(config.trial.start_state)
+    phi_prev = phi(x)
+    u = sat(first_input)
+    delta_u = u - sat(vartheta @ phi_prev)
+    q = np.diag(config.reward.state_weights)
+    for k in range(1, settings.steps + 1):
+        x = rk4_step(x, u, settings.sample_time, settings.substeps, settings.segway)  # apply u_{k-1}
+        observed = x[idx].copy()
+        observed[0] = (observed[0] + np.pi) % (2 * np.pi) - np.pi
+        reward = -observed @ q @ observed - config.reward.input_weight * u * u  # Eq. 3.1.6
+        phi_k = phi(x)
+        policy = sat(vartheta @ phi_k)  # Algorithm 1 line 7, before the updates
+        delta = reward + learning.discount * theta @ phi_k - theta @ phi_prev  # line 9
+        trace = learning.trace_decay * learning.discount * trace + phi_prev  # line 10, accumulating
+        theta = theta + learning.critic_rate * delta * trace  # line 11
+        vartheta = vartheta + learning.actor_rate * delta * delta_u * phi_prev  # line 12
+        u = sat(policy + exploration[k])
+        delta_u = u - policy
+        phi_prev = phi_k
+    return theta, vartheta
+
+
+def test_kernel_matches_dense_algorithm_1() -> None:
+    config = validate_config(TrainAcConfig, SMALL)
+    settings = learner_settings(config)
+    assert settings.trace_window > settings.steps  # no truncation within this short trial
+    rng = np.random.default_rng(3)
+    exploration = rng.normal(0, 1.0, settings.steps + 1)
+    learner = ActorCritic(settings)
+    learner.trial(np.array(config.trial.start_state), exploration, 2.5, learn=True)
+    theta, vartheta = dense_algorithm_1(config, settings, exploration, 2.5)
+    assert np.abs(theta).max() > 1e-3 and np.abs(vartheta).max() > 1e-5  # the step did learn
+    np.testing.assert_allclose(learner.critic, theta, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(learner.actor, vartheta, rtol=1e-10, atol=1e-13)
+
+
+def test_trace_window_follows_tolerance() -> None:
+    assert trace_window(0.65, 0.97, 1e-4) == 20  # 0.6305^19 >= 1e-4 > 0.6305^20
+    assert 0.65 * 0.97 ** 1 > 0 and (0.65 * 0.97) ** 19 >= 1e-4 > (0.65 * 0.97) ** 20
+    assert trace_window(0.0, 0.97, 1e-4) == 1
+
+
+LINK = {
+    "observed": ["alpha", "alpha_dot"],
+    "learning": {"exploration_variance": 2.0, "exploration_every": 1},
+    "trials": 60,
+    "eval_every": 5,
+}
+
+
+def train(config: TrainAcConfig, trials: int | None = None) -> tuple[Trainer, list[dict]]:
+    trainer = Trainer(config, learner_settings(config))
+    records = [trainer.next_trial() for _ in range(trials or config.trials)]
+    return trainer, records
+
+
+def without_timings(records: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in records]
+
+
+def test_short_learning_run_improves_greedy_return() -> None:
+    config = validate_config(TrainAcConfig, LINK)
+    trainer, _ = train(config)
+    returns = [r for _, _, r in trainer.evaluations]
+    assert returns[-1] > returns[0] + 100  # from falling (about -1300) towards balancing
+    assert max(returns[-3:]) > -200
+
+
+def test_same_seed_same_metrics_and_weights() -> None:
+    config = validate_config(TrainAcConfig, {**LINK, "trials": 15})
+    first, first_records = train(config)
+    second, second_records = train(config)
+    assert without_timings(first_records) == without_timings(second_records)
+    np.testing.assert_array_equal(first.learner.actor, second.learner.actor)
+    other, other_records = train(validate_config(TrainAcConfig, {**LINK, "trials": 15, "seed": 1}))
+    assert without_timings(other_records) != without_timings(first_records)
+
+
+def test_restored_trainer_continues_bit_for_bit() -> None:
+    config = validate_config(TrainAcConfig, {**LINK, "trials": 30})
+    straight, straight_records = train(config)
+    first, first_records = train(config, 12)
+    resumed = Trainer(config, learner_settings(config))
+    resumed.restore({k: np.array(v) for k, v in first.state().items()})
+    rest = [resumed.next_trial() for _ in range(18)]
+    assert without_timings(first_records + rest) == without_timings(straight_records)
+    np.testing.assert_array_equal(resumed.learner.critic, straight.learner.critic)
+    assert resumed.first_balanced_trial() == straight.first_balanced_trial()
+
+
+def test_rollout_path_reproduces_the_greedy_kernel() -> None:
+    config = validate_config(TrainAcConfig, {**LINK, "trials": 40})
+    trainer, _ = train(config)
+    greedy = trainer.learner.greedy_trial(np.array(config.trial.start_state))
+    policy = RbfPolicy(trainer.settings.grid, trainer.learner.actor, trainer.learner.critic,
+                       tuple(config.observed), 5.0, EncoderArrays.none(), {})
+    trajectory = rollout(policy, env_for(config), np.array(config.trial.start_state))
+    np.testing.assert_allclose(trajectory.states, greedy.states, rtol=1e-7, atol=1e-9)
+    assert trajectory.total_reward == pytest.approx(greedy.total_reward, rel=1e-7)
