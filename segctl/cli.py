@@ -133,32 +133,101 @@ def train_ac(
     _guarded(body)
 
 
-@app.command()
-def evaluate(
-    reference: RunReference,
+DataOption = Annotated[Optional[str], typer.Option("--data", help="A collect run (or a data.h5 path).")]
+
+
+@app.command("train-sae")
+def train_sae(
+    data: DataOption = None,
+    validation: Annotated[Optional[str], typer.Option("--validation", help="A collect run to validate on.")] = None,
     config: ConfigOption = None,
     set_: SetOption = None,
     seed: SeedOption = None,
 ) -> None:
-    """Greedy rollouts of a train-ac policy against the saturated discrete LQR."""
+    """Train the stacked auto-encoder of Algorithm 2 on collected data."""
 
     def body() -> None:
-        from segctl.commands.evaluate import run_evaluate_policy
-        from segctl.config import EvaluateConfig, load_config
+        from segctl.commands.train_sae import run_train_sae, training_states
+        from segctl.config import SaeConfig, load_config
+        from segctl.errors import InputError
+        from segctl.runner import execute
+
+        if data is None:
+            raise InputError("train-sae needs --data <collect run>")
+        root = _root()
+        validated = load_config(SaeConfig, config, set_, seed)
+        train_path, train_parent = _data_file(root, data)
+        train_states = training_states(train_path, validated)
+        parents = [p for p in [train_parent] if p]
+        validation_states = None
+        if validation is not None:
+            validation_path, validation_parent = _data_file(root, validation)
+            validation_states = training_states(validation_path, validated)
+            parents += [p for p in [validation_parent] if p]
+        run, summary = execute(
+            "train-sae", validated, lambda c, r: run_train_sae(c, r, train_states, validation_states, train_path), root,
+            parents=parents,
+        )
+        _print_summary(run, summary)
+
+    _guarded(body)
+
+
+def _data_file(root: Path, reference: str) -> tuple[Path, str | None]:
+    """A data.h5 from a collect run reference, or a direct path to an HDF5 file."""
+    from segctl.runs import resolve_run
+
+    candidate = Path(reference)
+    if candidate.is_file():
+        return candidate, None
+    run = resolve_run(root, reference, "collect")
+    _require_completed(run)
+    return run.artifact("data.h5"), run.id
+
+
+def _require_completed(run: Any) -> None:
+    from segctl.errors import InputError
+
+    status = run.info().get("status")
+    if status != "completed":
+        raise InputError(f"run {run.id} is {status}, not completed")
+
+
+@app.command()
+def evaluate(
+    reference: RunReference,
+    data: DataOption = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    seed: SeedOption = None,
+) -> None:
+    """Evaluate a train-ac policy (rollouts against the LQR) or a train-sae model (--data)."""
+
+    def body() -> None:
+        from segctl.config import EvaluateConfig, SaeEvaluateConfig, load_config
+        from segctl.errors import InputError
         from segctl.runner import execute
         from segctl.runs import resolve_run
 
         root = _root()
-        validated = load_config(EvaluateConfig, config, set_, seed)
-        target = resolve_run(root, reference, "train-ac")
-        if target.info().get("status") != "completed":
-            from segctl.errors import InputError
+        target = resolve_run(root, reference, ("train-ac", "train-sae") if reference != "latest" else "train-ac")
+        _require_completed(target)
+        if target.command == "train-sae":
+            from segctl.commands.evaluate_sae import run_evaluate_sae
 
-            raise InputError(f"run {target.id} is {target.info().get('status')}, not completed: nothing to evaluate")
-        run, summary = execute(
-            "evaluate", validated, lambda c, r: run_evaluate_policy(c, r, target), root,
-            parents=[target.id],
-        )
+            if data is None:
+                raise InputError("evaluating a train-sae run needs --data <collect run>")
+            data_path, data_parent = _data_file(root, data)
+            validated = load_config(SaeEvaluateConfig, config, set_, seed)
+            function = lambda c, r: run_evaluate_sae(c, r, target, data_path)  # noqa: E731
+            parents = [target.id] + ([data_parent] if data_parent else [])
+        else:
+            from segctl.commands.evaluate import run_evaluate_policy
+
+            validated = load_config(EvaluateConfig, config, set_, seed)
+            function = lambda c, r: run_evaluate_policy(c, r, target)  # noqa: E731
+            parents = [target.id]
+        run, summary = execute("evaluate", validated, function, root, parents=parents)
         _print_summary(run, summary)
 
     _guarded(body)

@@ -205,6 +205,10 @@ class LearningConfig(StrictModel):
     actor_rate: Positive = 0.0035
     exploration_variance: NonNegative = 0.5
     exploration_every: Annotated[int, Field(ge=1)] = 3
+    exploration_decay: Annotated[float, Field(gt=0, le=1)] = Field(
+        1.0, description="the variance is multiplied by this after every trial (1: constant, as in the thesis)"
+    )
+    min_exploration_variance: NonNegative = Field(0.0, description="floor of the decaying variance")
     trace_tolerance: Annotated[float, Field(gt=0, lt=1)] = Field(
         1e-4, description="trace entries with (lambda gamma)^age below this are dropped"
     )
@@ -271,4 +275,65 @@ class EvaluateConfig(StrictModel):
     )
     lqr_beta_weight: NonNegative = Field(
         0.0, description="LQR only: weight on beta (0 drops it, as the reward does)"
+    )
+
+
+class SaePhase(StrictModel):
+    optimiser: Literal["sgd", "adam", "lbfgs"] = "adam"
+    learning_rate: Positive = 1e-3
+
+
+class PretrainPhase(SaePhase):
+    iterations: list[Annotated[int, Field(ge=0)]] = Field(
+        default_factory=lambda: [5, 5], description="passes over the data for each encoder layer"
+    )
+
+
+class FinetunePhase(SaePhase):
+    iterations: Annotated[int, Field(ge=0)] = 60
+
+
+class SaeConfig(StrictModel):
+    """`segctl train-sae`: the stacked auto-encoder of Algorithm 2."""
+
+    seed: int = 0
+    layers: list[Annotated[int, Field(ge=1)]] = Field(
+        default_factory=lambda: [4, 64, 3], min_length=2, description="encoder sizes: input, hidden..., code"
+    )
+    activation: Literal["sigmoid", "tanh", "relu", "elu", "identity"] = "tanh"
+    normalisation: Literal["standard", "none"] = "standard"
+    variable_weights: list[NonNegative] = Field(
+        default_factory=lambda: [1.0, 1.0, 1.0, 1.0], min_length=4, max_length=4,
+        description="reconstruction weight of alpha, beta, alpha_dot, beta_dot",
+    )
+    weight_decay: NonNegative = Field(0.0, description="lambda of Eq. 2.2.30")
+    pretrain: PretrainPhase = Field(default_factory=PretrainPhase)
+    finetune: FinetunePhase = Field(default_factory=FinetunePhase)
+    batch_size: Annotated[int, Field(ge=1)] | Literal["full"] = Field(256, description="mini-batch size, or 'full'")
+    chunk_size: Annotated[int, Field(ge=1)] | None = Field(
+        None, description="accumulate each batch's gradient over chunks of this many samples (memory)"
+    )
+    dtype: Literal["float32", "float64"] = "float32"
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    max_samples: Annotated[int, Field(ge=2)] | None = Field(None, description="use at most this many samples (evenly spaced)")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "SaeConfig":
+        if self.layers[0] != len(STATE_NAMES):
+            raise ValueError(f"layers must start with the state dimension {len(STATE_NAMES)}, not {self.layers[0]}")
+        if self.layers[-1] > self.layers[0]:
+            raise ValueError(f"code size {self.layers[-1]} is larger than the input ({self.layers[0]}): nothing is compressed")
+        if len(self.pretrain.iterations) != len(self.layers) - 1:
+            raise ValueError(
+                f"pretrain.iterations needs {len(self.layers) - 1} entries (one per encoder layer), has {len(self.pretrain.iterations)}"
+            )
+        return self
+
+
+class SaeEvaluateConfig(StrictModel):
+    """`segctl evaluate <train-sae run> --data <collect run>`."""
+
+    seed: int = 0
+    probe_degree: Annotated[int, Field(ge=1, le=5)] = Field(
+        3, description="polynomial degree of the probe that recovers each variable from the code"
     )

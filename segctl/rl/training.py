@@ -99,10 +99,14 @@ class Trainer:
         return np.array(self.config.trial.start_state)
 
     def _exploration(self) -> np.ndarray:
-        """Delta u_k: Gaussian with the configured variance at every N-th step, zero otherwise."""
+        """Delta u_k: Gaussian with the (decaying) variance at every N-th step, zero otherwise."""
         learning = self.config.learning
         steps = self.settings.steps
-        noise = self.rng.normal(0.0, np.sqrt(learning.exploration_variance), steps + 1)
+        variance = max(
+            learning.exploration_variance * learning.exploration_decay**self.trials_done,
+            min(learning.min_exploration_variance, learning.exploration_variance),
+        )
+        noise = self.rng.normal(0.0, np.sqrt(variance), steps + 1)
         mask = np.zeros(steps + 1)
         mask[:: learning.exploration_every] = 1.0
         return noise * mask

@@ -1,0 +1,58 @@
+"""`segctl evaluate <train-sae run> --data <collect run>`: reconstruction on other data (Section 4.2)
+and what the code keeps of each physical variable."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from segctl.commands.train_sae import figures_for
+from segctl.config import SaeConfig, SaeEvaluateConfig
+from segctl.data import read_states
+from segctl.runs import Run
+from segctl.sae.metrics import Pca, Standardiser, probe_r2
+from segctl.sae.model import load_model
+
+
+def _wrapped(states: np.ndarray) -> np.ndarray:
+    states = states.copy()
+    states[:, 0] = (states[:, 0] + np.pi) % (2 * np.pi) - np.pi
+    return states
+
+
+def run_evaluate_sae(config: SaeEvaluateConfig, run: Run, model_run: Run, data_path: Path) -> dict[str, Any]:
+    model, _ = load_model(model_run.path)
+    sae_config = SaeConfig.model_validate(model_run.config())
+    states = _wrapped(read_states(data_path))
+    train_states = _training_states_of(model_run, sae_config)
+    standardiser = Standardiser.fit(train_states)
+    pca = Pca.fit(train_states)
+    figures = figures_for(model, pca, states, standardiser, "data")
+    codes = model.encode(states)
+    train_codes = model.encode(train_states)
+    summary: dict[str, Any] = {
+        "mse": figures["data_mse"],
+        "pca3_mse": figures["pca3_data_mse"],
+        "per_variable": figures["data_per_variable"],
+        "pca3_per_variable": figures["pca3_data_per_variable"],
+        "probe_r2": probe_r2(train_codes, train_states, codes, states, config.probe_degree),
+        "samples": len(states),
+    }
+    np.save(run.artifact("codes.npy"), codes)
+    np.save(run.artifact("reconstruction.npy"), model.reconstruct(states))
+    run.log_metrics({"mse": summary["mse"], "pca3_mse": summary["pca3_mse"], **{f"probe_r2_{k}": v for k, v in summary["probe_r2"].items()}})
+    return summary
+
+
+def _training_states_of(model_run: Run, config: SaeConfig) -> np.ndarray:
+    """The data the model was trained on (recorded in model.json), for the baseline and the probe."""
+    from segctl.commands.train_sae import training_states
+    from segctl.errors import InputError
+
+    description = load_model(model_run.path)[1]
+    path = description.get("training_data")
+    if not path or not Path(path).is_file():
+        raise InputError(f"the training data of {model_run.id} ({path}) is gone: the PCA baseline and probe need it")
+    return training_states(Path(path), config)

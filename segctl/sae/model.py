@@ -1,0 +1,152 @@
+"""The stacked auto-encoder (thesis Section 2.2.3, Chapter 4) as a torch module.
+
+Encoder sizes come from the config, e.g. [4, 10000, 3]; the decoder mirrors them. Hidden
+layers use the configured activation (sigmoid as in the thesis, Eq. 2.2.23 and 2.2.25,
+or a modern one); the code layer and the output layer are linear. The input
+normalisation is fitted on the training data and stored as buffers, so a saved model
+maps physical states to codes and back on its own.
+
+On disk: `model.pt` holds the state_dict only (read with `weights_only=True`, so a file
+from elsewhere cannot run code) and `model.json` the architecture and normalisation.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from segctl.errors import InputError
+from segctl.rl.encoder_kernel import EncoderArrays
+
+MODEL_FORMAT = 1
+_ACTIVATIONS = {"sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "identity": nn.Identity}
+
+
+def activation_module(name: str) -> nn.Module:
+    return _ACTIVATIONS[name]()
+
+
+class StackedAutoencoder(nn.Module):
+    """Encoder layers[0] -> ... -> layers[-1] (the code), decoder mirrored back to layers[0]."""
+
+    def __init__(self, layers: list[int], activation: str = "sigmoid"):
+        super().__init__()
+        if len(layers) < 2:
+            raise ValueError("an auto-encoder needs at least an input and a code size")
+        self.layers = list(layers)
+        self.activation_name = activation
+        self.encoder_linear = nn.ModuleList(nn.Linear(a, b) for a, b in zip(layers[:-1], layers[1:]))
+        reversed_sizes = layers[::-1]
+        self.decoder_linear = nn.ModuleList(nn.Linear(a, b) for a, b in zip(reversed_sizes[:-1], reversed_sizes[1:]))
+        self.activation = activation_module(activation)
+        self.register_buffer("input_mean", torch.zeros(layers[0], dtype=torch.float64))
+        self.register_buffer("input_scale", torch.ones(layers[0], dtype=torch.float64))
+
+    @property
+    def code_size(self) -> int:
+        return self.layers[-1]
+
+    def set_normalisation(self, mean: np.ndarray, scale: np.ndarray) -> None:
+        self.input_mean.copy_(torch.as_tensor(mean, dtype=torch.float64))
+        self.input_scale.copy_(torch.as_tensor(scale, dtype=torch.float64))
+
+    def normalise(self, states: torch.Tensor) -> torch.Tensor:
+        return ((states.double() - self.input_mean) / self.input_scale).to(self.encoder_linear[0].weight.dtype)
+
+    def denormalise(self, values: torch.Tensor) -> torch.Tensor:
+        return values.double() * self.input_scale + self.input_mean
+
+    def encode_normalised(self, z: torch.Tensor) -> torch.Tensor:
+        """Eq. 2.2.26 and 2.2.27 layer by layer; the last (code) layer is linear."""
+        for i, layer in enumerate(self.encoder_linear):
+            z = layer(z)
+            if i < len(self.encoder_linear) - 1:
+                z = self.activation(z)
+        return z
+
+    def decode_normalised(self, code: torch.Tensor) -> torch.Tensor:
+        for i, layer in enumerate(self.decoder_linear):
+            code = layer(code)
+            if i < len(self.decoder_linear) - 1:
+                code = self.activation(code)
+        return code
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        """Reconstruction in normalised units."""
+        return self.decode_normalised(self.encode_normalised(z))
+
+    @torch.no_grad()
+    def encode(self, states: np.ndarray) -> np.ndarray:
+        """Codes of physical states (N, 4) -> (N, code)."""
+        return self.encode_normalised(self.normalise(torch.as_tensor(states))).double().cpu().numpy()
+
+    @torch.no_grad()
+    def reconstruct(self, states: np.ndarray) -> np.ndarray:
+        """Physical states through the whole network, in physical units."""
+        return self.denormalise(self.forward(self.normalise(torch.as_tensor(states)))).cpu().numpy()
+
+    def encoder_arrays(self) -> EncoderArrays:
+        """The encoder as plain float64 arrays for the learner's compiled loop."""
+        layers = [
+            (layer.weight.detach().double().cpu().numpy(), layer.bias.detach().double().cpu().numpy())
+            for layer in self.encoder_linear
+        ]
+        return EncoderArrays.from_layers(
+            layers, self.activation_name, self.input_mean.cpu().numpy(), self.input_scale.cpu().numpy()
+        )
+
+    def description(self) -> dict[str, Any]:
+        return {
+            "format": MODEL_FORMAT,
+            "layers": self.layers,
+            "activation": self.activation_name,
+            "input_mean": self.input_mean.tolist(),
+            "input_scale": self.input_scale.tolist(),
+            "dtype": str(self.encoder_linear[0].weight.dtype).removeprefix("torch."),
+        }
+
+
+def save_model(model: StackedAutoencoder, directory: Path, extra: dict[str, Any] | None = None) -> None:
+    """model.pt (state_dict only) and model.json (architecture, normalisation, extras), atomically."""
+    model_tmp = directory / ".model.pt.tmp"
+    torch.save({k: v.detach().cpu() for k, v in model.state_dict().items()}, model_tmp)
+    model_tmp.replace(directory / "model.pt")
+    description = {**model.description(), **(extra or {})}
+    json_tmp = directory / ".model.json.tmp"
+    json_tmp.write_text(json.dumps(description, indent=2))
+    json_tmp.replace(directory / "model.json")
+
+
+def load_model(directory: Path) -> tuple[StackedAutoencoder, dict[str, Any]]:
+    """Rebuild a model from model.json and load model.pt with weights_only=True."""
+    description_file, weights_file = directory / "model.json", directory / "model.pt"
+    for file in (description_file, weights_file):
+        if not file.is_file():
+            raise InputError(f"{directory} has no {file.name}: not a completed train-sae run")
+    try:
+        description = json.loads(description_file.read_text())
+        layers, activation = description["layers"], description["activation"]
+    except (json.JSONDecodeError, KeyError, TypeError) as error:
+        raise InputError(f"{description_file} is not a segctl model description: {error}") from None
+    if description.get("format") != MODEL_FORMAT:
+        raise InputError(f"{description_file} has model format {description.get('format')!r}; this segctl reads {MODEL_FORMAT}")
+    if activation not in _ACTIVATIONS:
+        raise InputError(f"{description_file}: unknown activation {activation!r}")
+    try:
+        state = torch.load(weights_file, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many kinds for a corrupt or hostile file
+        raise InputError(f"{weights_file} is corrupt or not a plain state_dict (refused: {type(error).__name__}: {error})") from None
+    model = StackedAutoencoder(layers, activation)
+    if description.get("dtype") == "float64":
+        model = model.double()
+    try:
+        model.load_state_dict(state)
+    except (RuntimeError, TypeError, AttributeError) as error:
+        raise InputError(f"{weights_file} does not match the architecture in {description_file.name}: {error}") from None
+    model.eval()
+    return model, description

@@ -1,0 +1,188 @@
+"""Algorithm 2: greedy layer-wise pretraining, unrolling, fine-tuning (thesis Section 2.2.3).
+
+1. Pretraining: encoder layer l is trained as a shallow auto-encoder on the codes of the
+   layers below it (the normalised data for l = 1).
+2. Unrolling: the deep network is assembled from the pretrained encoders, its decoder
+   initialised from their transposes (W3 = W2', W4 = W1') and the shallow decoders' biases.
+3. Fine-tuning of the whole network.
+
+The cost is Eq. 2.2.30: mean squared error (optionally weighted per state variable)
+plus weight decay lambda/2 * sum W^2. Full-batch gradient descent can be accumulated
+over chunks (`chunk_size`) so large hidden layers fit in memory without changing the step.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from segctl.config import SaeConfig, SaePhase
+from segctl.sae.model import StackedAutoencoder, activation_module
+
+OnIteration = Callable[[dict[str, Any]], None]
+
+
+def choose_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device = 'cuda' but no CUDA device is available")
+    return torch.device(name)
+
+
+def fit_normalisation(states: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and scale for (x - mean) / scale: standardisation, or identity for 'none'."""
+    if kind == "none":
+        return np.zeros(states.shape[1]), np.ones(states.shape[1])
+    return states.mean(axis=0), np.maximum(states.std(axis=0), 1e-12)
+
+
+def reconstruction_cost(
+    output: torch.Tensor, target: torch.Tensor, variable_weights: torch.Tensor | None,
+    weights: list[torch.Tensor], weight_decay: float,
+) -> torch.Tensor:
+    """Eq. 2.2.30: mean (weighted) squared error plus lambda/2 * sum of squared weights."""
+    squared = (output - target) ** 2
+    if variable_weights is not None:
+        squared = squared * variable_weights
+    cost = squared.mean()
+    if weight_decay > 0:
+        cost = cost + 0.5 * weight_decay * sum((w**2).sum() for w in weights)
+    return cost
+
+
+def _optimiser(phase: SaePhase, parameters: list[nn.Parameter]) -> torch.optim.Optimizer:
+    if phase.optimiser == "sgd":
+        return torch.optim.SGD(parameters, lr=phase.learning_rate)
+    if phase.optimiser == "adam":
+        return torch.optim.Adam(parameters, lr=phase.learning_rate)
+    return torch.optim.LBFGS(parameters, lr=phase.learning_rate, max_iter=1, history_size=20,
+                             line_search_fn="strong_wolfe")
+
+
+def train_phase(
+    forward: Callable[[torch.Tensor], torch.Tensor],
+    parameters: list[nn.Parameter],
+    decay_weights: list[torch.Tensor],
+    inputs: torch.Tensor,
+    iterations: int,
+    phase: SaePhase,
+    config: SaeConfig,
+    variable_weights: torch.Tensor | None,
+    name: str,
+    generator: torch.Generator,
+    on_iteration: OnIteration | None,
+) -> list[float]:
+    """Train `parameters` to reconstruct `inputs` for `iterations` passes over the data."""
+    optimiser = _optimiser(phase, parameters)
+    n = inputs.shape[0]
+    batch = n if config.batch_size == "full" else min(config.batch_size, n)
+    chunk = config.chunk_size or batch
+    losses = []
+
+    def full_cost(batch_inputs: torch.Tensor) -> torch.Tensor:
+        """Gradient of the batch cost, accumulated chunk by chunk; returns the cost."""
+        optimiser.zero_grad()
+        total = torch.zeros((), device=batch_inputs.device)
+        for start in range(0, batch_inputs.shape[0], chunk):
+            part = batch_inputs[start : start + chunk]
+            share = part.shape[0] / batch_inputs.shape[0]
+            cost = reconstruction_cost(forward(part), part, variable_weights, decay_weights, 0.0) * share
+            cost.backward()
+            total = total + cost.detach()
+        if config.weight_decay > 0:
+            decay = 0.5 * config.weight_decay * sum((w**2).sum() for w in decay_weights)
+            decay.backward()
+            total = total + decay.detach()
+        return total
+
+    for iteration in range(1, iterations + 1):
+        started = time.perf_counter()
+        order = torch.randperm(n, generator=generator).to(inputs.device) if batch < n else None
+        loss_sum = 0.0
+        for start in range(0, n, batch):
+            batch_inputs = inputs if order is None else inputs[order[start : start + batch]]
+            if phase.optimiser == "lbfgs":
+                loss = optimiser.step(lambda: full_cost(batch_inputs))
+            else:
+                loss = full_cost(batch_inputs)
+                optimiser.step()
+            loss_sum += float(loss) * batch_inputs.shape[0] / n
+        if not np.isfinite(loss_sum):
+            raise FloatingPointError(f"non-finite loss in {name}, iteration {iteration}")
+        losses.append(loss_sum)
+        if on_iteration is not None:
+            on_iteration({"phase": name, "iteration": iteration, "loss": loss_sum,
+                          "seconds": time.perf_counter() - started})
+    return losses
+
+
+def train_sae(
+    states: np.ndarray, config: SaeConfig, on_iteration: OnIteration | None = None
+) -> StackedAutoencoder:
+    """Algorithm 2 on `states` (N, 4): pretrain layer by layer, unroll, fine-tune."""
+    torch.manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    device = choose_device(config.device)
+    dtype = torch.float64 if config.dtype == "float64" else torch.float32
+    model = StackedAutoencoder(config.layers, config.activation).to(dtype)
+    mean, scale = fit_normalisation(states, config.normalisation)
+    model.set_normalisation(mean, scale)
+    model = model.to(device)
+    inputs = model.normalise(torch.as_tensor(states, device=device))
+    variable_weights = torch.as_tensor(config.variable_weights, dtype=dtype, device=device)
+    encoders, decoders = model.encoder_linear, model.decoder_linear
+    depth = len(encoders)
+
+    # 1. greedy layer-wise pretraining (Algorithm 2, lines 1-11)
+    layer_inputs = inputs
+    decoder_biases = []
+    for level in range(depth):
+        if config.pretrain.iterations[level] == 0:
+            decoder_biases.append(None)
+            layer_inputs = _next_codes(encoders[level], level, depth, model, layer_inputs)
+            continue
+        encoder = encoders[level]
+        decoder = nn.Linear(encoder.out_features, encoder.in_features).to(device=device, dtype=dtype)
+        hidden = activation_module(config.activation) if level < depth - 1 else nn.Identity()
+        output = activation_module(config.activation) if level > 0 else nn.Identity()
+
+        def shallow(x: torch.Tensor, e: nn.Linear = encoder, d: nn.Linear = decoder,
+                    h: nn.Module = hidden, o: nn.Module = output) -> torch.Tensor:
+            return o(d(h(e(x))))
+
+        train_phase(
+            shallow, [*encoder.parameters(), *decoder.parameters()], [encoder.weight, decoder.weight],
+            layer_inputs, config.pretrain.iterations[level], config.pretrain, config,
+            variable_weights if level == 0 else None, f"pretrain-{level + 1}", generator, on_iteration,
+        )
+        decoder_biases.append(decoder.bias.detach().clone())
+        layer_inputs = _next_codes(encoder, level, depth, model, layer_inputs)
+
+    # 2. unroll: decoder initialised from the transposed encoders (W3 = W2', W4 = W1')
+    with torch.no_grad():
+        for level in range(depth):
+            mirror = decoders[depth - 1 - level]
+            mirror.weight.copy_(encoders[level].weight.T)
+            if decoder_biases[level] is not None:
+                mirror.bias.copy_(decoder_biases[level])
+
+    # 3. fine-tune the whole network (lines 12-17)
+    weights = [layer.weight for layer in [*encoders, *decoders]]
+    train_phase(
+        model.forward, list(model.parameters()), weights, inputs, config.finetune.iterations,
+        config.finetune, config, variable_weights, "finetune", generator, on_iteration,
+    )
+    model.eval()
+    return model.cpu()
+
+
+@torch.no_grad()
+def _next_codes(encoder: nn.Linear, level: int, depth: int, model: StackedAutoencoder, x: torch.Tensor) -> torch.Tensor:
+    out = encoder(x)
+    return model.activation(out) if level < depth - 1 else out

@@ -1,0 +1,146 @@
+"""`segctl train-ac` and `segctl evaluate` through the real CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import CONFIGS, REPO, run_dirs
+from segctl.rl.policy import load_policy
+from segctl.errors import InputError
+
+QUICK = ["--config", CONFIGS / "ac-link.toml", "--set", "trials=20", "--set", "eval_every=5"]
+
+
+def records(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_train_ac_then_evaluate(segctl, runs_dir: Path) -> None:
+    result = segctl("train-ac", *QUICK, "--seed", "3", check=True)
+    assert "first_balanced_trial" in result.stdout
+    (run,) = run_dirs(runs_dir, "train-ac")
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["trials"] == 20 and summary["features"] == 900 and summary["ms_per_trial"] > 0
+    lines = records(run)
+    assert [r["trial"] for r in lines] == list(range(1, 21))
+    assert {"return", "mean_abs_td", "final_td", "final_state", "balanced", "seconds"} <= lines[0].keys()
+    assert [r["trial"] for r in lines if "greedy_return" in r] == [5, 10, 15, 20]
+    assert summary["final_greedy_return"] == lines[-1]["greedy_return"]
+    policy = load_policy(run / "policy.npz")
+    assert policy.observed == ("alpha", "alpha_dot") and policy.actor.shape == (900,)
+
+    segctl("evaluate", run.name, "--set", "random_starts=4", check=True)
+    (evaluation,) = run_dirs(runs_dir, "evaluate")
+    summary = json.loads((evaluation / "summary.json").read_text())
+    assert summary["starts"] == 5 and len(summary["table"]) == 5
+    assert -10.5 < summary["lqr_return"] < -9.0  # segway-model.md: about -9.8
+    assert summary["lqr_success_rate"] == 1.0
+    with h5py.File(evaluation / "rollouts.h5") as handle:
+        assert handle["policy/states"].shape == (5, 401, 4)
+        assert handle["lqr/rewards"].shape == (5, 400)
+        np.testing.assert_allclose(handle["lqr/rewards"][0].sum(), summary["lqr_return"])
+    info = json.loads((evaluation / "run.json").read_text())
+    assert info["parents"] == [run.name]
+
+
+def test_resume_after_kill_equals_uninterrupted_run(segctl, runs_dir: Path) -> None:
+    arguments = ["--config", CONFIGS / "ac-link-wheel.toml", "--set", "trials=300", "--set", "checkpoint_every=20"]
+    env = {**os.environ, "SEGCTL_RUNS_DIR": str(runs_dir)}
+    process = subprocess.Popen([sys.executable, "-m", "segctl.cli", "train-ac", *map(str, arguments)],
+                               cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        runs = run_dirs(runs_dir, "train-ac")
+        if runs and (runs[0] / "checkpoint.npz").exists() and len((runs[0] / "metrics.jsonl").read_text().splitlines()) > 45:
+            break
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    (killed,) = run_dirs(runs_dir, "train-ac")
+    assert json.loads((killed / "run.json").read_text())["status"] == "running"
+    assert "stale" in segctl("runs", "list").stdout
+    assert len(records(killed)) < 300, "the run finished before it could be killed"
+    segctl("train-ac", "--resume", killed.name, check=True)
+    segctl("train-ac", *arguments, check=True)
+    straight = next(p for p in run_dirs(runs_dir, "train-ac") if p != killed)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]
+    assert strip(records(killed)) == strip(records(straight))
+    a, b = (np.load(p / "policy.npz", allow_pickle=False) for p in (killed, straight))
+    np.testing.assert_array_equal(a["actor"], b["actor"])
+    np.testing.assert_array_equal(a["critic"], b["critic"])
+    assert json.loads((killed / "run.json").read_text())["status"] == "completed"
+
+
+BAD = [
+    (["--set", "features.widths=[0.035]"], "widths has 1 entries but counts has 2"),
+    (["--set", "observed=[\"alpha\", \"gamma\"]"], "do not exist"),
+    (["--set", "features.counts=[30, 0]"], "features.counts.1"),
+    (["--set", "features.ranges=[[1.0, -1.0], [0.0, 1.0]]"], "is empty"),
+    (["--set", "reward.state_weights=[1.0]"], "reward.state_weights"),
+    (["--set", "learning.discount=1.5"], "learning.discount"),
+    (["--set", "learning.exploration_every=0"], "learning.exploration_every"),
+    (["--set", "features.bogus=1"], "features.bogus: unknown key"),
+]
+
+
+@pytest.mark.parametrize(("arguments", "message"), BAD)
+def test_bad_train_ac_config_exits_2(segctl, runs_dir: Path, arguments: list[str], message: str) -> None:
+    result = segctl("train-ac", *arguments)
+    assert result.returncode == 2 and message in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr
+    assert not run_dirs(runs_dir, "train-ac")
+
+
+def test_resume_refusals(segctl, runs_dir: Path) -> None:
+    segctl("collect", "--set", "duration=1", check=True)
+    (collect_run,) = run_dirs(runs_dir, "collect")
+    result = segctl("train-ac", "--resume", collect_run.name)
+    assert result.returncode == 2 and "is a collect run; expected train-ac" in result.stderr
+    segctl("train-ac", *QUICK, check=True)
+    (run,) = run_dirs(runs_dir, "train-ac")
+    before = (run / "metrics.jsonl").read_text()
+    result = segctl("train-ac", "--resume", run.name, "--set", "trials=25", "--config", CONFIGS / "ac-link.toml")
+    assert result.returncode == 2 and "config differs" in result.stderr
+    assert (run / "metrics.jsonl").read_text() == before
+    assert segctl("train-ac", "--resume", "nonexistent").returncode == 2
+
+
+def test_diverging_learner_fails_and_keeps_last_good_checkpoint(segctl, runs_dir: Path) -> None:
+    result = segctl("train-ac", "--set", "learning.critic_rate=100", "--set", "checkpoint_every=1",
+                    "--set", "trials=50")
+    assert result.returncode == 1, result.stderr
+    assert "non-finite values at trial" in result.stderr and "Traceback" not in result.stderr
+    (run,) = run_dirs(runs_dir, "train-ac")
+    info = json.loads((run / "run.json").read_text())
+    assert info["status"] == "failed" and "trial" in info["error"]
+    failed_trial = int(info["error"].split("trial ")[1].split(",")[0])
+    with np.load(run / "checkpoint.npz", allow_pickle=False) as checkpoint:
+        assert json.loads(str(checkpoint["meta"]))["trials_done"] == failed_trial - 1
+        assert np.all(np.isfinite(checkpoint["critic"]))
+
+
+def test_pickled_policy_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "policy.npz"
+    np.savez(path, actor=np.array([object()], dtype=object))
+    with pytest.raises(InputError, match="refused to unpickle"):
+        load_policy(path)
+
+
+def test_evaluate_refuses_wrong_runs(segctl, runs_dir: Path) -> None:
+    segctl("collect", "--set", "duration=1", check=True)
+    result = segctl("evaluate", "latest")
+    assert result.returncode == 2 and "no completed train-ac run" in result.stderr
+    (collect_run,) = run_dirs(runs_dir, "collect")
+    result = segctl("evaluate", collect_run.name)
+    assert result.returncode == 2 and "expected train-ac" in result.stderr
+    assert not run_dirs(runs_dir, "evaluate")
