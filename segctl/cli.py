@@ -178,8 +178,8 @@ def _data_file(root: Path, reference: str) -> tuple[Path, str | None]:
     from segctl.runs import resolve_run
 
     candidate = Path(reference)
-    if candidate.is_file():
-        return candidate, None
+    if candidate.is_file() or candidate.suffix in (".h5", ".hdf5"):
+        return candidate, None  # read_data reports a missing or bad file
     run = resolve_run(root, reference, "collect")
     _require_completed(run)
     return run.artifact("data.h5"), run.id

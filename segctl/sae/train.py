@@ -61,7 +61,8 @@ def _optimiser(phase: SaePhase, parameters: list[nn.Parameter]) -> torch.optim.O
         return torch.optim.SGD(parameters, lr=phase.learning_rate)
     if phase.optimiser == "adam":
         return torch.optim.Adam(parameters, lr=phase.learning_rate)
-    return torch.optim.LBFGS(parameters, lr=phase.learning_rate, max_iter=1, history_size=20,
+    # one "iteration" of L-BFGS is up to 20 inner steps with a strong-Wolfe line search
+    return torch.optim.LBFGS(parameters, lr=phase.learning_rate, max_iter=20, history_size=20,
                              line_search_fn="strong_wolfe")
 
 

@@ -1,0 +1,107 @@
+"""`segctl train-sae` and `segctl evaluate <train-sae run>` through the real CLI, and bad data."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import CONFIGS, run_dirs
+
+FAST = ["--config", CONFIGS / "sae.toml", "--set", "finetune.iterations=3", "--set", "pretrain.iterations=[1,1,1]"]
+
+
+@pytest.fixture
+def collected(segctl, runs_dir: Path) -> tuple[str, str]:
+    segctl("collect", "--config", CONFIGS / "collect.toml", "--set", "duration=4", check=True)
+    segctl("collect", "--config", CONFIGS / "collect-chirp.toml", "--set", "duration=4", check=True)
+    train, validation = run_dirs(runs_dir, "collect")
+    return train.name, validation.name
+
+
+def test_train_sae_and_evaluate(segctl, runs_dir: Path, collected: tuple[str, str]) -> None:
+    train, validation = collected
+    segctl("train-sae", "--data", train, "--validation", validation, *FAST, check=True)
+    (run,) = run_dirs(runs_dir, "train-sae")
+    summary = json.loads((run / "summary.json").read_text())
+    for key in ("train_mse", "validation_mse", "pca3_train_mse", "pca3_validation_mse", "seconds"):
+        assert np.isfinite(summary[key]), key
+    assert set(summary["per_variable"]) == {"alpha", "beta", "alpha_dot", "beta_dot"}
+    assert {"rms", "r2"} <= summary["per_variable"]["alpha"].keys()
+    assert len(summary["code_ranges"]) == 3 and {"min", "max", "p01", "p99"} <= summary["code_ranges"][0].keys()
+    phases = {json.loads(line)["phase"] for line in (run / "metrics.jsonl").read_text().splitlines()}
+    assert phases == {"pretrain-1", "pretrain-2", "pretrain-3", "finetune"}
+    info = json.loads((run / "run.json").read_text())
+    assert info["parents"] == [train, validation]
+
+    segctl("evaluate", run.name, "--data", validation, check=True)
+    (evaluation,) = run_dirs(runs_dir, "evaluate")
+    result = json.loads((evaluation / "summary.json").read_text())
+    assert result["mse"] == pytest.approx(summary["validation_mse"])
+    assert set(result["probe_r2"]) == {"alpha", "beta", "alpha_dot", "beta_dot"}
+    assert result["samples"] == 4000
+
+
+def write_h5(path: Path, **datasets: np.ndarray) -> Path:
+    with h5py.File(path, "w") as handle:
+        for name, values in datasets.items():
+            handle.create_dataset(name, data=values)
+    return path
+
+
+def bad_files(tmp: Path) -> list[tuple[str, str]]:
+    good_time = np.arange(10) * 0.001
+    nan_state = np.zeros((10, 4))
+    nan_state[3, 2] = np.nan
+    truncated = tmp / "truncated.h5"
+    write_h5(truncated, time=good_time, state=np.zeros((10, 4)))
+    truncated.write_bytes(truncated.read_bytes()[:300])
+    (tmp / "text.h5").write_text("not hdf5 at all")
+    return [
+        (str(tmp / "missing.h5"), "not found"),
+        (str(tmp / "text.h5"), "not a readable HDF5"),
+        (str(truncated), "not a readable HDF5"),
+        (str(write_h5(tmp / "nostate.h5", time=good_time)), "no 'state' dataset"),
+        (str(write_h5(tmp / "columns.h5", time=good_time, state=np.zeros((10, 3)))), "must have 4 columns"),
+        (str(write_h5(tmp / "nan.h5", time=good_time, state=nan_state)), "non-finite"),
+        (str(write_h5(tmp / "inf.h5", time=good_time, state=np.full((10, 4), np.inf))), "non-finite"),
+    ]
+
+
+def test_bad_data_files_exit_2(segctl, runs_dir: Path, tmp_path: Path) -> None:
+    for path, message in bad_files(tmp_path):
+        result = segctl("train-sae", "--data", path, *FAST)
+        assert result.returncode == 2 and message in result.stderr, (path, result.stderr)
+        assert "Traceback" not in result.stderr
+    assert not run_dirs(runs_dir, "train-sae")
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ("layers=[3, 10, 2]", "must start with the state dimension 4"),
+    ("layers=[4, 10, 6]", "code size 6 is larger than the input"),
+    ("pretrain.iterations=[1]", "pretrain.iterations needs 3 entries"),
+])
+def test_bad_architecture_exits_2(segctl, runs_dir: Path, collected: tuple[str, str], override: str, message: str) -> None:
+    result = segctl("train-sae", "--data", collected[0], *FAST, "--set", override)
+    assert result.returncode == 2 and message in result.stderr, result.stderr
+    assert not run_dirs(runs_dir, "train-sae")
+
+
+def test_data_from_the_wrong_command(segctl, runs_dir: Path) -> None:
+    segctl("train-ac", "--set", "trials=1", check=True)
+    (run,) = run_dirs(runs_dir, "train-ac")
+    result = segctl("train-sae", "--data", run.name)
+    assert result.returncode == 2 and "is a train-ac run; expected collect" in result.stderr
+    assert segctl("train-sae").returncode == 2
+
+
+def test_corrupt_model_file_gives_a_clear_error(segctl, runs_dir: Path, collected: tuple[str, str]) -> None:
+    segctl("train-sae", "--data", collected[0], *FAST, check=True)
+    (run,) = run_dirs(runs_dir, "train-sae")
+    (run / "model.pt").write_bytes(b"PK\x03\x04 corrupt")
+    result = segctl("evaluate", run.name, "--data", collected[1])
+    assert result.returncode == 2 and "corrupt or not a plain state_dict" in result.stderr
+    assert "Traceback" not in result.stderr
