@@ -99,11 +99,14 @@ def train_ac(
     set_: SetOption = None,
     seed: SeedOption = None,
     resume: Annotated[Optional[str], typer.Option("--resume", help="Continue this train-ac run from its checkpoint.")] = None,
+    encoder: Annotated[
+        Optional[str], typer.Option("--encoder", help="Observe through this train-sae run's encoder (Algorithm 3).")
+    ] = None,
 ) -> None:
-    """Learn to balance with the actor-critic of Algorithm 1 on normalised RBFs."""
+    """Learn to balance with the actor-critic of Algorithm 1 (Algorithm 3 with --encoder)."""
 
     def body() -> None:
-        from segctl.commands.train_ac import run_train_ac
+        from segctl.commands.train_ac import load_encoder, run_train_ac
         from segctl.config import TrainAcConfig, load_config
         from segctl.errors import InputError
         from segctl.runner import execute
@@ -112,7 +115,18 @@ def train_ac(
         root = _root()
         if resume is None:
             validated = load_config(TrainAcConfig, config, set_, seed)
-            run, summary = execute("train-ac", validated, run_train_ac, root)
+            parents: list[str] = []
+            function = run_train_ac
+            if encoder is not None:
+                model_run = resolve_run(root, encoder, "train-sae")
+                _require_completed(model_run)
+                arrays, ranges = load_encoder(model_run, validated)
+                _check_grid(validated, ranges)
+                parents = [model_run.id]
+                function = lambda c, r: run_train_ac(c, r, encoder=arrays, code_ranges=ranges, encoder_run=model_run.id)  # noqa: E731
+            elif validated.features.ranges == "auto" or validated.features.widths == "auto":
+                raise InputError("features.ranges or widths = 'auto' needs --encoder <train-sae run>")
+            run, summary = execute("train-ac", validated, function, root, parents=parents)
         else:
             previous = resolve_run(root, resume, "train-ac")
             from segctl.runs import is_stale
@@ -125,12 +139,28 @@ def train_ac(
                 requested = load_config(TrainAcConfig, config, set_, seed)
                 if requested != stored:
                     raise InputError(f"--resume {previous.id}: the config differs from the run's; resume takes the run's own config")
-            run, summary = execute(
-                "train-ac", stored, lambda c, r: run_train_ac(c, r, resume=True), root, run=previous
-            )
+            parents = info.get("parents", [])
+            if parents:
+                model_run = resolve_run(root, parents[0], "train-sae")
+                arrays, ranges = load_encoder(model_run, stored)
+                function = lambda c, r: run_train_ac(c, r, resume=True, encoder=arrays, code_ranges=ranges, encoder_run=model_run.id)  # noqa: E731
+            else:
+                function = lambda c, r: run_train_ac(c, r, resume=True)  # noqa: E731
+            run, summary = execute("train-ac", stored, function, root, run=previous)
         _print_summary(run, summary)
 
     _guarded(body)
+
+
+def _check_grid(config: Any, ranges: Any) -> None:
+    """Build the grid once before claiming a run, so layout errors exit 2 with nothing written."""
+    from segctl.errors import InputError
+    from segctl.rl.training import build_grid
+
+    try:
+        build_grid(config, ranges)
+    except ValueError as error:
+        raise InputError(str(error)) from None
 
 
 DataOption = Annotated[Optional[str], typer.Option("--data", help="A collect run (or a data.h5 path).")]

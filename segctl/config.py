@@ -62,6 +62,9 @@ class CollectConfig(StrictModel):
         default_factory=lambda: [0.0, 0.0, 0.0, 0.0], min_length=4, max_length=4,
         description="episodes start uniformly within initial_state +- spread (seeded)",
     )
+    falling_fraction: Annotated[float, Field(ge=0, le=1)] = Field(
+        0.0, description="fraction of episodes run without the controller (excitation only): the link falls and swings"
+    )
     reference: Reference = Field(default_factory=StepsReference)
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     segway: SegwayParameters = Field(default_factory=SegwayParameters)

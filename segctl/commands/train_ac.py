@@ -40,6 +40,25 @@ def load_checkpoint(path: Path) -> dict[str, np.ndarray]:
         raise InputError(f"checkpoint {path} is unreadable: {error}") from None
 
 
+def load_encoder(model_run: Run, config: TrainAcConfig) -> tuple[EncoderArrays, list[tuple[float, float]] | None]:
+    """The frozen encoder of a completed train-sae run, checked against the learner's grid."""
+    from segctl.sae.model import load_model
+
+    model, description = load_model(model_run.path)
+    if model.layers[0] != 4:
+        raise InputError(f"encoder {model_run.id} takes {model.layers[0]} inputs; the segway state has 4")
+    dims = len(config.features.counts)
+    if model.code_size != dims:
+        raise InputError(
+            f"encoder {model_run.id} has a {model.code_size}-D code but features.counts has {dims} entries"
+        )
+    stored = description.get("code_ranges")
+    ranges = [(float(r["p01"]), float(r["p99"])) for r in stored] if stored else None
+    if config.features.ranges == "auto" and not ranges:
+        raise InputError(f"features.ranges = 'auto' but encoder {model_run.id} stored no code ranges")
+    return model.encoder_arrays(), ranges
+
+
 def _keep_metrics_up_to(run: Run, trials_done: int) -> None:
     """On resume, drop metrics of trials after the checkpoint (they will be rerun)."""
     kept = [r for r in run.metrics() if r.get("trial", 0) <= trials_done]

@@ -59,12 +59,13 @@ def collect(
     p = config.segway.as_array()
     c = config.controller
     parts: list[CollectedData] = []
+    falling = set(range(config.episodes - int(round(config.falling_fraction * config.episodes)), config.episodes))
     for episode in range(config.episodes):
         spread = np.array(config.initial_state_spread)
         initial = np.array(config.initial_state) + rng.uniform(-1.0, 1.0, 4) * spread
         noise = rng.normal(size=(samples, 2)) * np.array(c.measurement_noise_std)
         excitation = held_noise(rng, samples, c.excitation_std, c.excitation_hold)
-        controller_on = np.ones(samples, dtype=np.bool_)
+        controller_on = np.full(samples, episode not in falling, dtype=np.bool_)
         states, estimates, inputs = simulate_closed_loop(
             initial, np.zeros(4), reference, reference_rate, noise, excitation, controller_on,
             controller.ad, controller.bd, controller.lqr_gain, controller.observer_gain,
