@@ -263,6 +263,25 @@ def evaluate(
     _guarded(body)
 
 
+@app.command()
+def report(references: Annotated[list[str], typer.Argument(help="Runs to report on (path, id, prefix, 'latest').")]) -> None:
+    """One HTML page with the thesis's figures for the given runs, side by side."""
+
+    def body() -> None:
+        from segctl.commands.report import run_report
+        from segctl.config import ReportConfig
+        from segctl.runner import execute
+        from segctl.runs import resolve_run
+
+        root = _root()
+        runs = [resolve_run(root, reference, None if reference != "latest" else "train-ac") for reference in references]
+        run, summary = execute("report", ReportConfig(runs=[r.id for r in runs]), lambda c, r: run_report(runs, r), root,
+                               parents=[r.id for r in runs])
+        typer.echo(summary["page"])
+
+    _guarded(body)
+
+
 @runs_app.command("list")
 def runs_list(
     command: Annotated[Optional[str], typer.Option("--command", help="Only runs of this command.")] = None,

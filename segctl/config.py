@@ -340,3 +340,9 @@ class SaeEvaluateConfig(StrictModel):
     probe_degree: Annotated[int, Field(ge=1, le=5)] = Field(
         3, description="polynomial degree of the probe that recovers each variable from the code"
     )
+
+
+class ReportConfig(StrictModel):
+    """`segctl report`: which runs the page covers."""
+
+    runs: list[str] = Field(default_factory=list)

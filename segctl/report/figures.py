@@ -1,0 +1,274 @@
+"""The thesis's kinds of figures, drawn for any run (matplotlib, Agg backend).
+
+Each function takes a run and a folder, writes PNG files and returns (file name,
+caption) pairs; captions name the thesis figure each one corresponds to.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from segctl.runs import Run  # noqa: E402
+from segctl.segway.parameters import STATE_NAMES, STATE_UNITS  # noqa: E402
+
+Figure = tuple[str, str]
+LABELS = {"alpha": "link angle α", "beta": "wheel angle β", "alpha_dot": "link velocity α̇", "beta_dot": "wheel velocity β̇"}
+
+
+def _save(fig: plt.Figure, folder: Path, name: str) -> str:
+    fig.tight_layout()
+    fig.savefig(folder / name, dpi=90)
+    plt.close(fig)
+    return name
+
+
+def _state_axes(rows: int = 4, title: str = "") -> tuple[plt.Figure, np.ndarray]:
+    fig, axes = plt.subplots(rows, 1, figsize=(9, 2.0 * rows), sharex=True)
+    if title:
+        fig.suptitle(title)
+    return fig, np.atleast_1d(axes)
+
+
+def collect_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
+    from segctl.data import read_data
+
+    data = read_data(run.artifact("data.h5"))
+    first = data.episode == data.episode[0]
+    t = data.time[first]
+    figures = []
+    fig, axes = _state_axes(title=f"collect {run.id}: states (episode {data.episode[0]})")
+    for j, name in enumerate(STATE_NAMES):
+        axes[j].plot(t, data.state[first, j], label="state")
+        axes[j].plot(t, data.state_estimate[first, j], "--", label="observer estimate", alpha=0.8)
+        if name == "beta":
+            axes[j].plot(t, data.reference[first], ":", color="k", label="reference")
+        axes[j].set_ylabel(f"{LABELS[name]}\n[{STATE_UNITS[j]}]")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[1].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    figures.append((_save(fig, folder, f"{prefix}-states.png"),
+                    "States, observer estimates and the wheel reference over time (thesis Figures 4.1 to 4.3 in spirit)."))
+    fig, axes = _state_axes(2)
+    axes[0].plot(t, data.input[first])
+    axes[0].set_ylabel("input u")
+    error = data.state_estimate[first] - data.state[first]
+    for j, name in enumerate(STATE_NAMES):
+        axes[1].plot(t, np.abs(error[:, j]) + 1e-16, label=LABELS[name])
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("|estimate - state|")
+    axes[1].legend(fontsize=8)
+    axes[1].set_xlabel("time [s]")
+    figures.append((_save(fig, folder, f"{prefix}-input-observer.png"),
+                    "Controller input and the observer's estimation error per state variable."))
+    return figures
+
+
+def learning_curve_figure(runs: list[Run], folder: Path, prefix: str) -> Figure:
+    """Sum of rewards and mean |TD error| per trial, greedy evaluations marked (Figures 3.4, 3.8, 5.4, 5.7)."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for run in runs:
+        records = run.metrics()
+        trials = [r["trial"] for r in records]
+        label = run.id if len(runs) > 1 else "learning trials"
+        axes[0].plot(trials, [r["return"] for r in records], lw=0.8, alpha=0.7, label=label)
+        greedy = [(r["trial"], r["greedy_return"], r["greedy_balanced"]) for r in records if "greedy_return" in r]
+        if greedy:
+            g_trials, g_returns, g_balanced = zip(*greedy)
+            colours = ["tab:green" if b else "tab:red" for b in g_balanced]
+            axes[0].scatter(g_trials, g_returns, c=colours, s=14, zorder=3)
+        axes[1].plot(trials, [r["mean_abs_td"] for r in records], lw=0.8, label=label)
+    axes[0].set_ylabel("sum of rewards")
+    axes[0].set_yscale("symlog")
+    axes[0].legend(fontsize=8, title="dots: greedy evaluation (green balanced, red fell)", title_fontsize=8)
+    axes[1].set_ylabel("mean |TD error|")
+    axes[1].set_yscale("log")
+    axes[1].set_xlabel("trial")
+    name = _save(fig, folder, f"{prefix}-learning.png")
+    return name, "Sum of rewards and mean |TD error| per trial; dots are greedy evaluations (thesis Figures 3.4, 3.8, 5.4, 5.7)."
+
+
+def median_curve_figure(runs: list[Run], folder: Path, prefix: str) -> Figure:
+    """Greedy return across seeds sharing a config: median and the spread (min to max)."""
+    series = []
+    for run in runs:
+        greedy = {r["trial"]: r["greedy_return"] for r in run.metrics() if "greedy_return" in r}
+        series.append(greedy)
+    common = sorted(set.intersection(*(set(s) for s in series)))
+    values = np.array([[s[t] for t in common] for s in series])
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.fill_between(common, values.min(axis=0), values.max(axis=0), alpha=0.3, label="min to max")
+    ax.plot(common, np.median(values, axis=0), lw=2, label=f"median over {len(runs)} seeds")
+    ax.set_yscale("symlog")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("greedy return")
+    ax.legend()
+    name = _save(fig, folder, f"{prefix}-median.png")
+    return name, f"Greedy return, median and spread over {len(runs)} runs that share a config."
+
+
+def _policy_maps(run: Run, folder: Path, prefix: str) -> list[Figure]:
+    from segctl.rl.policy import load_policy
+
+    policy = load_policy(run.artifact("policy.npz"))
+    alphas = np.linspace(-np.pi, np.pi, 81)
+    alpha_dots = np.linspace(-25, 25, 81)
+    critic = np.empty((len(alpha_dots), len(alphas)))
+    actor = np.empty_like(critic)
+    for i, alpha_dot in enumerate(alpha_dots):
+        for j, alpha in enumerate(alphas):
+            state = np.array([alpha, 0.0, alpha_dot, 0.0])
+            critic[i, j] = policy.value(state)
+            actor[i, j] = policy.input(state)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, values, title in ((axes[0], critic, "critic V(x)"), (axes[1], actor, "actor π(x)")):
+        image = ax.pcolormesh(alphas, alpha_dots, values, shading="auto", cmap="viridis")
+        fig.colorbar(image, ax=ax)
+        ax.set_xlabel("α [rad]")
+        ax.set_ylabel("α̇ [rad/s]")
+        ax.set_title(title)
+    slice_note = "" if set(policy.observed) <= {"alpha", "alpha_dot"} and not policy.encoder.enabled else " (β = β̇ = 0)"
+    figures = [(_save(fig, folder, f"{prefix}-maps.png"),
+                f"Critic and actor over link angle and velocity{slice_note} (thesis Figure 3.3).")]
+    grid = policy.grid
+    fig, axes = plt.subplots(1, grid.dimensions, figsize=(4 * grid.dimensions, 3))
+    for d, ax in enumerate(np.atleast_1d(axes)):
+        xs = np.linspace(grid.lows[d], grid.highs[d], 400)
+        centres = grid.centres(d)
+        variance = grid.widths[d]
+        raw = np.exp(-((xs[:, None] - centres[None, :]) ** 2) / (2 * variance))
+        ax.plot(xs, raw / raw.sum(axis=1, keepdims=True), lw=0.8)
+        name = f"code {d + 1}" if policy.encoder.enabled else LABELS.get(policy.observed[d], policy.observed[d])
+        ax.set_title(f"{name}: {len(centres)} centres, B = {variance:.3g}", fontsize=9)
+    figures.append((_save(fig, folder, f"{prefix}-rbfs.png"),
+                    "The normalised RBFs along each dimension of the grid (thesis Figures 3.2, 3.7, 5.1 to 5.3)."))
+    return figures
+
+
+def _final_trial(run: Run, folder: Path, prefix: str) -> list[Figure]:
+    path = run.artifact("final_greedy.npz")
+    if not path.exists():
+        return []
+    with np.load(path, allow_pickle=False) as data:
+        states = data["states"]
+    dt = json.loads((run.path / "config.json").read_text())["trial"]["sample_time"]
+    t = np.arange(len(states)) * dt
+    fig, axes = _state_axes(title="final greedy trial")
+    for j, name in enumerate(STATE_NAMES):
+        values = (states[:, j] + np.pi) % (2 * np.pi) - np.pi if name == "alpha" else states[:, j]
+        axes[j].plot(t, values)
+        axes[j].set_ylabel(f"{LABELS[name]}\n[{STATE_UNITS[j]}]")
+    axes[-1].set_xlabel("time [s]")
+    return [(_save(fig, folder, f"{prefix}-final-trial.png"),
+             "Link and wheel angles and velocities in the final greedy trial (thesis Figures 3.5, 3.6, 3.9, 3.10, 5.5).")]
+
+
+def train_ac_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
+    figures = [learning_curve_figure([run], folder, prefix)]
+    if run.artifact("policy.npz").exists():
+        figures += _policy_maps(run, folder, prefix)
+    return figures + _final_trial(run, folder, prefix)
+
+
+def _reconstruction(states: np.ndarray, reconstruction: np.ndarray, title: str, folder: Path, name: str) -> str:
+    fig, axes = _state_axes(title=title)
+    t = np.arange(len(states))
+    for j, variable in enumerate(STATE_NAMES):
+        axes[j].plot(t, states[:, j], label="data")
+        axes[j].plot(t, reconstruction[:, j], "--", label="reconstruction")
+        axes[j].set_ylabel(f"{LABELS[variable]}\n[{STATE_UNITS[j]}]")
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("sample")
+    return _save(fig, folder, name)
+
+
+def train_sae_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
+    records = run.metrics()
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    offset = 0
+    for phase in dict.fromkeys(r["phase"] for r in records):
+        losses = [r["loss"] for r in records if r["phase"] == phase]
+        ax.plot(range(offset + 1, offset + len(losses) + 1), losses, label=phase)
+        offset += len(losses)
+    ax.set_yscale("log")
+    ax.set_xlabel("iteration (all phases in order)")
+    ax.set_ylabel("cost (Eq. 2.2.30)")
+    ax.legend(fontsize=8)
+    figures = [(_save(fig, folder, f"{prefix}-loss.png"), "Loss per iteration and phase (thesis Figure 4.4).")]
+    if not run.artifact("model.pt").exists():
+        return figures
+    from segctl.commands.train_sae import training_states
+    from segctl.config import SaeConfig
+    from segctl.sae.model import load_model
+
+    model, description = load_model(run.path)
+    path = description.get("training_data")
+    if path and Path(path).is_file():
+        states = training_states(Path(path), SaeConfig.model_validate(run.config()))[:20000]
+        figures.append((_reconstruction(states, model.reconstruct(states), "training data", folder, f"{prefix}-train-reconstruction.png"),
+                        "Training data against its reconstruction, per state variable (thesis Figures 4.5 to 4.8)."))
+        codes = model.encode(states)
+        fig, axes = _state_axes(codes.shape[1], "the code over the training data")
+        for j in range(codes.shape[1]):
+            axes[j].plot(codes[:, j])
+            axes[j].set_ylabel(f"code {j + 1}")
+        axes[-1].set_xlabel("sample")
+        figures.append((_save(fig, folder, f"{prefix}-codes.png"), "The code (mapped variables) over time (thesis Figures 4.9 to 4.11)."))
+    return figures
+
+
+def evaluate_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
+    rollouts = run.artifact("rollouts.h5")
+    if rollouts.exists():
+        import h5py
+
+        with h5py.File(rollouts) as handle:
+            policy = handle["policy/states"][()]
+            lqr = handle["lqr/states"][()]
+        fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        for k in range(len(policy)):
+            for ax, states, colour in ((axes[0], policy, "tab:blue"), (axes[1], lqr, "tab:orange")):
+                alpha = (states[k, :, 0] + np.pi) % (2 * np.pi) - np.pi
+                ax.plot(np.arange(len(alpha)) * 0.02, alpha, color=colour, lw=1.5 if k == 0 else 0.6, alpha=1 if k == 0 else 0.5)
+        axes[0].set_ylabel("α, learned policy [rad]")
+        axes[1].set_ylabel("α, saturated LQR [rad]")
+        axes[1].set_xlabel("time [s] (thick: the thesis start state)")
+        return [(_save(fig, folder, f"{prefix}-rollouts.png"), "Link angle from every evaluated start state: the learned policy against the saturated discrete LQR.")]
+    codes_path = run.artifact("reconstruction.npy")
+    if codes_path.exists():
+        summary = run.summary() or {}
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        names = list(STATE_NAMES)
+        probe = summary.get("probe_r2", {})
+        recon = summary.get("per_variable", {})
+        x = np.arange(len(names))
+        ax.bar(x - 0.2, [recon.get(n, {}).get("r2") or 0 for n in names], 0.4, label="reconstruction R²")
+        ax.bar(x + 0.2, [probe.get(n, 0) for n in names], 0.4, label="probe from code R²")
+        ax.set_xticks(x, [LABELS[n] for n in names])
+        ax.set_ylim(min(0, *(probe.get(n, 0) for n in names)), 1.05)
+        ax.legend(fontsize=8)
+        return [(_save(fig, folder, f"{prefix}-code-evidence.png"), "What the code keeps: R² of the reconstruction and of a probe fitted on the code alone (Section 4.2).")]
+    return []
+
+
+def same_config_groups(runs: list[Run]) -> list[list[Run]]:
+    """train-ac runs whose configs differ only in the seed, in groups of two or more."""
+    groups: dict[str, list[Run]] = {}
+    for run in runs:
+        config = dict(run.config())
+        config.pop("seed", None)
+        groups.setdefault(json.dumps(config, sort_keys=True), []).append(run)
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def summary_statistic(values: list[Any]) -> str:
+    numbers = [v for v in values if isinstance(v, (int, float))]
+    return f"{statistics.median(numbers):.4g}" if numbers else "–"
