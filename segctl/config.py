@@ -310,6 +310,9 @@ class SaeConfig(StrictModel):
         description="reconstruction weight of alpha, beta, alpha_dot, beta_dot",
     )
     weight_decay: NonNegative = Field(0.0, description="lambda of Eq. 2.2.30")
+    input_noise: NonNegative = Field(
+        0.0, description="denoising: std of Gaussian noise added to the normalised inputs while training"
+    )
     pretrain: PretrainPhase = Field(default_factory=PretrainPhase)
     finetune: FinetunePhase = Field(default_factory=FinetunePhase)
     batch_size: Annotated[int, Field(ge=1)] | Literal["full"] = Field(256, description="mini-batch size, or 'full'")

@@ -78,6 +78,7 @@ def train_phase(
     name: str,
     generator: torch.Generator,
     on_iteration: OnIteration | None,
+    noise_std: float = 0.0,
 ) -> list[float]:
     """Train `parameters` to reconstruct `inputs` for `iterations` passes over the data."""
     optimiser = _optimiser(phase, parameters)
@@ -93,7 +94,10 @@ def train_phase(
         for start in range(0, batch_inputs.shape[0], chunk):
             part = batch_inputs[start : start + chunk]
             share = part.shape[0] / batch_inputs.shape[0]
-            cost = reconstruction_cost(forward(part), part, variable_weights, decay_weights, 0.0) * share
+            noisy = part
+            if noise_std > 0:  # denoising: reconstruct the clean input from a corrupted one
+                noisy = part + noise_std * torch.randn(part.shape, generator=generator, dtype=part.dtype).to(part.device)
+            cost = reconstruction_cost(forward(noisy), part, variable_weights, decay_weights, 0.0) * share
             cost.backward()
             total = total + cost.detach()
         if config.weight_decay > 0:
@@ -161,6 +165,7 @@ def train_sae(
             shallow, [*encoder.parameters(), *decoder.parameters()], [encoder.weight, decoder.weight],
             layer_inputs, config.pretrain.iterations[level], config.pretrain, config,
             variable_weights if level == 0 else None, f"pretrain-{level + 1}", generator, on_iteration,
+            config.input_noise if level == 0 else 0.0,
         )
         decoder_biases.append(decoder.bias.detach().clone())
         layer_inputs = _next_codes(encoder, level, depth, model, layer_inputs)
@@ -177,7 +182,7 @@ def train_sae(
     weights = [layer.weight for layer in [*encoders, *decoders]]
     train_phase(
         model.forward, list(model.parameters()), weights, inputs, config.finetune.iterations,
-        config.finetune, config, variable_weights, "finetune", generator, on_iteration,
+        config.finetune, config, variable_weights, "finetune", generator, on_iteration, config.input_noise,
     )
     model.eval()
     return model.cpu()

@@ -1,0 +1,75 @@
+"""Stacked auto-encoder targets (issue 4): time, memory and reconstruction against PCA-3.
+
+    .venv/bin/python benchmarks/sae.py            # sae.toml on collect-wide and on collect data
+    .venv/bin/python benchmarks/sae.py --thesis   # also sae-thesis.toml (minutes)
+
+Each preset runs through the real CLI in a temporary store; peak memory is the child's
+maximum resident set size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def segctl(runs: Path, *args: str) -> None:
+    env = {**os.environ, "SEGCTL_RUNS_DIR": str(runs)}
+    subprocess.run([sys.executable, "-m", "segctl.cli", *args], check=True, env=env, cwd=REPO,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def newest(runs: Path, command: str) -> Path:
+    return sorted((runs / command).iterdir())[-1]
+
+
+def train(runs: Path, preset: str, data: str, validation: str) -> dict:
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    started = time.perf_counter()
+    segctl(runs, "train-sae", "--data", data, "--validation", validation, "--config", str(REPO / "configs" / preset))
+    wall = time.perf_counter() - started
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    summary = json.loads((newest(runs, "train-sae") / "summary.json").read_text())
+    return {
+        "preset": preset, "wall_seconds": wall, "training_seconds": summary["seconds"],
+        "peak_rss_mb": max(peak, before) / 1024,
+        "train_mse": summary["train_mse"], "pca3_train_mse": summary["pca3_train_mse"],
+        "validation_mse": summary["validation_mse"], "pca3_validation_mse": summary["pca3_validation_mse"],
+        "alpha_r2_train": summary["per_variable"]["alpha"]["r2"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--thesis", action="store_true")
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    results = []
+    with tempfile.TemporaryDirectory() as folder:
+        runs = Path(folder)
+        for preset in ("collect.toml", "collect-chirp.toml", "collect-wide.toml"):
+            segctl(runs, "collect", "--config", str(REPO / "configs" / preset))
+        train_data, chirp, wide = (p.name for p in sorted((runs / "collect").iterdir()))
+        results.append({"data": "collect-wide", **train(runs, "sae.toml", wide, chirp)})
+        results.append({"data": "collect", **train(runs, "sae.toml", train_data, chirp)})
+        if args.thesis:
+            results.append({"data": "collect", **train(runs, "sae-thesis.toml", train_data, chirp)})
+    for r in results:
+        print(f"{r['preset']:16s} on {r['data']:12s}: {r['training_seconds']:6.1f} s training ({r['wall_seconds']:.1f} s command), "
+              f"peak {r['peak_rss_mb']:.0f} MB; train mse {r['train_mse']:.3g} (PCA-3 {r['pca3_train_mse']:.3g}), "
+              f"chirp mse {r['validation_mse']:.3g} (PCA-3 {r['pca3_validation_mse']:.3g}), alpha R2 {r['alpha_r2_train']:.4f}")
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()
