@@ -242,20 +242,23 @@ def evaluate(
         root = _root()
         target = resolve_run(root, reference, ("train-ac", "train-sae") if reference != "latest" else "train-ac")
         _require_completed(target)
+        # everything is loaded and checked before a run directory is claimed
         if target.command == "train-sae":
-            from segctl.commands.evaluate_sae import run_evaluate_sae
+            from segctl.commands.evaluate_sae import load_inputs, run_evaluate_sae
 
             if data is None:
                 raise InputError("evaluating a train-sae run needs --data <collect run>")
-            data_path, data_parent = _data_file(root, data)
             validated = load_config(SaeEvaluateConfig, config, set_, seed)
-            function = lambda c, r: run_evaluate_sae(c, r, target, data_path)  # noqa: E731
+            data_path, data_parent = _data_file(root, data)
+            model, states, train_states = load_inputs(target, data_path)
+            function = lambda c, r: run_evaluate_sae(c, r, model, states, train_states)  # noqa: E731
             parents = [target.id] + ([data_parent] if data_parent else [])
         else:
-            from segctl.commands.evaluate import run_evaluate_policy
+            from segctl.commands.evaluate import load_trained, run_evaluate_policy
 
             validated = load_config(EvaluateConfig, config, set_, seed)
-            function = lambda c, r: run_evaluate_policy(c, r, target)  # noqa: E731
+            trained, policy = load_trained(target)
+            function = lambda c, r: run_evaluate_policy(c, r, trained, policy)  # noqa: E731
             parents = [target.id]
         run, summary = execute("evaluate", validated, function, root, parents=parents)
         _print_summary(run, summary)

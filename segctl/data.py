@@ -9,6 +9,7 @@ Reading validates what a learner relies on, so a bad file fails with a clear mes
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +33,10 @@ _UNITS = {
 def write_data(path: Path, data: CollectedData, config: dict[str, Any]) -> None:
     """Write data.h5 via a temp file, so a crash never leaves a half-written file."""
     tmp = path.with_name(f".{path.name}.tmp")
-    with h5py.File(tmp, "w") as handle:
+    # the whole file is built in memory and written once, so a full disk fails in one
+    # plain write (HDF5 itself does not recover well from a failed write)
+    handle = h5py.File(tmp, "w", driver="core", backing_store=False)
+    try:
         handle.attrs["format"] = DATA_FORMAT
         handle.attrs["config"] = json.dumps(config)
         for name in ("time", "state", "state_estimate", "input", "reference", "episode"):
@@ -42,6 +46,18 @@ def write_data(path: Path, data: CollectedData, config: dict[str, Any]) -> None:
                 dataset.attrs["units"] = list(STATE_UNITS)
             else:
                 dataset.attrs["units"] = _UNITS[name]
+        handle.flush()
+        image = handle.id.get_file_image()
+    finally:
+        handle.close()
+    try:
+        with open(tmp, "wb") as out:
+            out.write(image)
+            out.flush()
+            os.fsync(out.fileno())
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
     tmp.replace(path)
 
 

@@ -73,15 +73,26 @@ def execute(
         if isinstance(error, SegctlError):
             run.finish("failed", error=str(error))
             raise
+        if isinstance(error, OSError):  # disk full, read-only store: no traceback to write
+            recorded = run.finish("failed", error=f"{type(error).__name__}: {error}")
+            note = "" if recorded else " (its status could not be written either)"
+            raise SegctlError(f"run {run.id} failed writing its files: {error.strerror or error}{note}") from None
         if not isinstance(error, Exception):  # SystemExit and the like
             run.finish("failed", error=f"{type(error).__name__}")
             raise
         # an unexpected failure: keep the traceback in the run, show one line
-        (run.path / "error.txt").write_text(traceback.format_exc())
+        try:
+            (run.path / "error.txt").write_text(traceback.format_exc())
+        except OSError:
+            pass
         run.finish("failed", error=f"{type(error).__name__}: {error}")
         raise SegctlError(
             f"run {run.id} failed: {type(error).__name__}: {error} (traceback in {run.path / 'error.txt'})"
         ) from None
-    run.write_summary(summary)
+    try:
+        run.write_summary(summary)
+    except OSError as error:
+        run.finish("failed", error=f"cannot write summary.json: {error}")
+        raise SegctlError(f"run {run.id} failed writing summary.json: {error.strerror or error}") from None
     run.finish("completed")
     return run, summary

@@ -14,6 +14,7 @@ import json
 import os
 import platform
 import secrets
+import shutil
 import socket
 import subprocess
 import sys
@@ -22,7 +23,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from segctl.errors import InputError
+from segctl.errors import InputError, SegctlError
 
 RUN_FORMAT = 1
 """Version of run.json's layout; readers refuse others."""
@@ -157,9 +158,13 @@ class Run:
         info.update(changes)
         write_json_atomic(self.path / "run.json", info)
 
-    def finish(self, status: str, error: str | None = None) -> None:
-        """Record the final status (completed, failed or interrupted)."""
-        self.update_info(status=status, finished=now_utc(), error=error)
+    def finish(self, status: str, error: str | None = None) -> bool:
+        """Record the final status (completed, failed or interrupted); False if it could not be written."""
+        try:
+            self.update_info(status=status, finished=now_utc(), error=error)
+        except OSError:
+            return False
+        return True
 
 
 def claim_run(
@@ -209,10 +214,19 @@ def claim_run(
         "seed": seed,
         "parents": parents or [],
     }
-    run = Run(path)
-    write_json_atomic(path / "config.json", config)
-    write_json_atomic(path / "run.json", info)
-    return run
+    # Fill a hidden staging folder, then rename it onto the (empty) claimed one: readers
+    # see an empty folder (skipped) or a complete run, never half of one.
+    staging = parent_dir / f".{path.name}.staging"
+    try:
+        staging.mkdir()
+        write_json_atomic(staging / "config.json", config)
+        write_json_atomic(staging / "run.json", info)
+        os.replace(staging, path)
+    except OSError as error:  # a full disk or a read-only store: leave nothing half-made
+        shutil.rmtree(staging, ignore_errors=True)
+        shutil.rmtree(path, ignore_errors=True)
+        raise SegctlError(f"cannot write a run in {parent_dir}: {error.strerror or error}") from None
+    return Run(path)
 
 
 def load_run_info(path: Path) -> dict[str, Any]:
@@ -264,8 +278,18 @@ def iter_run_dirs(root: Path, command: str | None = None) -> list[Path]:
     for name in commands:
         folder = root / name
         if folder.is_dir():
-            found.extend(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+            found.extend(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".") and not _being_claimed(p))
     return sorted(found, key=lambda p: p.name)
+
+
+def _being_claimed(path: Path) -> bool:
+    """An empty run folder: claimed by a process that is still writing its first files."""
+    if (path / "run.json").exists():
+        return False
+    try:
+        return not any(path.iterdir())
+    except OSError:
+        return False
 
 
 def resolve_run(root: Path, reference: str, command: str | tuple[str, ...] | None = None) -> Run:

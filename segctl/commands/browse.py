@@ -50,24 +50,36 @@ def _headline(path: Path, command: str) -> str:
     return f"{key}={shown}"
 
 
+RICH_TABLE_ROWS = 200
+"""Beyond this many rows the listing is plain aligned text: a rich table of thousands of rows takes seconds."""
+
+
+def _row(path: Path) -> tuple[str, str, str, str, str]:
+    try:
+        info = load_run_info(path)
+    except InputError as error:
+        return path.name, path.parent.name, "unreadable", "", str(error)
+    return path.name, path.parent.name, display_status(info), _age(info.get("started")), _headline(path, path.parent.name)
+
+
 def list_runs(root: Path, command: str | None, limit: int) -> None:
     paths = iter_run_dirs(root, command)
     if limit > 0:
         paths = paths[-limit:]
+    rows = [_row(path) for path in reversed(paths)]
+    columns = ("id", "command", "status", "age", "headline")
+    if len(rows) > RICH_TABLE_ROWS:
+        widths = [max(len(column), *(len(row[i]) for row in rows)) for i, column in enumerate(columns)]
+        lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths))]
+        lines += ["  ".join(v.ljust(w) for v, w in zip(row, widths)) for row in rows]
+        print(f"runs in {root} ({len(rows)})\n" + "\n".join(lines))
+        return
     table = Table(title=f"runs in {root}")
-    for column in ("id", "command", "status", "age", "headline"):
+    for column in columns:
         table.add_column(column)
-    for path in reversed(paths):
-        try:
-            info = load_run_info(path)
-        except InputError as error:
-            table.add_row(path.name, path.parent.name, "[red]unreadable[/]", "", str(error))
-            continue
-        status = display_status(info)
-        style = _STATUS_STYLE.get(status, "white")
-        table.add_row(
-            path.name, path.parent.name, f"[{style}]{status}[/]", _age(info.get("started")), _headline(path, path.parent.name)
-        )
+    for name, kind, status, age, headline in rows:
+        style = "red" if status == "unreadable" else _STATUS_STYLE.get(status, "white")
+        table.add_row(name, kind, f"[{style}]{status}[/]", age, headline)
     Console().print(table)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from segctl.config import EvaluateConfig, TrainAcConfig
 from segctl.rl.actor_critic import balanced
-from segctl.rl.policy import LqrPolicy, Policy, Trajectory, load_policy, rollout
+from segctl.rl.policy import LqrPolicy, Policy, RbfPolicy, Trajectory, load_policy, rollout
 from segctl.runs import Run
 from segctl.segway.env import SegwayEnv
 from segctl.segway.reward import weight_matrix
@@ -44,9 +44,12 @@ def compare_policies(
     return {name: [rollout(policy, env, start) for start in starts] for name, policy in policies.items()}
 
 
-def run_evaluate_policy(config: EvaluateConfig, run: Run, policy_run: Run) -> dict[str, Any]:
-    trained = TrainAcConfig.model_validate(policy_run.config())
-    policy = load_policy(policy_run.artifact("policy.npz"))
+def load_trained(policy_run: Run) -> tuple[TrainAcConfig, RbfPolicy]:
+    """The config and the policy of a train-ac run (InputError if either is unusable)."""
+    return TrainAcConfig.model_validate(policy_run.config()), load_policy(policy_run.artifact("policy.npz"))
+
+
+def run_evaluate_policy(config: EvaluateConfig, run: Run, trained: TrainAcConfig, policy: Policy) -> dict[str, Any]:
     env = env_for(trained)
     lqr = LqrPolicy.for_reward(
         trained.observed, weight_matrix(trained.reward.state_weights, len(trained.observed)),

@@ -13,7 +13,7 @@ from segctl.config import SaeConfig, SaeEvaluateConfig
 from segctl.data import read_states
 from segctl.runs import Run
 from segctl.sae.metrics import Pca, Standardiser, probe_r2
-from segctl.sae.model import load_model
+from segctl.sae.model import StackedAutoencoder, load_model
 
 
 def _wrapped(states: np.ndarray) -> np.ndarray:
@@ -22,11 +22,16 @@ def _wrapped(states: np.ndarray) -> np.ndarray:
     return states
 
 
-def run_evaluate_sae(config: SaeEvaluateConfig, run: Run, model_run: Run, data_path: Path) -> dict[str, Any]:
+def load_inputs(model_run: Run, data_path: Path) -> tuple[StackedAutoencoder, np.ndarray, np.ndarray]:
+    """The model, the data to evaluate on and the model's training data (InputError if unusable)."""
     model, _ = load_model(model_run.path)
     sae_config = SaeConfig.model_validate(model_run.config())
-    states = _wrapped(read_states(data_path))
-    train_states = _training_states_of(model_run, sae_config)
+    return model, _wrapped(read_states(data_path)), _training_states_of(model_run, sae_config)
+
+
+def run_evaluate_sae(
+    config: SaeEvaluateConfig, run: Run, model: StackedAutoencoder, states: np.ndarray, train_states: np.ndarray
+) -> dict[str, Any]:
     standardiser = Standardiser.fit(train_states)
     pca = Pca.fit(train_states)
     figures = figures_for(model, pca, states, standardiser, "data")
