@@ -9,7 +9,8 @@ import numpy as np
 
 from segctl.config import EvaluateConfig, TrainAcConfig
 from segctl.rl.actor_critic import balanced
-from segctl.rl.policy import LqrPolicy, Policy, RbfPolicy, Trajectory, load_policy, rollout
+from segctl.rl.mlp_policy import MLP_POLICY_FILE, load_mlp_policy
+from segctl.rl.policy import LqrPolicy, Policy, Trajectory, load_policy, rollout
 from segctl.runs import Run
 from segctl.segway.env import SegwayEnv
 from segctl.segway.reward import weight_matrix
@@ -44,9 +45,16 @@ def compare_policies(
     return {name: [rollout(policy, env, start) for start in starts] for name, policy in policies.items()}
 
 
-def load_trained(policy_run: Run) -> tuple[TrainAcConfig, RbfPolicy]:
-    """The config and the policy of a train-ac run (InputError if either is unusable)."""
-    return TrainAcConfig.model_validate(policy_run.config()), load_policy(policy_run.artifact("policy.npz"))
+def load_trained(policy_run: Run) -> tuple[TrainAcConfig, Policy]:
+    """The config and the policy of a train-ac run (InputError if either is unusable).
+
+    The policy is segctl's RBF actor (policy.npz) or a peer's exported network
+    (policy-mlp.npz, written by benchmarks/compare.py); both go through one rollout path.
+    """
+    config = TrainAcConfig.model_validate(policy_run.config())
+    if not policy_run.artifact("policy.npz").exists() and policy_run.artifact(MLP_POLICY_FILE).exists():
+        return config, load_mlp_policy(policy_run.artifact(MLP_POLICY_FILE))
+    return config, load_policy(policy_run.artifact("policy.npz"))
 
 
 def run_evaluate_policy(config: EvaluateConfig, run: Run, trained: TrainAcConfig, policy: Policy) -> dict[str, Any]:
