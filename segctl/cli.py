@@ -177,8 +177,8 @@ def train_sae(
     """Train the stacked auto-encoder of Algorithm 2 on collected data."""
 
     def body() -> None:
-        from segctl.commands.train_sae import run_train_sae, training_states
         from segctl.config import SaeConfig, load_config
+        from segctl.data import training_states
         from segctl.errors import InputError
         from segctl.runner import execute
 
@@ -187,13 +187,15 @@ def train_sae(
         root = _root()
         validated = load_config(SaeConfig, config, set_, seed)
         train_path, train_parent = _data_file(root, data)
-        train_states = training_states(train_path, validated)
+        train_states = training_states(train_path, validated.max_samples)
         parents = [p for p in [train_parent] if p]
         validation_states = None
         if validation is not None:
             validation_path, validation_parent = _data_file(root, validation)
-            validation_states = training_states(validation_path, validated)
+            validation_states = training_states(validation_path, validated.max_samples)
             parents += [p for p in [validation_parent] if p]
+        from segctl.commands.train_sae import run_train_sae  # torch: only once the inputs are known good
+
         run, summary = execute(
             "train-sae", validated, lambda c, r: run_train_sae(c, r, train_states, validation_states, train_path), root,
             parents=parents,

@@ -13,8 +13,7 @@ from typing import Annotated, Any, Literal, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from segctl.errors import InputError
-from segctl.segway.dynamics import DEFAULT_MAX_SUBSTEP
-from segctl.segway.parameters import STATE_NAMES, SegwayParameters
+from segctl.segway.parameters import DEFAULT_MAX_SUBSTEP, STATE_NAMES, SegwayParameters
 from segctl.segway.references import Reference, StepsReference
 
 NonNegative = Annotated[float, Field(ge=0)]

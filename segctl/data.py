@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,10 +18,22 @@ import h5py
 import numpy as np
 
 from segctl.errors import InputError
-from segctl.segway.collection import CollectedData
 from segctl.segway.parameters import STATE_NAMES, STATE_UNITS
 
 DATA_FORMAT = 1
+
+
+@dataclass
+class CollectedData:
+    """One row per sample; `state` columns are alpha, beta, alpha_dot, beta_dot."""
+
+    time: np.ndarray
+    state: np.ndarray
+    state_estimate: np.ndarray
+    input: np.ndarray
+    reference: np.ndarray
+    episode: np.ndarray
+
 
 _UNITS = {
     "time": "s",
@@ -107,3 +120,12 @@ def read_data(path: Path) -> CollectedData:
 def read_data_config(path: Path) -> dict[str, Any]:
     with h5py.File(path, "r") as handle:
         return json.loads(handle.attrs["config"])
+
+
+def training_states(path: Path, max_samples: int | None = None) -> np.ndarray:
+    """The states of a data file, alpha wrapped, at most `max_samples` of them (evenly spaced)."""
+    states = read_states(path).copy()
+    states[:, 0] = (states[:, 0] + np.pi) % (2 * np.pi) - np.pi
+    if max_samples is not None and len(states) > max_samples:
+        states = states[np.linspace(0, len(states) - 1, max_samples).astype(int)]
+    return states

@@ -10,23 +10,17 @@ import numpy as np
 
 from segctl.commands.train_sae import figures_for
 from segctl.config import SaeConfig, SaeEvaluateConfig
-from segctl.data import read_states
+from segctl.data import training_states
 from segctl.runs import Run
 from segctl.sae.metrics import Pca, Standardiser, probe_r2
 from segctl.sae.model import StackedAutoencoder, load_model
-
-
-def _wrapped(states: np.ndarray) -> np.ndarray:
-    states = states.copy()
-    states[:, 0] = (states[:, 0] + np.pi) % (2 * np.pi) - np.pi
-    return states
 
 
 def load_inputs(model_run: Run, data_path: Path) -> tuple[StackedAutoencoder, np.ndarray, np.ndarray]:
     """The model, the data to evaluate on and the model's training data (InputError if unusable)."""
     model, _ = load_model(model_run.path)
     sae_config = SaeConfig.model_validate(model_run.config())
-    return model, _wrapped(read_states(data_path)), _training_states_of(model_run, sae_config)
+    return model, training_states(data_path), _training_states_of(model_run, sae_config)
 
 
 def run_evaluate_sae(
@@ -53,11 +47,10 @@ def run_evaluate_sae(
 
 def _training_states_of(model_run: Run, config: SaeConfig) -> np.ndarray:
     """The data the model was trained on (recorded in model.json), for the baseline and the probe."""
-    from segctl.commands.train_sae import training_states
     from segctl.errors import InputError
 
     description = load_model(model_run.path)[1]
     path = description.get("training_data")
     if not path or not Path(path).is_file():
         raise InputError(f"the training data of {model_run.id} ({path}) is gone: the PCA baseline and probe need it")
-    return training_states(Path(path), config)
+    return training_states(Path(path), config.max_samples)

@@ -9,22 +9,12 @@ from typing import Any
 import numpy as np
 
 from segctl.config import SaeConfig
-from segctl.data import read_states
 from segctl.errors import RunFailed
 from segctl.progress import progress_bar
 from segctl.runs import Run
 from segctl.sae.metrics import Pca, Standardiser, code_ranges, reconstruction_figures
 from segctl.sae.model import StackedAutoencoder, save_model
 from segctl.sae.train import train_sae
-
-
-def training_states(path: Any, config: SaeConfig) -> np.ndarray:
-    """The states of a data file, alpha wrapped, at most `max_samples` of them (evenly spaced)."""
-    states = read_states(path).copy()
-    states[:, 0] = (states[:, 0] + np.pi) % (2 * np.pi) - np.pi
-    if config.max_samples is not None and len(states) > config.max_samples:
-        states = states[np.linspace(0, len(states) - 1, config.max_samples).astype(int)]
-    return states
 
 
 def figures_for(model: StackedAutoencoder, pca: Pca, states: np.ndarray, standardiser: Standardiser, prefix: str) -> dict[str, Any]:

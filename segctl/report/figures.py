@@ -205,14 +205,14 @@ def train_sae_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
     figures = [(_save(fig, folder, f"{prefix}-loss.png"), "Loss per iteration and phase (thesis Figure 4.4).")]
     if not run.artifact("model.pt").exists():
         return figures
-    from segctl.commands.train_sae import training_states
+    from segctl.data import training_states
     from segctl.config import SaeConfig
     from segctl.sae.model import load_model
 
     model, description = load_model(run.path)
     path = description.get("training_data")
     if path and Path(path).is_file():
-        states = training_states(Path(path), SaeConfig.model_validate(run.config()))[:20000]
+        states = training_states(Path(path), SaeConfig.model_validate(run.config()).max_samples)[:20000]
         figures.append((_reconstruction(states, model.reconstruct(states), "training data", folder, f"{prefix}-train-reconstruction.png"),
                         "Training data against its reconstruction, per state variable (thesis Figures 4.5 to 4.8)."))
         codes = model.encode(states)

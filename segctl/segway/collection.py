@@ -6,26 +6,13 @@ Takes a `CollectConfig`, returns plain arrays; knows nothing of files or the run
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-
 import numpy as np
 
 from segctl.config import CollectConfig
+from segctl.data import CollectedData
 from segctl.segway.control import FeedbackController, design_controller, simulate_closed_loop
 from segctl.segway.dynamics import substeps_for
 from segctl.segway.references import reference_with_rate
-
-
-@dataclass
-class CollectedData:
-    """One row per sample; `state` columns are alpha, beta, alpha_dot, beta_dot."""
-
-    time: np.ndarray
-    state: np.ndarray
-    state_estimate: np.ndarray
-    input: np.ndarray
-    reference: np.ndarray
-    episode: np.ndarray
 
 
 def controller_for(config: CollectConfig) -> FeedbackController:

@@ -13,13 +13,10 @@ import math
 import numpy as np
 from numba import njit
 
-from segctl.segway.parameters import SegwayParameters
+from segctl.segway.parameters import DEFAULT_MAX_SUBSTEP, SegwayParameters
 
 # Indices into the parameter array (see PARAMETER_ORDER).
 _IB, _MB, _IW, _MW, _G, _L, _R, _BG, _BJ, _KT, _KE, _RM, _NG, _NS, _UMAX = range(15)
-
-DEFAULT_MAX_SUBSTEP = 0.02 / 18
-"""Largest RK4 sub-step (s). 18 per 0.02 s: 16 reach 1.03e-4 at the corners of the required range (alpha_dot -7.4, beta_dot 18.4, saturated input), above the 1e-4 bound of segway-model.md; 18 give 6e-5."""
 
 
 @njit(cache=True)
