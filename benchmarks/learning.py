@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from segctl.commands.evaluate import env_for
 from segctl.config import TrainAcConfig, apply_overrides, read_toml, validate_config
 from segctl.rl.policy import LqrPolicy, rollout
 from segctl.rl.training import Trainer, learner_settings
-from segctl.commands.evaluate import env_for
 from segctl.segway.reward import weight_matrix
 
 

@@ -11,25 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def segctl(runs: Path, *args: str) -> None:
-    env = {**os.environ, "SEGCTL_RUNS_DIR": str(runs)}
-    subprocess.run([sys.executable, "-m", "segctl.cli", *args], check=True, env=env, cwd=REPO,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-
-def newest(runs: Path, command: str) -> Path:
-    return sorted((runs / command).iterdir())[-1]
+from common import REPO, newest, segctl  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
 def train(runs: Path, preset: str, data: str, validation: str) -> dict:

@@ -194,7 +194,9 @@ def train_sae(
             validation_path, validation_parent = _data_file(root, validation)
             validation_states = training_states(validation_path, validated.max_samples)
             parents += [p for p in [validation_parent] if p]
-        from segctl.commands.train_sae import run_train_sae  # torch: only once the inputs are known good
+        from segctl.commands.train_sae import (
+            run_train_sae,  # torch: only once the inputs are known good
+        )
 
         run, summary = execute(
             "train-sae", validated, lambda c, r: run_train_sae(c, r, train_states, validation_states, train_path), root,

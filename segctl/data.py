@@ -18,6 +18,7 @@ import h5py
 import numpy as np
 
 from segctl.errors import InputError
+from segctl.segway.angles import with_wrapped_link_angle
 from segctl.segway.parameters import STATE_NAMES, STATE_UNITS
 
 DATA_FORMAT = 1
@@ -124,8 +125,7 @@ def read_data_config(path: Path) -> dict[str, Any]:
 
 def training_states(path: Path, max_samples: int | None = None) -> np.ndarray:
     """The states of a data file, alpha wrapped, at most `max_samples` of them (evenly spaced)."""
-    states = read_states(path).copy()
-    states[:, 0] = (states[:, 0] + np.pi) % (2 * np.pi) - np.pi
+    states = with_wrapped_link_angle(read_states(path))
     if max_samples is not None and len(states) > max_samples:
         states = states[np.linspace(0, len(states) - 1, max_samples).astype(int)]
     return states

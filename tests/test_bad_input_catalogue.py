@@ -18,7 +18,6 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, REPO, run_dirs
 
 

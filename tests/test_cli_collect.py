@@ -13,8 +13,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, REPO, run_dirs
+
 from segctl.data import read_data
 
 

@@ -8,7 +8,6 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, run_dirs
 
 FAST = ["--config", CONFIGS / "sae.toml", "--set", "finetune.iterations=3", "--set", "pretrain.iterations=[1,1,1]"]

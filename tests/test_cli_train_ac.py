@@ -13,10 +13,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, REPO, run_dirs
-from segctl.rl.policy import load_policy
+
 from segctl.errors import InputError
+from segctl.rl.policy import load_policy
 
 QUICK = ["--config", CONFIGS / "ac-link.toml", "--set", "trials=20", "--set", "eval_every=5"]
 

@@ -7,11 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, run_dirs
+
 from segctl.config import CollectConfig, SaeConfig, TrainAcConfig, validate_config
 from segctl.rl.actor_critic import ActorCritic, learner_observation
-from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.training import Trainer, build_grid, learner_settings
 from segctl.sae.metrics import code_ranges
 from segctl.sae.model import StackedAutoencoder, save_model

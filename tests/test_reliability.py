@@ -6,13 +6,11 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
 import numpy as np
 import torch
-
 from conftest import CONFIGS, REPO, run_dirs
 
 

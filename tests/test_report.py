@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import CONFIGS, REPO, run_dirs
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

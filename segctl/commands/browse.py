@@ -11,7 +11,14 @@ from rich.console import Console
 from rich.table import Table
 
 from segctl.errors import InputError
-from segctl.runs import Run, display_status, iter_run_dirs, load_run_info, read_json, resolve_run
+from segctl.runs import (
+    Run,
+    display_status,
+    iter_run_dirs,
+    load_run_info,
+    read_json,
+    resolve_run,
+)
 
 HEADLINE_METRIC = {
     "collect": "tracking_rms",

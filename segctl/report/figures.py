@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from segctl.runs import Run  # noqa: E402
+from segctl.segway.angles import wrap_angle  # noqa: E402
 from segctl.segway.parameters import STATE_NAMES, STATE_UNITS  # noqa: E402
 
 Figure = tuple[str, str]
@@ -163,7 +164,7 @@ def _final_trial(run: Run, folder: Path, prefix: str) -> list[Figure]:
     t = np.arange(len(states)) * dt
     fig, axes = _state_axes(title="final greedy trial")
     for j, name in enumerate(STATE_NAMES):
-        values = (states[:, j] + np.pi) % (2 * np.pi) - np.pi if name == "alpha" else states[:, j]
+        values = wrap_angle(states[:, j]) if name == "alpha" else states[:, j]
         axes[j].plot(t, values)
         axes[j].set_ylabel(f"{LABELS[name]}\n[{STATE_UNITS[j]}]")
     axes[-1].set_xlabel("time [s]")
@@ -205,8 +206,8 @@ def train_sae_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
     figures = [(_save(fig, folder, f"{prefix}-loss.png"), "Loss per iteration and phase (thesis Figure 4.4).")]
     if not run.artifact("model.pt").exists():
         return figures
-    from segctl.data import training_states
     from segctl.config import SaeConfig
+    from segctl.data import training_states
     from segctl.sae.model import load_model
 
     model, description = load_model(run.path)
@@ -236,7 +237,7 @@ def evaluate_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
         fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
         for k in range(len(policy)):
             for ax, states, colour in ((axes[0], policy, "tab:blue"), (axes[1], lqr, "tab:orange")):
-                alpha = (states[k, :, 0] + np.pi) % (2 * np.pi) - np.pi
+                alpha = wrap_angle(states[k, :, 0])
                 ax.plot(np.arange(len(alpha)) * 0.02, alpha, color=colour, lw=1.5 if k == 0 else 0.6, alpha=1 if k == 0 else 0.5)
         axes[0].set_ylabel("α, learned policy [rad]")
         axes[1].set_ylabel("α, saturated LQR [rad]")

@@ -24,6 +24,7 @@ from numba import njit
 
 from segctl.rl.encoder_kernel import EncoderArrays, encode_state
 from segctl.rl.features import RbfGrid, active_features, linear_value
+from segctl.segway.angles import wrap_angle
 from segctl.segway.dynamics import rk4_step
 from segctl.segway.reward import observe, quadratic_reward, wrapped
 
@@ -221,5 +222,5 @@ class ActorCritic:
 def balanced(states: np.ndarray, sample_time: float, window: float = 2.0, threshold: float = 0.1) -> bool:
     """|alpha| < threshold (wrapped) throughout the last `window` seconds of a trial."""
     last = max(1, int(round(window / sample_time)))
-    alphas = np.abs((states[-last:, 0] + np.pi) % (2 * np.pi) - np.pi)
+    alphas = np.abs(wrap_angle(states[-last:, 0]))
     return bool(np.all(alphas < threshold))

@@ -18,6 +18,7 @@ import numpy as np
 from segctl.errors import InputError
 from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
+from segctl.segway.angles import with_wrapped_link_angle
 from segctl.segway.control import discrete_lqr, discretise, linearise
 from segctl.segway.env import SegwayEnv
 from segctl.segway.parameters import STATE_NAMES, SegwayParameters
@@ -46,9 +47,7 @@ class RbfPolicy:
     def observation(self, state: np.ndarray) -> np.ndarray:
         full = np.asarray(state, dtype=np.float64)
         if self.encoder.enabled:
-            wrapped_state = full.copy()
-            wrapped_state[0] = (wrapped_state[0] + np.pi) % (2 * np.pi) - np.pi
-            return self.encoder.encode(wrapped_state)[0]
+            return self.encoder.encode(with_wrapped_link_angle(full))[0]
         out = np.empty(len(self.observed))
         observe(full, observed_indices(self.observed), out)
         return out
@@ -97,8 +96,7 @@ class LqrPolicy:
         return cls(gain, params.max_input)
 
     def input(self, state: np.ndarray) -> float:
-        x = np.asarray(state, dtype=np.float64).copy()
-        x[0] = (x[0] + np.pi) % (2 * np.pi) - np.pi
+        x = with_wrapped_link_angle(state)
         return float(np.clip(-self.gain @ x, -self.u_max, self.u_max))
 
 

@@ -14,7 +14,13 @@ from typing import Any
 import numpy as np
 
 from segctl.config import TrainAcConfig
-from segctl.rl.actor_critic import ActorCritic, LearnerSettings, TrialResult, balanced, trace_window
+from segctl.rl.actor_critic import (
+    ActorCritic,
+    LearnerSettings,
+    TrialResult,
+    balanced,
+    trace_window,
+)
 from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
 from segctl.segway.dynamics import substeps_for

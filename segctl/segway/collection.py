@@ -6,11 +6,16 @@ Takes a `CollectConfig`, returns plain arrays; knows nothing of files or the run
 from __future__ import annotations
 
 from collections.abc import Callable
+
 import numpy as np
 
 from segctl.config import CollectConfig
 from segctl.data import CollectedData
-from segctl.segway.control import FeedbackController, design_controller, simulate_closed_loop
+from segctl.segway.control import (
+    FeedbackController,
+    design_controller,
+    simulate_closed_loop,
+)
 from segctl.segway.dynamics import substeps_for
 from segctl.segway.references import reference_with_rate
 

@@ -132,8 +132,3 @@ def mechanical_energy(state: np.ndarray, params: SegwayParameters) -> np.ndarray
     potential = m_b * params.gravity * l * np.cos(alpha)
     energy = kinetic + potential
     return energy if np.ndim(state) == 2 else energy[0]
-
-
-def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
-    """Wrap an angle to [-pi, pi), as the link angle is wherever it is observed or rewarded."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi

@@ -30,7 +30,12 @@ import numpy as np
 
 from segctl.segway.dynamics import DEFAULT_MAX_SUBSTEP, rk4_step, substeps_for
 from segctl.segway.parameters import SegwayParameters
-from segctl.segway.reward import observed_indices, quadratic_reward, weight_matrix, wrapped
+from segctl.segway.reward import (
+    observed_indices,
+    quadratic_reward,
+    weight_matrix,
+    wrapped,
+)
 
 THESIS_START_STATE = (-np.pi / 8, 0.0, 0.0, 0.0)
 LINK_WHEEL_OBSERVED = ("alpha", "alpha_dot", "beta_dot")
