@@ -129,11 +129,8 @@ def train_ac(
             run, summary = execute("train-ac", validated, function, root, parents=parents)
         else:
             previous = resolve_run(root, resume, "train-ac")
-            from segctl.runs import is_stale
-
+            _refuse_live(previous)
             info = previous.info()
-            if info.get("status") == "running" and not is_stale(info):
-                raise InputError(f"run {previous.id} is still running (pid {info.get('pid')}); stop it before resuming")
             stored = TrainAcConfig.model_validate(previous.config())
             if config is not None or set_ or seed is not None:
                 requested = load_config(TrainAcConfig, config, set_, seed)
@@ -173,6 +170,7 @@ def train_sae(
     config: ConfigOption = None,
     set_: SetOption = None,
     seed: SeedOption = None,
+    resume: Annotated[Optional[str], typer.Option("--resume", help="Continue this train-sae run from its checkpoint.")] = None,
 ) -> None:
     """Train the stacked auto-encoder of Algorithm 2 on collected data."""
 
@@ -181,30 +179,50 @@ def train_sae(
         from segctl.data import training_states
         from segctl.errors import InputError
         from segctl.runner import execute
+        from segctl.runs import resolve_run
 
-        if data is None:
-            raise InputError("train-sae needs --data <collect run>")
         root = _root()
-        validated = load_config(SaeConfig, config, set_, seed)
-        train_path, train_parent = _data_file(root, data)
+        previous = None
+        if resume is not None:
+            previous = resolve_run(root, resume, "train-sae")
+            _refuse_live(previous)
+            validated = SaeConfig.model_validate(previous.config())
+            if config is not None or set_ or seed is not None or data or validation:
+                raise InputError(f"--resume {previous.id} takes the run's own config and data; drop the other options")
+            from segctl.commands.train_sae import recorded_inputs
+
+            train_path, validation_path = recorded_inputs(previous)
+            parents = previous.info().get("parents", [])
+        else:
+            if data is None:
+                raise InputError("train-sae needs --data <collect run>")
+            validated = load_config(SaeConfig, config, set_, seed)
+            train_path, train_parent = _data_file(root, data)
+            validation_path, validation_parent = _data_file(root, validation) if validation else (None, None)
+            parents = [p for p in (train_parent, validation_parent) if p]
         train_states = training_states(train_path, validated.max_samples)
-        parents = [p for p in [train_parent] if p]
-        validation_states = None
-        if validation is not None:
-            validation_path, validation_parent = _data_file(root, validation)
-            validation_states = training_states(validation_path, validated.max_samples)
-            parents += [p for p in [validation_parent] if p]
-        from segctl.commands.train_sae import (
-            run_train_sae,  # torch: only once the inputs are known good
-        )
+        validation_states = training_states(validation_path, validated.max_samples) if validation_path else None
+        from segctl.commands.train_sae import run_train_sae  # torch: only once the inputs are known good
 
         run, summary = execute(
-            "train-sae", validated, lambda c, r: run_train_sae(c, r, train_states, validation_states, train_path), root,
-            parents=parents,
+            "train-sae", validated,
+            lambda c, r: run_train_sae(c, r, train_states, validation_states, train_path, validation_path,
+                                       resume=previous is not None),
+            root, parents=parents, run=previous,
         )
         _print_summary(run, summary)
 
     _guarded(body)
+
+
+def _refuse_live(run: Any) -> None:
+    """A run still running in a live process cannot be resumed."""
+    from segctl.errors import InputError
+    from segctl.runs import is_stale
+
+    info = run.info()
+    if info.get("status") == "running" and not is_stale(info):
+        raise InputError(f"run {run.id} is still running (pid {info.get('pid')}); stop it before resuming")
 
 
 def _data_file(root: Path, reference: str) -> tuple[Path, str | None]:

@@ -320,6 +320,7 @@ class SaeConfig(StrictModel):
     )
     dtype: Literal["float32", "float64"] = "float32"
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    checkpoint_every: Annotated[int, Field(ge=1)] = Field(10, description="iterations between checkpoints")
     max_samples: Annotated[int, Field(ge=2)] | None = Field(None, description="use at most this many samples (evenly spaced)")
 
     @model_validator(mode="after")

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from segctl.config import SaeConfig
-from segctl.errors import RunFailed
+from segctl.errors import InputError, RunFailed
 from segctl.progress import progress_bar
 from segctl.runs import Run
 from segctl.sae.metrics import Pca, Standardiser, code_ranges, reconstruction_figures
@@ -28,21 +30,68 @@ def figures_for(model: StackedAutoencoder, pca: Pca, states: np.ndarray, standar
     }
 
 
+CHECKPOINT = "checkpoint.pt"
+INPUTS = "inputs.json"
+
+
+def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """torch.save to a temp file, then rename: the checkpoint is always the old or the new one."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise InputError(f"no checkpoint in {path.parent}: nothing to resume")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # corrupt or hostile: refuse, run nothing
+        raise InputError(f"checkpoint {path} is unreadable or not plain tensors ({type(error).__name__})") from None
+
+
+def recorded_inputs(run: Run) -> tuple[Path, Path | None]:
+    """The data files a train-sae run was started on (for --resume)."""
+    try:
+        inputs = json.loads(run.artifact(INPUTS).read_text())
+    except (OSError, json.JSONDecodeError):
+        raise InputError(f"run {run.id} has no readable {INPUTS}: cannot resume it") from None
+    return Path(inputs["data"]), Path(inputs["validation"]) if inputs.get("validation") else None
+
+
 def run_train_sae(
-    config: SaeConfig, run: Run, train_states: np.ndarray, validation_states: np.ndarray | None, train_path: Path
+    config: SaeConfig,
+    run: Run,
+    train_states: np.ndarray,
+    validation_states: np.ndarray | None,
+    train_path: Path,
+    validation_path: Path | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
     total = sum(config.pretrain.iterations) + config.finetune.iterations
+    checkpoint_path = run.artifact(CHECKPOINT)
+    state = None
+    if resume:
+        state = load_checkpoint(checkpoint_path)
+        kept = run.metrics()[: int(state["records"])]
+        tmp = run.path / ".metrics.jsonl.tmp"
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
+        tmp.replace(run.path / "metrics.jsonl")
+    else:
+        run.artifact(INPUTS).write_text(json.dumps(
+            {"data": str(Path(train_path).resolve()), "validation": str(Path(validation_path).resolve()) if validation_path else None}))
     started = time.perf_counter()
     with progress_bar("train-sae", total) as advance:
+        advance(steps=int(state["records"]) if state else 0)
 
         def on_iteration(record: dict[str, Any]) -> None:
             run.log_metrics(record)
             advance(status=f"{record['phase']} {record['iteration']}  loss {record['loss']:.4g}")
 
         try:
-            model = train_sae(train_states, config, on_iteration)
+            model = train_sae(train_states, config, on_iteration, lambda c: save_checkpoint(checkpoint_path, c), state)
         except FloatingPointError as error:
-            raise RunFailed(str(error)) from None
+            raise RunFailed(f"{error}; the last good checkpoint is kept in {checkpoint_path}") from None
     seconds = time.perf_counter() - started
     standardiser = Standardiser.fit(train_states)
     pca = Pca.fit(train_states)

@@ -13,6 +13,7 @@ over chunks (`chunk_size`) so large hidden layers fit in memory without changing
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from typing import Any
@@ -79,9 +80,18 @@ def train_phase(
     generator: torch.Generator,
     on_iteration: OnIteration | None,
     noise_std: float = 0.0,
+    first_iteration: int = 0,
+    optimiser_state: dict[str, Any] | None = None,
+    on_checkpoint: Callable[[int, torch.optim.Optimizer], None] | None = None,
 ) -> list[float]:
-    """Train `parameters` to reconstruct `inputs` for `iterations` passes over the data."""
+    """Train `parameters` to reconstruct `inputs` for `iterations` passes over the data.
+
+    Starts after `first_iteration` completed ones (with `optimiser_state`) when resuming;
+    calls `on_checkpoint(iteration, optimiser)` every `checkpoint_every` iterations.
+    """
     optimiser = _optimiser(phase, parameters)
+    if optimiser_state:
+        optimiser.load_state_dict(optimiser_state)
     n = inputs.shape[0]
     batch = n if config.batch_size == "full" else min(config.batch_size, n)
     chunk = config.chunk_size or batch
@@ -106,7 +116,7 @@ def train_phase(
             total = total + decay.detach()
         return total
 
-    for iteration in range(1, iterations + 1):
+    for iteration in range(first_iteration + 1, iterations + 1):
         started = time.perf_counter()
         order = torch.randperm(n, generator=generator).to(inputs.device) if batch < n else None
         loss_sum = 0.0
@@ -124,13 +134,28 @@ def train_phase(
         if on_iteration is not None:
             on_iteration({"phase": name, "iteration": iteration, "loss": loss_sum,
                           "seconds": time.perf_counter() - started})
+        if on_checkpoint is not None and iteration % config.checkpoint_every == 0 and iteration < iterations:
+            on_checkpoint(iteration, optimiser)
     return losses
 
 
+Checkpoint = dict[str, Any]
+OnCheckpoint = Callable[[Checkpoint], None]
+
+
 def train_sae(
-    states: np.ndarray, config: SaeConfig, on_iteration: OnIteration | None = None
+    states: np.ndarray,
+    config: SaeConfig,
+    on_iteration: OnIteration | None = None,
+    on_checkpoint: OnCheckpoint | None = None,
+    resume: Checkpoint | None = None,
 ) -> StackedAutoencoder:
-    """Algorithm 2 on `states` (N, 4): pretrain layer by layer, unroll, fine-tune."""
+    """Algorithm 2 on `states` (N, 4): pretrain layer by layer, unroll, fine-tune.
+
+    Phases are numbered 0 .. depth-1 (pretraining of each encoder layer) and depth
+    (fine-tuning). `on_checkpoint` receives, every `checkpoint_every` iterations and at
+    each phase's end, everything needed to continue bit for bit; `resume` takes it back.
+    """
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
     device = choose_device(config.device)
@@ -143,19 +168,57 @@ def train_sae(
     variable_weights = torch.as_tensor(config.variable_weights, dtype=dtype, device=device)
     encoders, decoders = model.encoder_linear, model.decoder_linear
     depth = len(encoders)
+    start_phase, start_iteration = 0, 0
+    decoder_biases: list[torch.Tensor | None] = []
+    if resume is not None:
+        model.load_state_dict(resume["model"])
+        generator.set_state(resume["generator"])
+        start_phase, start_iteration = int(resume["phase"]), int(resume["iteration"])
+        decoder_biases = [b if b.numel() else None for b in resume["decoder_biases"]]
+
+    def checkpoint(phase: int, iteration: int, optimiser: torch.optim.Optimizer | None,
+                   shallow: nn.Module | None, records: int) -> None:
+        if on_checkpoint is None:
+            return
+        on_checkpoint({
+            "phase": phase, "iteration": iteration, "records": records,
+            "model": {k: v.detach().clone() for k, v in model.state_dict().items()},
+            "shallow": {} if shallow is None else {k: v.detach().clone() for k, v in shallow.state_dict().items()},
+            "optimiser": {} if optimiser is None else copy.deepcopy(optimiser.state_dict()),
+            "decoder_biases": [torch.empty(0) if b is None else b for b in decoder_biases],
+            "generator": generator.get_state(), "torch_rng": torch.get_rng_state(),
+        })
+
+    records = int(resume["records"]) if resume is not None else 0
+
+    def counted(record: dict[str, Any]) -> None:
+        nonlocal records
+        records += 1
+        if on_iteration is not None:
+            on_iteration(record)
 
     # 1. greedy layer-wise pretraining (Algorithm 2, lines 1-11)
     layer_inputs = inputs
-    decoder_biases = []
     for level in range(depth):
+        encoder = encoders[level]
+        if level < start_phase:  # done before the resume point: only its codes are needed
+            layer_inputs = _next_codes(encoder, level, depth, model, layer_inputs)
+            continue
         if config.pretrain.iterations[level] == 0:
             decoder_biases.append(None)
-            layer_inputs = _next_codes(encoders[level], level, depth, model, layer_inputs)
+            layer_inputs = _next_codes(encoder, level, depth, model, layer_inputs)
             continue
-        encoder = encoders[level]
+        resuming_here = resume is not None and level == start_phase
+        if resuming_here and start_iteration == 0:  # saved before this layer's decoder was drawn
+            torch.set_rng_state(resume["torch_rng"])
         decoder = nn.Linear(encoder.out_features, encoder.in_features).to(device=device, dtype=dtype)
         hidden = activation_module(config.activation) if level < depth - 1 else nn.Identity()
         output = activation_module(config.activation) if level > 0 else nn.Identity()
+        first, optimiser_state = 0, None
+        if resuming_here and start_iteration > 0:  # saved mid-layer: restore the decoder and optimiser
+            torch.set_rng_state(resume["torch_rng"])
+            decoder.load_state_dict(resume["shallow"])
+            first, optimiser_state = start_iteration, resume["optimiser"] or None
 
         def shallow(x: torch.Tensor, e: nn.Linear = encoder, d: nn.Linear = decoder,
                     h: nn.Module = hidden, o: nn.Module = output) -> torch.Tensor:
@@ -164,25 +227,34 @@ def train_sae(
         train_phase(
             shallow, [*encoder.parameters(), *decoder.parameters()], [encoder.weight, decoder.weight],
             layer_inputs, config.pretrain.iterations[level], config.pretrain, config,
-            variable_weights if level == 0 else None, f"pretrain-{level + 1}", generator, on_iteration,
-            config.input_noise if level == 0 else 0.0,
+            variable_weights if level == 0 else None, f"pretrain-{level + 1}", generator, counted,
+            config.input_noise if level == 0 else 0.0, first, optimiser_state,
+            lambda i, opt, lv=level, d=decoder: checkpoint(lv, i, opt, d, records),
         )
         decoder_biases.append(decoder.bias.detach().clone())
         layer_inputs = _next_codes(encoder, level, depth, model, layer_inputs)
+        checkpoint(level + 1, 0, None, None, records)
 
     # 2. unroll: decoder initialised from the transposed encoders (W3 = W2', W4 = W1')
-    with torch.no_grad():
-        for level in range(depth):
-            mirror = decoders[depth - 1 - level]
-            mirror.weight.copy_(encoders[level].weight.T)
-            if decoder_biases[level] is not None:
-                mirror.bias.copy_(decoder_biases[level])
+    resuming_finetune = resume is not None and start_phase == depth and start_iteration > 0
+    if not resuming_finetune:
+        with torch.no_grad():
+            for level in range(depth):
+                mirror = decoders[depth - 1 - level]
+                mirror.weight.copy_(encoders[level].weight.T)
+                if decoder_biases[level] is not None:
+                    mirror.bias.copy_(decoder_biases[level])
+    elif resume is not None:
+        torch.set_rng_state(resume["torch_rng"])
 
     # 3. fine-tune the whole network (lines 12-17)
     weights = [layer.weight for layer in [*encoders, *decoders]]
     train_phase(
         model.forward, list(model.parameters()), weights, inputs, config.finetune.iterations,
-        config.finetune, config, variable_weights, "finetune", generator, on_iteration, config.input_noise,
+        config.finetune, config, variable_weights, "finetune", generator, counted, config.input_noise,
+        start_iteration if resuming_finetune else 0,
+        resume["optimiser"] if resuming_finetune and resume is not None else None,
+        lambda i, opt: checkpoint(depth, i, opt, None, records),
     )
     model.eval()
     return model.cpu()
