@@ -226,6 +226,8 @@ def summarise(results: list[tuple[str, str, int, dict[str, Any]]], lqr: dict[str
                 "seconds_to_balance_spread": spread([f[1] if f else None for f in firsts]),
                 "final_greedy_return": median_or_none(finals),
                 "return_ratio_to_lqr": (median_or_none(finals) or float("nan")) / lqr[task],
+                "budget_trials": median_or_none([r["trials"] for r in runs]),
+                "wall_seconds": median_or_none([r["wall_seconds"] for r in runs]),
                 "ms_per_trial": median_or_none([1000 * r["wall_seconds"] / max(r["trials"], 1) for r in runs]),
                 "us_per_step": median_or_none([1e6 * r["wall_seconds"] / max(r["steps"], 1) for r in runs]),
                 "peak_mb": median_or_none([r["peak_mb"] for r in runs]),
@@ -237,7 +239,7 @@ def summarise(results: list[tuple[str, str, int, dict[str, Any]]], lqr: dict[str
 
 COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread", "steps_to_balance",
            "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return", "return_ratio_to_lqr",
-           "ms_per_trial", "us_per_step", "peak_mb"]
+           "budget_trials", "wall_seconds", "ms_per_trial", "us_per_step", "peak_mb"]
 
 
 def markdown(rows: list[dict[str, Any]], machine: dict[str, Any], scale: str) -> str:
@@ -251,7 +253,9 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any], scale: str) ->
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(cell(row.get(c)) for c in COLUMNS) + " |" for row in rows]
     lines += ["", "Medians over seeds; spreads are min–max. 'to balance': the first greedy evaluation from which every "
-              "later one balanced (|alpha| < 0.1 rad over the last 2 s). Thesis rows are quoted, not rerun.", ""]
+              "later one balanced (|alpha| < 0.1 rad over the last 2 s); a method that did not balance within its "
+              "budget_trials has no 'to balance' figures, and its wall_seconds is a lower bound on its time to "
+              "balance. Thesis rows are quoted, not rerun.", ""]
     lines += [f"- {name}: {text}" for name, text in SB3_SETTINGS.items()]
     return "\n".join(lines) + "\n"
 
@@ -341,14 +345,21 @@ def main() -> None:
                 export = str(args.export_runs) if args.export_runs and method != "segctl" and seed == 0 else None
                 specs.append((method, task, seed, budget, export))
     started = time.perf_counter()
+    args.out.mkdir(parents=True, exist_ok=True)
+    partial = args.out / "partial.jsonl"  # each finished job, so a long run that is stopped keeps what it did
+    partial.write_text("")
+    results = []
     with ProcessPoolExecutor(args.jobs, max_tasks_per_child=1) as pool:
-        results = list(pool.map(job, specs))
+        for result in pool.map(job, specs):
+            results.append(result)
+            with open(partial, "a") as handle:
+                handle.write(json.dumps(list(result)) + "\n")
     lqr = {task: lqr_return(task) for task in args.tasks}
     rows = summarise(results, lqr)
     machine = machine_info()
-    args.out.mkdir(parents=True, exist_ok=True)
     figures = plot(results, args.out, args.tasks)
-    output = {"scale": scale, "machine": machine, "seeds": seeds, "sb3_settings": SB3_SETTINGS, "skipped": skipped,
+    budgets = {f"{m}/{t}": b for m, t, _, b, _ in specs}
+    output = {"scale": scale, "machine": machine, "seeds": seeds, "budgets": budgets, "argv": sys.argv[1:], "sb3_settings": SB3_SETTINGS, "skipped": skipped,
               "seconds": time.perf_counter() - started, "rows": rows, "figures": figures,
               "runs": [{"method": m, "task": t, "seed": s, **r} for m, t, s, r in results]}
     (args.out / "results.json").write_text(json.dumps(output, indent=2))

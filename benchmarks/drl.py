@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import statistics
 import tempfile
 import time
@@ -69,7 +70,17 @@ def main() -> None:
         output["link_wheel_ms_per_trial"] = link_wheel_ms
         if args.thesis:
             segctl(runs, "collect", "--config", str(REPO / "configs/collect.toml"))
+            started = time.perf_counter()
             segctl(runs, "train-sae", "--data", newest(runs, "collect").name, "--config", str(REPO / "configs/sae-thesis.toml"))
+            sae_seconds = time.perf_counter() - started
+            peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+            sae_summary = json.loads((newest(runs, "train-sae") / "summary.json").read_text())
+            print(f"sae-thesis: {sae_seconds:.0f} s for the command ({sae_summary['seconds']:.0f} s training), "
+                  f"peak RSS of the largest child {peak_mb:.0f} MB, train mse {sae_summary['train_mse']:.4g} "
+                  f"(PCA-3 {sae_summary['pca3_train_mse']:.4g}), alpha R2 {sae_summary['per_variable']['alpha']['r2']:.4f}")
+            output["sae_thesis"] = {"command_seconds": sae_seconds, "training_seconds": sae_summary["seconds"],
+                                    "peak_rss_mb": peak_mb, "train_mse": sae_summary["train_mse"],
+                                    "pca3_train_mse": sae_summary["pca3_train_mse"]}
             thesis = learn(runs, "drl-thesis.toml", newest(runs, "train-sae").name, args.seeds)
             report("drl-thesis.toml", thesis, 500)
             output["drl_thesis"] = thesis

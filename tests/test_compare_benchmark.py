@@ -15,7 +15,7 @@ from conftest import REPO
 HAVE_SB3 = importlib.util.find_spec("stable_baselines3") is not None
 EXPECTED_COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread",
                     "steps_to_balance", "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return",
-                    "return_ratio_to_lqr", "ms_per_trial", "us_per_step", "peak_mb"]
+                    "return_ratio_to_lqr", "budget_trials", "wall_seconds", "ms_per_trial", "us_per_step", "peak_mb"]
 
 
 def test_quick_path_on_a_tiny_budget(tmp_path: Path) -> None:
@@ -49,15 +49,23 @@ def committed_results() -> list[Path]:
 
 @pytest.mark.skipif(not committed_results(), reason="no committed comparison results yet")
 def test_readme_quotes_the_committed_results() -> None:
+    """README quotes segctl's wall-clock advantage over SAC per task, as in the committed results.
+
+    When SAC did not balance within its budget, its whole training time is a lower bound
+    and the README must say so with '>='.
+    """
     readme = (REPO / "README.md").read_text()
     for path in committed_results():
         results = json.loads(path.read_text())
         rows = {(r["task"], r["method"]): r for r in results["rows"]}
         for task in {r["task"] for r in results["rows"]}:
             ours, sac = rows.get((task, "segctl")), rows.get((task, "sb3-sac"))
-            if not ours or not sac or not ours.get("seconds_to_balance") or not sac.get("seconds_to_balance"):
+            if not ours or not sac or not ours.get("seconds_to_balance"):
                 continue
-            ratio = sac["seconds_to_balance"] / ours["seconds_to_balance"]
-            quoted = re.search(rf"<!-- {task}-wall-clock-ratio -->\s*([\d,.]+)x", readme)
+            bound = sac.get("seconds_to_balance") is None
+            sac_seconds = sac["wall_seconds"] if bound else sac["seconds_to_balance"]
+            ratio = sac_seconds / ours["seconds_to_balance"]
+            quoted = re.search(rf"<!-- {task}-wall-clock-ratio -->\s*(>=\s*)?([\d,.]+)x", readme)
             assert quoted, f"README does not quote the {task} wall-clock ratio"
-            assert float(quoted.group(1).replace(",", "")) == pytest.approx(ratio, rel=0.01)
+            assert bool(quoted.group(1)) == bound
+            assert float(quoted.group(2).replace(",", "")) == pytest.approx(ratio, rel=0.01)
