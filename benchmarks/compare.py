@@ -322,6 +322,7 @@ def main() -> None:
     args = parser.parse_args()
     scale = "full" if args.full else "quick"
     settings = SCALES[scale]
+    overridden = any(v is not None for v in (args.seeds, args.sac_steps, args.ppo_steps, args.ac_trials))
     seeds = args.seeds or settings["seeds"]
     methods = list(args.methods)
     skipped = None
@@ -363,8 +364,9 @@ def main() -> None:
               "seconds": time.perf_counter() - started, "rows": rows, "figures": figures,
               "runs": [{"method": m, "task": t, "seed": s, **r} for m, t, s, r in results]}
     (args.out / "results.json").write_text(json.dumps(output, indent=2))
-    (args.out / "results.md").write_text(markdown(rows, machine, scale))
-    print(markdown(rows, machine, scale))
+    label = f"{scale}, budgets overridden: {' '.join(sys.argv[1:])}" if overridden else scale
+    (args.out / "results.md").write_text(markdown(rows, machine, label))
+    print(markdown(rows, machine, label))
 
 
 if __name__ == "__main__":

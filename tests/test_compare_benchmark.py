@@ -44,7 +44,7 @@ def test_quick_path_on_a_tiny_budget(tmp_path: Path) -> None:
 
 
 def committed_results() -> list[Path]:
-    return sorted((REPO / "benchmarks" / "results").glob("compare-*/results.json"))
+    return sorted((REPO / "benchmarks" / "results").glob("compare*/results.json"))
 
 
 @pytest.mark.skipif(not committed_results(), reason="no committed comparison results yet")
