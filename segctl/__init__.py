@@ -1,20 +1,48 @@
 """segctl: learning to balance a two-wheeled segway with actor-critic reinforcement learning.
 
-Importing segctl registers the Gymnasium environment `segctl/Segway-v0`.
+Importing segctl registers the Gymnasium environment `segctl/Segway-v0`: at once if
+gymnasium is already imported, otherwise the moment it is (a post-import hook), so the
+command line does not pay for importing gymnasium when it does not use it.
 """
 
 from __future__ import annotations
+
+import importlib.abc
+import importlib.util
+import sys
+from types import ModuleType
+from typing import Any
 
 __version__ = "0.1.0"
 
 ENV_ID = "segctl/Segway-v0"
 
 
-def _register_env() -> None:
-    import gymnasium
-
+def _register_env(gymnasium: ModuleType) -> None:
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="segctl.segway.env:SegwayEnv")
 
 
-_register_env()
+class _RegisterWhenGymnasiumLoads(importlib.abc.MetaPathFinder):
+    """Finds gymnasium's real spec once and registers the env right after gymnasium executes."""
+
+    def find_spec(self, fullname: str, path: Any = None, target: Any = None) -> Any:
+        if fullname != "gymnasium":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(fullname)
+        if spec is not None and spec.loader is not None:
+            execute = spec.loader.exec_module
+
+            def execute_and_register(module: ModuleType) -> None:
+                execute(module)
+                _register_env(module)
+
+            spec.loader.exec_module = execute_and_register  # type: ignore[method-assign]
+        return spec
+
+
+if "gymnasium" in sys.modules:
+    _register_env(sys.modules["gymnasium"])
+elif not any(isinstance(finder, _RegisterWhenGymnasiumLoads) for finder in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterWhenGymnasiumLoads())

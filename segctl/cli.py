@@ -202,7 +202,9 @@ def train_sae(
             parents = [p for p in (train_parent, validation_parent) if p]
         train_states = training_states(train_path, validated.max_samples)
         validation_states = training_states(validation_path, validated.max_samples) if validation_path else None
-        from segctl.commands.train_sae import run_train_sae  # torch: only once the inputs are known good
+        from segctl.commands.train_sae import (
+            run_train_sae,  # torch: only once the inputs are known good
+        )
 
         run, summary = execute(
             "train-sae", validated,

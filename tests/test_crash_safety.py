@@ -12,7 +12,6 @@ import time
 from pathlib import Path
 
 import torch
-
 from conftest import CONFIGS, REPO, run_dirs
 
 SAE = ["--config", CONFIGS / "sae.toml", "--set", "layers=[4, 96, 96, 3]", "--set", "pretrain.iterations=[3, 3, 3]",

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import gymnasium
 import numpy as np
 import pytest
@@ -16,6 +19,14 @@ def test_registered_on_import_and_passes_check_env() -> None:
     assert segctl.ENV_ID in gymnasium.registry
     env = gymnasium.make(segctl.ENV_ID)
     check_env(env.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("order", ["import segctl, gymnasium", "import gymnasium, segctl"])
+def test_registered_whichever_is_imported_first(order: str) -> None:
+    code = f"{order}\nenv = gymnasium.make(segctl.ENV_ID)\nprint(env.reset()[0][0])"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert float(result.stdout) == pytest.approx(-np.pi / 8)
 
 
 def test_start_state_reward_and_truncation() -> None:

@@ -251,12 +251,22 @@ def evaluate_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
         probe = summary.get("probe_r2", {})
         recon = summary.get("per_variable", {})
         x = np.arange(len(names))
-        ax.bar(x - 0.2, [recon.get(n, {}).get("r2") or 0 for n in names], 0.4, label="reconstruction R²")
-        ax.bar(x + 0.2, [probe.get(n, 0) for n in names], 0.4, label="probe from code R²")
+        for offset, values, label in (
+            (-0.2, [recon.get(n, {}).get("r2") or 0.0 for n in names], "reconstruction R²"),
+            (0.2, [probe.get(n, 0.0) for n in names], "probe from code R²"),
+        ):
+            bars = ax.bar(x + offset, np.maximum(values, -1.0), 0.4, label=label)
+            for bar, value in zip(bars, values):
+                if value < -1.0:  # clipped: say the real value
+                    ax.annotate(f"{value:.1f}", (bar.get_x() + bar.get_width() / 2, -1.0), ha="center", va="top", fontsize=7)
         ax.set_xticks(x, [LABELS[n] for n in names])
-        ax.set_ylim(min(0, *(probe.get(n, 0) for n in names)), 1.05)
+        ax.set_ylim(-1.15, 1.05)
+        ax.axhline(0.0, color="k", lw=0.5)
         ax.legend(fontsize=8)
-        return [(_save(fig, folder, f"{prefix}-code-evidence.png"), "What the code keeps: R² of the reconstruction and of a probe fitted on the code alone (Section 4.2).")]
+        caption = ("What the code keeps: R² of the reconstruction and of a probe fitted on the code alone, relative to "
+                   "the evaluated data's own variance, so a variable that barely moves in it scores low for small errors "
+                   "(Section 4.2).")
+        return [(_save(fig, folder, f"{prefix}-code-evidence.png"), caption)]
     return []
 
 
