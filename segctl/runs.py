@@ -150,6 +150,13 @@ class Run:
                 break
         return records
 
+    def keep_metrics(self, count: int) -> None:
+        """Keep only the first `count` metrics lines (on resume: those up to the checkpoint)."""
+        kept = self.metrics()[:count]
+        tmp = self.path / ".metrics.jsonl.tmp"
+        tmp.write_text("".join(json.dumps(r, allow_nan=False, default=_json_default) + "\n" for r in kept))
+        tmp.replace(self.path / "metrics.jsonl")
+
     def write_summary(self, summary: dict[str, Any]) -> None:
         write_json_atomic(self.path / "summary.json", summary)
 

@@ -78,7 +78,7 @@ def test_kernel_matches_dense_algorithm_1() -> None:
 
 def test_trace_window_follows_tolerance() -> None:
     assert trace_window(0.65, 0.97, 1e-4) == 20  # 0.6305^19 >= 1e-4 > 0.6305^20
-    assert 0.65 * 0.97 ** 1 > 0 and (0.65 * 0.97) ** 19 >= 1e-4 > (0.65 * 0.97) ** 20
+    assert (0.65 * 0.97) ** 19 >= 1e-4 > (0.65 * 0.97) ** 20  # the window's definition
     assert trace_window(0.0, 0.97, 1e-4) == 1
 
 

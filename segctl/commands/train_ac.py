@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -59,14 +58,6 @@ def load_encoder(model_run: Run, config: TrainAcConfig) -> tuple[EncoderArrays, 
     return model.encoder_arrays(), ranges
 
 
-def _keep_metrics_up_to(run: Run, trials_done: int) -> None:
-    """On resume, drop metrics of trials after the checkpoint (they will be rerun)."""
-    kept = [r for r in run.metrics() if r.get("trial", 0) <= trials_done]
-    tmp = run.path / ".metrics.jsonl.tmp"
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
-    tmp.replace(run.path / "metrics.jsonl")
-
-
 def run_train_ac(
     config: TrainAcConfig,
     run: Run,
@@ -81,7 +72,7 @@ def run_train_ac(
     checkpoint_path = run.artifact(CHECKPOINT)
     if resume:
         trainer.restore(load_checkpoint(checkpoint_path))
-        _keep_metrics_up_to(run, trainer.trials_done)
+        run.keep_metrics(trainer.trials_done)  # one line per trial; later ones are rerun
     with progress_bar("train-ac", config.trials) as advance:
         advance(steps=trainer.trials_done)
         while trainer.trials_done < config.trials:

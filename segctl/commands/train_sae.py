@@ -73,10 +73,7 @@ def run_train_sae(
     state = None
     if resume:
         state = load_checkpoint(checkpoint_path)
-        kept = run.metrics()[: int(state["records"])]
-        tmp = run.path / ".metrics.jsonl.tmp"
-        tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
-        tmp.replace(run.path / "metrics.jsonl")
+        run.keep_metrics(int(state["records"]))
     else:
         run.artifact(INPUTS).write_text(json.dumps(
             {"data": str(Path(train_path).resolve()), "validation": str(Path(validation_path).resolve()) if validation_path else None}))

@@ -43,18 +43,17 @@ def fit_normalisation(states: np.ndarray, kind: str) -> tuple[np.ndarray, np.nda
     return states.mean(axis=0), np.maximum(states.std(axis=0), 1e-12)
 
 
-def reconstruction_cost(
-    output: torch.Tensor, target: torch.Tensor, variable_weights: torch.Tensor | None,
-    weights: list[torch.Tensor], weight_decay: float,
-) -> torch.Tensor:
-    """Eq. 2.2.30: mean (weighted) squared error plus lambda/2 * sum of squared weights."""
+def reconstruction_cost(output: torch.Tensor, target: torch.Tensor, variable_weights: torch.Tensor | None) -> torch.Tensor:
+    """The first term of Eq. 2.2.30: mean (optionally per-variable weighted) squared error."""
     squared = (output - target) ** 2
     if variable_weights is not None:
         squared = squared * variable_weights
-    cost = squared.mean()
-    if weight_decay > 0:
-        cost = cost + 0.5 * weight_decay * sum((w**2).sum() for w in weights)
-    return cost
+    return squared.mean()
+
+
+def weight_decay_cost(weights: list[torch.Tensor], weight_decay: float) -> torch.Tensor:
+    """The second term of Eq. 2.2.30: lambda/2 * sum of squared weights (biases excluded)."""
+    return 0.5 * weight_decay * sum((w**2).sum() for w in weights)
 
 
 def _optimiser(phase: SaePhase, parameters: list[nn.Parameter]) -> torch.optim.Optimizer:
@@ -107,11 +106,11 @@ def train_phase(
             noisy = part
             if noise_std > 0:  # denoising: reconstruct the clean input from a corrupted one
                 noisy = part + noise_std * torch.randn(part.shape, generator=generator, dtype=part.dtype).to(part.device)
-            cost = reconstruction_cost(forward(noisy), part, variable_weights, decay_weights, 0.0) * share
+            cost = reconstruction_cost(forward(noisy), part, variable_weights) * share
             cost.backward()
             total = total + cost.detach()
         if config.weight_decay > 0:
-            decay = 0.5 * config.weight_decay * sum((w**2).sum() for w in decay_weights)
+            decay = weight_decay_cost(decay_weights, config.weight_decay)
             decay.backward()
             total = total + decay.detach()
         return total
