@@ -44,3 +44,10 @@ def segctl(runs_dir: Path) -> CliRunner:
 def run_dirs(runs_dir: Path, command: str) -> list[Path]:
     folder = runs_dir / command
     return sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
+
+
+def assert_input_error(result: subprocess.CompletedProcess, message: str) -> None:
+    """Exit code 2, `message` on stderr, and no traceback: how segctl refuses bad input."""
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr, result.stderr

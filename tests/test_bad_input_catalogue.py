@@ -18,7 +18,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import CONFIGS, REPO, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, run_dirs
 
 
 def cli(runs: Path, *args: object, limit_file_size: int | None = None) -> subprocess.CompletedProcess:
@@ -220,6 +220,6 @@ def test_read_only_runs_directory(tmp_path: Path) -> None:
     os.chmod(runs / "collect", 0o555)
     try:
         result = cli(runs, "collect", "--set", "duration=1")
-        assert result.returncode == 2 and "cannot create a run" in result.stderr
+        assert_input_error(result, "cannot create a run")
     finally:
         os.chmod(runs / "collect", 0o755)

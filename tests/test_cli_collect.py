@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import CONFIGS, REPO, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, run_dirs
 
 from segctl.data import read_data
 
@@ -72,10 +72,10 @@ def test_unknown_key_in_preset_file(segctl, runs_dir: Path, tmp_path: Path) -> N
     preset = tmp_path / "bad.toml"
     preset.write_text("duration = 2.0\n[controller]\ninput_wieght = 1.0\n")
     result = segctl("collect", "--config", preset)
-    assert result.returncode == 2 and "controller.input_wieght: unknown key" in result.stderr
+    assert_input_error(result, "controller.input_wieght: unknown key")
     preset.write_text("duration = [\n")
     result = segctl("collect", "--config", preset)
-    assert result.returncode == 2 and "not valid TOML" in result.stderr
+    assert_input_error(result, "not valid TOML")
     assert not run_dirs(runs_dir, "collect")
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import CONFIGS, run_dirs
+from conftest import CONFIGS, assert_input_error, run_dirs
 
 FAST = ["--config", CONFIGS / "sae.toml", "--set", "finetune.iterations=3", "--set", "pretrain.iterations=[1,1,1]"]
 
@@ -73,8 +73,7 @@ def bad_files(tmp: Path) -> list[tuple[str, str]]:
 def test_bad_data_files_exit_2(segctl, runs_dir: Path, tmp_path: Path) -> None:
     for path, message in bad_files(tmp_path):
         result = segctl("train-sae", "--data", path, *FAST)
-        assert result.returncode == 2 and message in result.stderr, (path, result.stderr)
-        assert "Traceback" not in result.stderr
+        assert_input_error(result, message)
     assert not run_dirs(runs_dir, "train-sae")
 
 
@@ -85,7 +84,7 @@ def test_bad_data_files_exit_2(segctl, runs_dir: Path, tmp_path: Path) -> None:
 ])
 def test_bad_architecture_exits_2(segctl, runs_dir: Path, collected: tuple[str, str], override: str, message: str) -> None:
     result = segctl("train-sae", "--data", collected[0], *FAST, "--set", override)
-    assert result.returncode == 2 and message in result.stderr, result.stderr
+    assert_input_error(result, message)
     assert not run_dirs(runs_dir, "train-sae")
 
 
@@ -93,7 +92,7 @@ def test_data_from_the_wrong_command(segctl, runs_dir: Path) -> None:
     segctl("train-ac", "--set", "trials=1", check=True)
     (run,) = run_dirs(runs_dir, "train-ac")
     result = segctl("train-sae", "--data", run.name)
-    assert result.returncode == 2 and "is a train-ac run; expected collect" in result.stderr
+    assert_input_error(result, "is a train-ac run; expected collect")
     assert segctl("train-sae").returncode == 2
 
 
@@ -102,5 +101,4 @@ def test_corrupt_model_file_gives_a_clear_error(segctl, runs_dir: Path, collecte
     (run,) = run_dirs(runs_dir, "train-sae")
     (run / "model.pt").write_bytes(b"PK\x03\x04 corrupt")
     result = segctl("evaluate", run.name, "--data", collected[1])
-    assert result.returncode == 2 and "corrupt or not a plain state_dict" in result.stderr
-    assert "Traceback" not in result.stderr
+    assert_input_error(result, "corrupt or not a plain state_dict")

@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import CONFIGS, REPO, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, run_dirs
 
 from segctl.errors import InputError
 from segctl.rl.policy import load_policy
@@ -96,8 +96,7 @@ BAD = [
 @pytest.mark.parametrize(("arguments", "message"), BAD)
 def test_bad_train_ac_config_exits_2(segctl, runs_dir: Path, arguments: list[str], message: str) -> None:
     result = segctl("train-ac", *arguments)
-    assert result.returncode == 2 and message in result.stderr, result.stderr
-    assert "Traceback" not in result.stderr
+    assert_input_error(result, message)
     assert not run_dirs(runs_dir, "train-ac")
 
 
@@ -105,12 +104,12 @@ def test_resume_refusals(segctl, runs_dir: Path) -> None:
     segctl("collect", "--set", "duration=1", check=True)
     (collect_run,) = run_dirs(runs_dir, "collect")
     result = segctl("train-ac", "--resume", collect_run.name)
-    assert result.returncode == 2 and "is a collect run; expected train-ac" in result.stderr
+    assert_input_error(result, "is a collect run; expected train-ac")
     segctl("train-ac", *QUICK, check=True)
     (run,) = run_dirs(runs_dir, "train-ac")
     before = (run / "metrics.jsonl").read_text()
     result = segctl("train-ac", "--resume", run.name, "--set", "trials=25", "--config", CONFIGS / "ac-link.toml")
-    assert result.returncode == 2 and "config differs" in result.stderr
+    assert_input_error(result, "config differs")
     assert (run / "metrics.jsonl").read_text() == before
     assert segctl("train-ac", "--resume", "nonexistent").returncode == 2
 
@@ -139,8 +138,8 @@ def test_pickled_policy_is_refused(tmp_path: Path) -> None:
 def test_evaluate_refuses_wrong_runs(segctl, runs_dir: Path) -> None:
     segctl("collect", "--set", "duration=1", check=True)
     result = segctl("evaluate", "latest")
-    assert result.returncode == 2 and "no completed train-ac run" in result.stderr
+    assert_input_error(result, "no completed train-ac run")
     (collect_run,) = run_dirs(runs_dir, "collect")
     result = segctl("evaluate", collect_run.name)
-    assert result.returncode == 2 and "expected train-ac" in result.stderr
+    assert_input_error(result, "expected train-ac")
     assert not run_dirs(runs_dir, "evaluate")

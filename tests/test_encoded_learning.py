@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, run_dirs
+from conftest import CONFIGS, assert_input_error, run_dirs
 
 from segctl.config import CollectConfig, SaeConfig, TrainAcConfig, validate_config
 from segctl.rl.actor_critic import ActorCritic, learner_observation
@@ -126,23 +126,23 @@ def test_encoder_bad_input(segctl, runs_dir: Path, sae_run: Path) -> None:
     ]
     for arguments, message in cases:
         result = segctl("train-ac", *drl, *arguments)
-        assert result.returncode == 2 and message in result.stderr, result.stderr
+        assert_input_error(result, message)
     assert segctl("train-ac", *drl).returncode == 2  # auto ranges without an encoder
 
     description = json.loads((sae_run / "model.json").read_text())
     description.pop("code_ranges")
     (sae_run / "model.json").write_text(json.dumps(description))
     result = segctl("train-ac", *drl, "--encoder", sae_run.name)
-    assert result.returncode == 2 and "stored no code ranges" in result.stderr
+    assert_input_error(result, "stored no code ranges")
 
     wrong = StackedAutoencoder([5, 8, 3])
     save_model(wrong, sae_run, {"code_ranges": []})
     result = segctl("train-ac", *drl, "--encoder", sae_run.name)
-    assert result.returncode == 2 and "takes 5 inputs" in result.stderr
+    assert_input_error(result, "takes 5 inputs")
 
     info = json.loads((sae_run / "run.json").read_text())
     info["status"] = "failed"
     (sae_run / "run.json").write_text(json.dumps(info))
     result = segctl("train-ac", *drl, "--encoder", sae_run.name)
-    assert result.returncode == 2 and "not completed" in result.stderr
+    assert_input_error(result, "not completed")
     assert not run_dirs(runs_dir, "train-ac")

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import CONFIGS, REPO, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, run_dirs
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -87,7 +87,7 @@ def test_report_on_failed_and_running_runs(store: Path, tmp_path: Path) -> None:
 
 def test_missing_run_exits_2(store: Path) -> None:
     result = cli(store, "report", "no-such-run", check=False)
-    assert result.returncode == 2 and "no-such-run" in result.stderr
+    assert_input_error(result, "no-such-run")
 
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
