@@ -61,20 +61,19 @@ class StackedAutoencoder(nn.Module):
     def denormalise(self, values: torch.Tensor) -> torch.Tensor:
         return values.double() * self.input_scale + self.input_mean
 
+    def _through(self, layers: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
+        """Eq. 2.2.26 and 2.2.27 layer by layer; the last layer (code or output) is linear."""
+        for i, layer in enumerate(layers):
+            x = layer(x)
+            if i < len(layers) - 1:
+                x = self.activation(x)
+        return x
+
     def encode_normalised(self, z: torch.Tensor) -> torch.Tensor:
-        """Eq. 2.2.26 and 2.2.27 layer by layer; the last (code) layer is linear."""
-        for i, layer in enumerate(self.encoder_linear):
-            z = layer(z)
-            if i < len(self.encoder_linear) - 1:
-                z = self.activation(z)
-        return z
+        return self._through(self.encoder_linear, z)
 
     def decode_normalised(self, code: torch.Tensor) -> torch.Tensor:
-        for i, layer in enumerate(self.decoder_linear):
-            code = layer(code)
-            if i < len(self.decoder_linear) - 1:
-                code = self.activation(code)
-        return code
+        return self._through(self.decoder_linear, code)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         """Reconstruction in normalised units."""
