@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from segctl.config import CollectConfig, read_toml, validate_config
-from segctl.segway.collection import collect
+from segctl.collection import collect
 
 REPO = Path(__file__).resolve().parents[1]
 

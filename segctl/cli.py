@@ -1,9 +1,10 @@
 """The `segctl` command line: one thin function per subcommand, no science here.
 
-Each command: parse -> load TOML preset -> apply `--set key=value` -> validate (before
-anything is written) -> claim a run directory -> `run_<command>(config, run)` -> summary.
-Heavy modules (numpy, numba, h5py, torch, matplotlib) are imported inside the commands,
-so `segctl --help` starts fast.
+Each command calls `segctl.commands.<command>.prepare(context, ...) -> Plan` (config,
+inputs and memory checked, nothing written) and `segctl.runner.execute(plan, context)`
+(claim or lock the run, run it, record how it ended); this module only parses options
+and prints. Heavy modules (numpy, numba, h5py, torch, matplotlib) are imported inside the
+commands, so `segctl --help` starts fast.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ SetOption = Annotated[
 ]
 SeedOption = Annotated[Optional[int], typer.Option("--seed", help="Random seed (overrides the config's).")]
 
-_state: dict[str, Any] = {"runs_dir": None}
+_state: dict[str, Any] = {"runs_dir": None, "memory_budget": None}
 
 
 @app.callback()
@@ -41,8 +42,20 @@ def _main(
     runs_dir: Annotated[
         Optional[Path], typer.Option("--runs-dir", help="Run store root (default: $SEGCTL_RUNS_DIR or ./runs).")
     ] = None,
+    memory_budget: Annotated[
+        Optional[float], typer.Option("--memory-budget", help="GB one run may use (default: $SEGCTL_MEMORY_BUDGET or half the machine).")
+    ] = None,
 ) -> None:
     _state["runs_dir"] = runs_dir
+    _state["memory_budget"] = memory_budget
+
+
+def _context() -> Any:
+    from segctl.memory import memory_budget
+    from segctl.runner import Context
+    from segctl.runs import runs_root
+
+    return Context(runs_root(_state["runs_dir"]), memory_budget(_state["memory_budget"]))
 
 
 def _root() -> Path:
@@ -57,11 +70,38 @@ def _fail(error: SegctlError) -> None:
 
 
 def _guarded(body: Callable[[], None]) -> None:
-    """Run a command body; a SegctlError becomes a one-line message and its exit code."""
+    """Run a command body; every error becomes a one-line message and its exit code, never a traceback.
+
+    SegctlError carries its own code. Anything else escaped the checks: an OSError is about
+    a path the user gave (exit 2); the rest is a segctl bug, shown in one line (exit 1)
+    with the traceback behind SEGCTL_DEBUG=1.
+    """
     try:
         body()
     except SegctlError as error:
         _fail(error)
+    except OSError as error:
+        from segctl.errors import InputError
+        from segctl.files import describe_os_error
+
+        _fail(InputError(f"cannot use {str(error.filename)[:200] if error.filename else 'a path'}: {describe_os_error(error)}"))
+    except (KeyboardInterrupt, typer.Exit):
+        raise
+    except Exception as error:
+        import os
+
+        if os.environ.get("SEGCTL_DEBUG"):
+            raise
+        _fail(SegctlError(f"unexpected {type(error).__name__}: {str(error)[:300]} (SEGCTL_DEBUG=1 shows the traceback)"))
+
+
+def _launch(prepare: Callable[..., Any], *args: Any, **options: Any) -> tuple[Any, dict[str, Any]]:
+    """prepare(context, ...) -> Plan, then execute it: the one path of every command."""
+    from segctl.runner import execute
+
+    context = _context()
+    plan = prepare(context, *args, **options)
+    return execute(plan, context)
 
 
 def _print_summary(run: Any, summary: dict[str, Any]) -> None:
@@ -79,13 +119,9 @@ def collect(config: ConfigOption = None, set_: SetOption = None, seed: SeedOptio
     """Run the observer-based feedback controller and write data.h5 (Section 4.1.2)."""
 
     def body() -> None:
-        from segctl.commands.collect import run_collect
-        from segctl.config import CollectConfig, load_config
-        from segctl.runner import execute
+        from segctl.commands import collect
 
-        validated = load_config(CollectConfig, config, set_, seed)
-        run, summary = execute("collect", validated, run_collect, _root())
-        _print_summary(run, summary)
+        _print_summary(*_launch(collect.prepare, config, set_, seed))
 
     _guarded(body)
 
@@ -98,7 +134,7 @@ def train_ac(
     config: ConfigOption = None,
     set_: SetOption = None,
     seed: SeedOption = None,
-    resume: Annotated[Optional[str], typer.Option("--resume", help="Continue this train-ac run from its checkpoint.")] = None,
+    resume: Annotated[Optional[str], typer.Option("--resume", help="Continue this train-ac run from its checkpoint (--set trials=N extends a completed one).")] = None,
     encoder: Annotated[
         Optional[str], typer.Option("--encoder", help="Observe through this train-sae run's encoder (Algorithm 3).")
     ] = None,
@@ -106,58 +142,11 @@ def train_ac(
     """Learn to balance with the actor-critic of Algorithm 1 (Algorithm 3 with --encoder)."""
 
     def body() -> None:
-        from segctl.commands.train_ac import load_encoder, run_train_ac
-        from segctl.config import TrainAcConfig, load_config
-        from segctl.errors import InputError
-        from segctl.runner import execute
-        from segctl.runs import resolve_run
+        from segctl.commands import train_ac
 
-        root = _root()
-        if resume is None:
-            validated = load_config(TrainAcConfig, config, set_, seed)
-            parents: list[str] = []
-            function = run_train_ac
-            if encoder is not None:
-                model_run = resolve_run(root, encoder, "train-sae")
-                _require_completed(model_run)
-                arrays, ranges = load_encoder(model_run, validated)
-                _check_grid(validated, ranges)
-                parents = [model_run.id]
-                function = lambda c, r: run_train_ac(c, r, encoder=arrays, code_ranges=ranges, encoder_run=model_run.id)  # noqa: E731
-            elif validated.features.ranges == "auto" or validated.features.widths == "auto":
-                raise InputError("features.ranges or widths = 'auto' needs --encoder <train-sae run>")
-            run, summary = execute("train-ac", validated, function, root, parents=parents)
-        else:
-            previous = resolve_run(root, resume, "train-ac")
-            _refuse_live(previous)
-            info = previous.info()
-            stored = TrainAcConfig.model_validate(previous.config())
-            if config is not None or set_ or seed is not None:
-                requested = load_config(TrainAcConfig, config, set_, seed)
-                if requested != stored:
-                    raise InputError(f"--resume {previous.id}: the config differs from the run's; resume takes the run's own config")
-            parents = info.get("parents", [])
-            if parents:
-                model_run = resolve_run(root, parents[0], "train-sae")
-                arrays, ranges = load_encoder(model_run, stored)
-                function = lambda c, r: run_train_ac(c, r, resume=True, encoder=arrays, code_ranges=ranges, encoder_run=model_run.id)  # noqa: E731
-            else:
-                function = lambda c, r: run_train_ac(c, r, resume=True)  # noqa: E731
-            run, summary = execute("train-ac", stored, function, root, run=previous)
-        _print_summary(run, summary)
+        _print_summary(*_launch(train_ac.prepare, config, set_, seed, resume=resume, encoder=encoder))
 
     _guarded(body)
-
-
-def _check_grid(config: Any, ranges: Any) -> None:
-    """Build the grid once before claiming a run, so layout errors exit 2 with nothing written."""
-    from segctl.errors import InputError
-    from segctl.rl.training import build_grid
-
-    try:
-        build_grid(config, ranges)
-    except ValueError as error:
-        raise InputError(str(error)) from None
 
 
 DataOption = Annotated[Optional[str], typer.Option("--data", help="A collect run (or a data.h5 path).")]
@@ -175,76 +164,11 @@ def train_sae(
     """Train the stacked auto-encoder of Algorithm 2 on collected data."""
 
     def body() -> None:
-        from segctl.config import SaeConfig, load_config
-        from segctl.data import training_states
-        from segctl.errors import InputError
-        from segctl.runner import execute
-        from segctl.runs import resolve_run
+        from segctl.commands import train_sae
 
-        root = _root()
-        previous = None
-        if resume is not None:
-            previous = resolve_run(root, resume, "train-sae")
-            _refuse_live(previous)
-            validated = SaeConfig.model_validate(previous.config())
-            if config is not None or set_ or seed is not None or data or validation:
-                raise InputError(f"--resume {previous.id} takes the run's own config and data; drop the other options")
-            from segctl.commands.train_sae import recorded_inputs
-
-            train_path, validation_path = recorded_inputs(previous)
-            parents = previous.info().get("parents", [])
-        else:
-            if data is None:
-                raise InputError("train-sae needs --data <collect run>")
-            validated = load_config(SaeConfig, config, set_, seed)
-            train_path, train_parent = _data_file(root, data)
-            validation_path, validation_parent = _data_file(root, validation) if validation else (None, None)
-            parents = [p for p in (train_parent, validation_parent) if p]
-        train_states = training_states(train_path, validated.max_samples)
-        validation_states = training_states(validation_path, validated.max_samples) if validation_path else None
-        from segctl.commands.train_sae import (
-            run_train_sae,  # torch: only once the inputs are known good
-        )
-
-        run, summary = execute(
-            "train-sae", validated,
-            lambda c, r: run_train_sae(c, r, train_states, validation_states, train_path, validation_path,
-                                       resume=previous is not None),
-            root, parents=parents, run=previous,
-        )
-        _print_summary(run, summary)
+        _print_summary(*_launch(train_sae.prepare, data, validation, config, set_, seed, resume=resume))
 
     _guarded(body)
-
-
-def _refuse_live(run: Any) -> None:
-    """A run still running in a live process cannot be resumed."""
-    from segctl.errors import InputError
-    from segctl.runs import is_stale
-
-    info = run.info()
-    if info.get("status") == "running" and not is_stale(info):
-        raise InputError(f"run {run.id} is still running (pid {info.get('pid')}); stop it before resuming")
-
-
-def _data_file(root: Path, reference: str) -> tuple[Path, str | None]:
-    """A data.h5 from a collect run reference, or a direct path to an HDF5 file."""
-    from segctl.runs import resolve_run
-
-    candidate = Path(reference)
-    if candidate.is_file() or candidate.suffix in (".h5", ".hdf5"):
-        return candidate, None  # read_data reports a missing or bad file
-    run = resolve_run(root, reference, "collect")
-    _require_completed(run)
-    return run.artifact("data.h5"), run.id
-
-
-def _require_completed(run: Any) -> None:
-    from segctl.errors import InputError
-
-    status = run.info().get("status")
-    if status != "completed":
-        raise InputError(f"run {run.id} is {status}, not completed")
 
 
 @app.command()
@@ -258,34 +182,9 @@ def evaluate(
     """Evaluate a train-ac policy (rollouts against the LQR) or a train-sae model (--data)."""
 
     def body() -> None:
-        from segctl.config import EvaluateConfig, SaeEvaluateConfig, load_config
-        from segctl.errors import InputError
-        from segctl.runner import execute
-        from segctl.runs import resolve_run
+        from segctl.commands import evaluate
 
-        root = _root()
-        target = resolve_run(root, reference, ("train-ac", "train-sae") if reference != "latest" else "train-ac")
-        _require_completed(target)
-        # everything is loaded and checked before a run directory is claimed
-        if target.command == "train-sae":
-            from segctl.commands.evaluate_sae import load_inputs, run_evaluate_sae
-
-            if data is None:
-                raise InputError("evaluating a train-sae run needs --data <collect run>")
-            validated = load_config(SaeEvaluateConfig, config, set_, seed)
-            data_path, data_parent = _data_file(root, data)
-            model, states, train_states = load_inputs(target, data_path)
-            function = lambda c, r: run_evaluate_sae(c, r, model, states, train_states)  # noqa: E731
-            parents = [target.id] + ([data_parent] if data_parent else [])
-        else:
-            from segctl.commands.evaluate import load_trained, run_evaluate_policy
-
-            validated = load_config(EvaluateConfig, config, set_, seed)
-            trained, policy = load_trained(target)
-            function = lambda c, r: run_evaluate_policy(c, r, trained, policy)  # noqa: E731
-            parents = [target.id]
-        run, summary = execute("evaluate", validated, function, root, parents=parents)
-        _print_summary(run, summary)
+        _print_summary(*_launch(evaluate.prepare, reference, data, config, set_, seed))
 
     _guarded(body)
 
@@ -295,15 +194,9 @@ def report(references: Annotated[list[str], typer.Argument(help="Runs to report 
     """One HTML page with the thesis's figures for the given runs, side by side."""
 
     def body() -> None:
-        from segctl.commands.report import run_report
-        from segctl.config import ReportConfig
-        from segctl.runner import execute
-        from segctl.runs import resolve_run
+        from segctl.commands import report
 
-        root = _root()
-        runs = [resolve_run(root, reference, None if reference != "latest" else "train-ac") for reference in references]
-        run, summary = execute("report", ReportConfig(runs=[r.id for r in runs]), lambda c, r: run_report(runs, r), root,
-                               parents=[r.id for r in runs])
+        _run, summary = _launch(report.prepare, references)
         typer.echo(summary["page"])
 
     _guarded(body)

@@ -6,13 +6,17 @@ silently ignored setting. Validation happens before any run directory is claimed
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
-from segctl.errors import InputError
+from segctl.errors import InputError, shorten
+from segctl.files import check_file
+from segctl.sae.activations import Activation
+from segctl.schema import Seed, StrictModel
 from segctl.segway.parameters import DEFAULT_MAX_SUBSTEP, STATE_NAMES, SegwayParameters
 from segctl.segway.references import Reference, StepsReference
 
@@ -20,10 +24,14 @@ NonNegative = Annotated[float, Field(ge=0)]
 Positive = Annotated[float, Field(gt=0)]
 
 
-class StrictModel(BaseModel):
-    """Base of all configs: unknown keys are errors."""
-
-    model_config = ConfigDict(extra="forbid")
+Count = Annotated[int, Field(ge=1, le=10_000_000)]
+"""Iterations, trials, intervals: at least one, at most ten million."""
+SampleTime = Annotated[float, Field(ge=1e-6, le=10.0)]
+MAX_STEPS_PER_TRIAL = 1_000_000
+MAX_SAMPLES_PER_EPISODE = 100_000_000
+MAX_SUBSTEPS = 10_000
+MAX_FEATURES = 1_000_000_000
+"""Above this the feature count overflows nothing yet, but no machine holds the weights."""
 
 
 class ControllerConfig(StrictModel):
@@ -44,7 +52,7 @@ class ControllerConfig(StrictModel):
         description="noise actually added to the measured alpha, beta (rad)",
     )
     excitation_std: NonNegative = Field(0.0, description="additive Gaussian input excitation, std of u")
-    excitation_hold: Annotated[int, Field(ge=1)] = Field(
+    excitation_hold: Count = Field(
         50, description="samples each excitation value is held"
     )
 
@@ -52,10 +60,10 @@ class ControllerConfig(StrictModel):
 class CollectConfig(StrictModel):
     """`segctl collect`: closed-loop data for the auto-encoder (Section 4.1.2)."""
 
-    seed: int = 0
-    duration: Positive = Field(20.0, description="seconds per episode")
-    sample_time: Positive = Field(0.001, description="data and controller sampling time (s)")
-    episodes: Annotated[int, Field(ge=1)] = 1
+    seed: Seed = 0
+    duration: Annotated[float, Field(gt=0, le=1e5)] = Field(20.0, description="seconds per episode")
+    sample_time: SampleTime = Field(0.001, description="data and controller sampling time (s)")
+    episodes: Annotated[int, Field(ge=1, le=100_000)] = 1
     initial_state: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0], min_length=4, max_length=4)
     initial_state_spread: list[NonNegative] = Field(
         default_factory=lambda: [0.0, 0.0, 0.0, 0.0], min_length=4, max_length=4,
@@ -67,39 +75,99 @@ class CollectConfig(StrictModel):
     reference: Reference = Field(default_factory=StepsReference)
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     segway: SegwayParameters = Field(default_factory=SegwayParameters)
-    max_substep: Positive = Field(DEFAULT_MAX_SUBSTEP, description="largest RK4 sub-step (s)")
+    max_substep: Annotated[float, Field(ge=1e-7, le=1.0)] = Field(DEFAULT_MAX_SUBSTEP, description="largest RK4 sub-step (s)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _steps_by_default(cls, data: Any) -> Any:
+        """`--set reference.levels=...` on the default reference means the default kind, steps."""
+        if isinstance(data, dict) and isinstance(data.get("reference"), dict) and "kind" not in data["reference"]:
+            data = {**data, "reference": {"kind": "steps", **data["reference"]}}
+        return data
 
     @model_validator(mode="after")
     def _time_step_fits(self) -> "CollectConfig":
-        if self.sample_time >= self.duration:
-            raise ValueError(f"sample_time ({self.sample_time}) must be smaller than duration ({self.duration})")
+        check_time_grid(self.duration, self.sample_time, self.max_substep, MAX_SAMPLES_PER_EPISODE, "duration")
         return self
+
+
+def check_time_grid(duration: float, sample_time: float, max_substep: float, max_steps: int, name: str) -> None:
+    """A trial or episode of `duration` at `sample_time`, each sample `max_substep`-integrated, must fit."""
+    if sample_time >= duration:
+        raise ValueError(f"sample_time ({sample_time}) must be smaller than {name} ({duration})")
+    steps = duration / sample_time
+    if steps > max_steps:
+        raise ValueError(f"{name} / sample_time = {steps:.3g} samples; at most {max_steps:.3g} fit")
+    if sample_time / max_substep > MAX_SUBSTEPS:
+        raise ValueError(f"sample_time / max_substep = {sample_time / max_substep:.3g} sub-steps per sample; at most {MAX_SUBSTEPS}")
 
 
 ConfigT = TypeVar("ConfigT", bound=BaseModel)
 
 
-def read_toml(path: Path) -> dict[str, Any]:
-    """A TOML preset as a dict; a missing or malformed file is an InputError."""
-    if not path.is_file():
-        raise InputError(f"config file not found: {path}")
+MAX_NESTING = 8
+"""Config values nest (tables, arrays) at most this deep: deeper is never a segctl setting."""
+MAX_CONFIG_BYTES = 1_000_000
+
+
+def _depth(value: Any) -> int:
+    if isinstance(value, dict):
+        return 1 + max((_depth(v) for v in value.values()), default=0)
+    if isinstance(value, list):
+        return 1 + max((_depth(v) for v in value), default=0)
+    return 0
+
+
+def _parse_toml(text: str, where: str) -> dict[str, Any]:
     try:
-        return tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
-        raise InputError(f"config file {path} is not valid TOML: {error}") from None
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise InputError(f"{where} is not valid TOML: {shorten(str(error), 200)}") from None
+    except RecursionError:
+        raise InputError(f"{where} nests more than {MAX_NESTING} levels deep") from None
+    if _depth(data) > MAX_NESTING + 1:
+        raise InputError(f"{where} nests more than {MAX_NESTING} levels deep")
+    return data
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """A TOML preset as a dict; a missing, oversized or malformed file is an InputError."""
+    check_file(path, "config file")
+    try:
+        raw = path.read_bytes()[: MAX_CONFIG_BYTES + 1]
+    except OSError as error:
+        raise InputError(f"cannot read config file {path}: {error.strerror}") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise InputError(f"config file {path} is larger than {MAX_CONFIG_BYTES} bytes: not a segctl preset")
+    try:
+        text = raw.decode()
+    except UnicodeDecodeError:
+        raise InputError(f"config file {path} is not valid TOML: not UTF-8 text") from None
+    return _parse_toml(text, f"config file {path}")
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
-    """'a.b=value' -> (['a', 'b'], value); the value is read as TOML, else kept as a string."""
+    """'a.b=value' -> (['a', 'b'], value); the value is read as TOML, else kept as a string.
+
+    A value is one line: a newline would let one `--set` smuggle in a second key.
+    """
     key, sep, raw = text.partition("=")
     key = key.strip()
-    if not sep or not key or any(not part for part in key.split(".")):
-        raise InputError(f"--set expects key=value, got {text!r}")
+    if not sep or not key or any(not part.strip() for part in key.split(".")):
+        raise InputError(f"--set expects key=value, got {shorten(text)}")
+    if "\n" in text or "\r" in text:
+        raise InputError(f"--set {shorten(key)}: the value must be on one line")
+    if len(text) > MAX_CONFIG_BYTES:
+        raise InputError(f"--set {shorten(key)}: the value is longer than {MAX_CONFIG_BYTES} characters")
     try:
-        value = tomllib.loads(f"value = {raw}")["value"]
+        parsed = tomllib.loads(f"value = {raw}")
     except tomllib.TOMLDecodeError:
-        value = raw.strip()
-    return key.split("."), value
+        return key.split("."), raw.strip()
+    except RecursionError:
+        raise InputError(f"--set {shorten(key)}: the value nests more than {MAX_NESTING} levels deep") from None
+    if _depth(parsed["value"]) > MAX_NESTING:
+        raise InputError(f"--set {shorten(key)}: the value nests more than {MAX_NESTING} levels deep")
+    return key.split("."), parsed["value"]
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
@@ -129,8 +197,8 @@ def format_validation_error(error: ValidationError) -> str:
         if item["type"] == "extra_forbidden":
             lines.append(f"{location}: unknown key")
         else:
-            message = item["msg"].removeprefix("Value error, ")
-            lines.append(f"{location}: {message} (got {item.get('input')!r})")
+            message = shorten(item["msg"].removeprefix("Value error, "), 300, quote=False)
+            lines.append(f"{location}: {message} (got {shorten(item.get('input'))})")
     return "\n".join(lines)
 
 
@@ -140,6 +208,8 @@ def validate_config(model: type[ConfigT], data: dict[str, Any]) -> ConfigT:
         return model.model_validate(data)
     except ValidationError as error:
         raise InputError("invalid config:\n" + format_validation_error(error)) from None
+    except RecursionError:
+        raise InputError(f"invalid config: nests more than {MAX_NESTING} levels deep") from None
 
 
 def load_config(
@@ -162,16 +232,16 @@ THESIS_START_STATE = [-0.39269908169872414, 0.0, 0.0, 0.0]  # [-pi/8, 0, 0, 0]
 class FeatureConfig(StrictModel):
     """Normalised RBF grid (Eq. 2.1.17 to 2.1.21), one entry per observed (or code) dimension."""
 
-    counts: list[Annotated[int, Field(ge=1)]] = Field(default_factory=lambda: [30, 30], min_length=1)
-    ranges: list[tuple[float, float]] | Literal["auto"] = Field(
-        default_factory=lambda: [(-3.141592653589793, 3.141592653589793), (-25.0, 25.0)],
+    counts: list[Annotated[int, Field(ge=1, le=100_000)]] = Field(default_factory=lambda: [30, 30], min_length=1, max_length=8)
+    ranges: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | Literal["auto"] = Field(
+        default_factory=lambda: [[-3.141592653589793, 3.141592653589793], [-25.0, 25.0]],
         description="[low, high] per dimension, or 'auto' from the encoder's stored code ranges",
     )
     widths: list[Positive] | Literal["auto"] = Field(
         default_factory=lambda: [0.035, 2.5],
         description="B's diagonal (variances), or 'auto': (width_overlap * spacing)^2",
     )
-    active: Annotated[int, Field(ge=1)] = Field(5, description="centres used per dimension at each state")
+    active: Annotated[int, Field(ge=1, le=64)] = Field(5, description="centres used per dimension at each state")
     width_overlap: Positive = Field(0.9, description="auto widths: std / grid spacing (thesis presets: 0.86-0.92)")
     auto_margin: NonNegative = Field(0.1, description="auto ranges: fraction of the 1-99 % range added each side")
 
@@ -186,7 +256,14 @@ class FeatureConfig(StrictModel):
                     raise ValueError(f"range [{low}, {high}] is empty: high must exceed low")
         if self.widths != "auto" and len(self.widths) != n:
             raise ValueError(f"widths has {len(self.widths)} entries but counts has {n}")
+        if self.size > MAX_FEATURES:
+            raise ValueError(f"counts {self.counts} make {self.size:.3g} features; at most {MAX_FEATURES:.0e} fit")
         return self
+
+    @property
+    def size(self) -> int:
+        """Number of features: the product of the counts (a Python int, so it cannot overflow)."""
+        return math.prod(self.counts)
 
 
 class RewardConfig(StrictModel):
@@ -206,7 +283,7 @@ class LearningConfig(StrictModel):
     critic_rate: Positive = 0.5
     actor_rate: Positive = 0.0035
     exploration_variance: NonNegative = 0.5
-    exploration_every: Annotated[int, Field(ge=1)] = 3
+    exploration_every: Count = 3
     exploration_decay: Annotated[float, Field(gt=0, le=1)] = Field(
         1.0, description="the variance is multiplied by this after every trial (1: constant, as in the thesis)"
     )
@@ -217,8 +294,8 @@ class LearningConfig(StrictModel):
 
 
 class TrialConfig(StrictModel):
-    duration: Positive = 8.0
-    sample_time: Positive = 0.02
+    duration: Annotated[float, Field(gt=0, le=1e5)] = 8.0
+    sample_time: SampleTime = 0.02
     start_state: list[float] = Field(default_factory=lambda: list(THESIS_START_STATE), min_length=4, max_length=4)
     random_first_input: bool = True
 
@@ -226,6 +303,8 @@ class TrialConfig(StrictModel):
     def _fits(self) -> "TrialConfig":
         if self.sample_time >= self.duration:
             raise ValueError(f"sample_time ({self.sample_time}) must be smaller than duration ({self.duration})")
+        if self.duration / self.sample_time > MAX_STEPS_PER_TRIAL:
+            raise ValueError(f"duration / sample_time = {self.duration / self.sample_time:.3g} steps; at most {MAX_STEPS_PER_TRIAL:.0e} fit a trial")
         return self
 
 
@@ -239,21 +318,22 @@ class BalanceConfig(StrictModel):
 class TrainAcConfig(StrictModel):
     """`segctl train-ac`: Algorithm 1 (Algorithm 3 with `--encoder`)."""
 
-    seed: int = 0
-    trials: Annotated[int, Field(ge=1)] = 200
-    eval_every: Annotated[int, Field(ge=1)] = Field(5, description="greedy evaluation every K trials")
-    checkpoint_every: Annotated[int, Field(ge=1)] = 50
-    observed: list[str] = Field(default_factory=lambda: ["alpha", "alpha_dot"], min_length=1)
+    seed: Seed = 0
+    trials: Count = 200
+    eval_every: Count = Field(5, description="greedy evaluation every K trials")
+    checkpoint_every: Count = 50
+    observed: list[str] = Field(default_factory=lambda: ["alpha", "alpha_dot"], min_length=1, max_length=4)
     features: FeatureConfig = Field(default_factory=FeatureConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
     learning: LearningConfig = Field(default_factory=LearningConfig)
     trial: TrialConfig = Field(default_factory=TrialConfig)
     balance: BalanceConfig = Field(default_factory=BalanceConfig)
     segway: SegwayParameters = Field(default_factory=SegwayParameters)
-    max_substep: Positive = DEFAULT_MAX_SUBSTEP
+    max_substep: Annotated[float, Field(ge=1e-7, le=1.0)] = DEFAULT_MAX_SUBSTEP
 
     @model_validator(mode="after")
     def _consistent(self) -> "TrainAcConfig":
+        check_time_grid(self.trial.duration, self.trial.sample_time, self.max_substep, MAX_STEPS_PER_TRIAL, "trial.duration")
         unknown = [name for name in self.observed if name not in STATE_NAMES]
         if unknown:
             raise ValueError(f"observed variable(s) {unknown} do not exist; choose from {list(STATE_NAMES)}")
@@ -270,8 +350,8 @@ class TrainAcConfig(StrictModel):
 class EvaluateConfig(StrictModel):
     """`segctl evaluate`: greedy rollouts against the saturated discrete LQR."""
 
-    seed: int = 0
-    random_starts: Annotated[int, Field(ge=0)] = 20
+    seed: Seed = 0
+    random_starts: Annotated[int, Field(ge=0, le=100_000)] = 20
     max_start_angle: Annotated[float, Field(gt=0, le=3.141592653589793)] = Field(
         0.5, description="random starts: |alpha| up to this (rad), other variables zero"
     )
@@ -286,23 +366,23 @@ class SaePhase(StrictModel):
 
 
 class PretrainPhase(SaePhase):
-    iterations: list[Annotated[int, Field(ge=0)]] = Field(
+    iterations: list[Annotated[int, Field(ge=0, le=10_000_000)]] = Field(
         default_factory=lambda: [5, 5], description="passes over the data for each encoder layer"
     )
 
 
 class FinetunePhase(SaePhase):
-    iterations: Annotated[int, Field(ge=0)] = 60
+    iterations: Annotated[int, Field(ge=0, le=10_000_000)] = 60
 
 
 class SaeConfig(StrictModel):
     """`segctl train-sae`: the stacked auto-encoder of Algorithm 2."""
 
-    seed: int = 0
-    layers: list[Annotated[int, Field(ge=1)]] = Field(
-        default_factory=lambda: [4, 64, 3], min_length=2, description="encoder sizes: input, hidden..., code"
+    seed: Seed = 0
+    layers: list[Annotated[int, Field(ge=1, le=1_000_000)]] = Field(
+        default_factory=lambda: [4, 64, 3], min_length=2, max_length=32, description="encoder sizes: input, hidden..., code"
     )
-    activation: Literal["sigmoid", "tanh", "relu", "elu", "identity"] = "tanh"
+    activation: Activation = "tanh"
     normalisation: Literal["standard", "none"] = "standard"
     variable_weights: list[NonNegative] = Field(
         default_factory=lambda: [1.0, 1.0, 1.0, 1.0], min_length=4, max_length=4,
@@ -314,14 +394,14 @@ class SaeConfig(StrictModel):
     )
     pretrain: PretrainPhase = Field(default_factory=PretrainPhase)
     finetune: FinetunePhase = Field(default_factory=FinetunePhase)
-    batch_size: Annotated[int, Field(ge=1)] | Literal["full"] = Field(256, description="mini-batch size, or 'full'")
-    chunk_size: Annotated[int, Field(ge=1)] | None = Field(
+    batch_size: Annotated[int, Field(ge=1, le=1_000_000_000)] | Literal["full"] = Field(256, description="mini-batch size, or 'full'")
+    chunk_size: Annotated[int, Field(ge=1, le=1_000_000_000)] | None = Field(
         None, description="accumulate each batch's gradient over chunks of this many samples (memory)"
     )
     dtype: Literal["float32", "float64"] = "float32"
     device: Literal["auto", "cpu", "cuda"] = "auto"
-    checkpoint_every: Annotated[int, Field(ge=1)] = Field(10, description="iterations between checkpoints")
-    max_samples: Annotated[int, Field(ge=2)] | None = Field(None, description="use at most this many samples (evenly spaced)")
+    checkpoint_every: Count = Field(10, description="iterations between checkpoints")
+    max_samples: Annotated[int, Field(ge=2, le=1_000_000_000)] | None = Field(None, description="use at most this many samples (evenly spaced)")
 
     @model_validator(mode="after")
     def _consistent(self) -> "SaeConfig":
@@ -339,7 +419,7 @@ class SaeConfig(StrictModel):
 class SaeEvaluateConfig(StrictModel):
     """`segctl evaluate <train-sae run> --data <collect run>`."""
 
-    seed: int = 0
+    seed: Seed = 0
     probe_degree: Annotated[int, Field(ge=1, le=5)] = Field(
         3, description="polynomial degree of the probe that recovers each variable from the code"
     )

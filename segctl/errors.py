@@ -23,3 +23,9 @@ class RunFailed(SegctlError):
     """The computation failed (e.g. non-finite weights). Exit code 1."""
 
     exit_code = 1
+
+
+def shorten(value: object, limit: int = 80, quote: bool = True) -> str:
+    """repr(value) (or str with `quote=False`), cut to `limit` characters: a message never echoes megabytes."""
+    text = repr(value) if quote else str(value)
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"

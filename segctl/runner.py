@@ -1,8 +1,13 @@
 """Run one command inside the store: claim a run, call its function, record how it ended.
 
-A command function is `run_<command>(config, run) -> summary`. Whatever happens inside
-it, the run ends with a final status: completed, failed (with the error) or interrupted
-(Ctrl-C or SIGTERM), and the files written so far stay readable.
+Every command has one programmatic entry, `segctl.commands.<command>.prepare(...) ->
+Plan`: it reads and checks every input (config, data files, models, checkpoints) and
+estimates the memory the run needs, before anything is written. The CLI, the tests and
+any other caller then hand the plan to `execute`, which claims the run (or takes the
+lock of the run to resume), calls `run_<command>(config, run) -> summary`, and ends it
+with a final status: completed, failed (with the error) or interrupted (Ctrl-C or
+SIGTERM), with the files written so far readable. Only the process holding a run's lock
+changes it; the lock is released when `execute` returns, or by the kernel on any death.
 """
 
 from __future__ import annotations
@@ -10,15 +15,69 @@ from __future__ import annotations
 import signal
 import sys
 import traceback
+import os
+import socket
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel
 
-from segctl.errors import SegctlError
-from segctl.runs import Run, claim_run
+from segctl.errors import InputError, SegctlError
+from segctl.files import describe_os_error, write_text_atomic
+from segctl.memory import Need, check_memory
+from segctl.runs import Run, RunLock, claim_run, now_utc, resolve_run
+
+
+@dataclass
+class Context:
+    """Where runs go and how much memory one may take (bytes)."""
+
+    root: Path
+    memory_budget: float
+
+
+@dataclass
+class Plan:
+    """A command ready to run: every input loaded and checked, nothing written yet."""
+
+    command: str
+    config: BaseModel
+    function: Callable[[Any, Run], dict[str, Any]]
+    parents: list[str] = field(default_factory=list)
+    needs: list[Need] = field(default_factory=list)
+    resume: Run | None = None
+    lock: RunLock | None = None  # a resume holds its run's lock from prepare on
+
+    def release(self) -> None:
+        if self.lock is not None:
+            self.lock.release()
+
+
+def open_for_resume(root: Path, reference: str, command: str) -> tuple[Run, RunLock, dict[str, Any]]:
+    """The one resume rule: the run, its lock (exit 2 if a live process holds it) and its info.
+
+    Taking the lock first means no other process can change the run while its
+    checkpoint, config and metrics are loaded and checked. A run marked running whose
+    lock is free was left by a process that died: it may be resumed.
+    """
+    run = resolve_run(root, reference, command)
+    lock = RunLock(run.path).acquire(run.id)
+    try:
+        info = run.info()
+    except BaseException:
+        lock.release()
+        raise
+    return run, lock, info
+
+
+def refuse_completed(run: Run, info: dict[str, Any], extension: str | None = None) -> None:
+    """A completed run is not resumed (`extension` says what would extend it, if anything)."""
+    if info.get("status") == "completed":
+        how = f"; {extension}" if extension else ""
+        raise InputError(f"run {run.id} is completed: nothing to resume{how}")
 
 
 class Interrupted(Exception):
@@ -45,22 +104,39 @@ def _signals_as_interrupt(received: list[int]) -> Iterator[None]:
             signal.signal(sig, old)
 
 
-def execute(
-    command: str,
-    config: BaseModel,
-    function: Callable[[Any, Run], dict[str, Any]],
-    root: Path,
-    parents: list[str] | None = None,
-    run: Run | None = None,
-) -> tuple[Run, dict[str, Any]]:
-    """Claim a run (or continue `run`), run `function(config, run)`, write summary and status."""
-    seed = getattr(config, "seed", None)
-    if run is None:
-        run = claim_run(
-            root, command, config.model_dump(mode="json"), sys.argv, seed, parents
-        )
-    else:
-        run.update_info(status="running", finished=None, error=None, argv=sys.argv)
+def execute(plan: Plan, context: Context) -> tuple[Run, dict[str, Any]]:
+    """Check the plan's memory, claim its run (or continue the resumed one), run it, record the end."""
+    try:
+        check_memory(plan.needs, context.memory_budget)
+        run, lock = _start(plan, context)
+    except BaseException:
+        plan.release()
+        raise
+    try:
+        return _run(plan, run)
+    finally:
+        lock.release()
+
+
+def _start(plan: Plan, context: Context) -> tuple[Run, RunLock]:
+    config = plan.config.model_dump(mode="json")
+    if plan.resume is None:
+        return claim_run(context.root, plan.command, config, sys.argv, getattr(plan.config, "seed", None), plan.parents)
+    run, lock = plan.resume, plan.lock
+    assert lock is not None, "a resume plan holds its run's lock"
+    try:
+        lock.announce()
+        if config != run.config():  # an extension (a larger `trials`): the run's config says so from now on
+            run.write_config(config)
+        run.update_info(status="running", finished=None, error=None, argv=sys.argv, pid=os.getpid(),
+                        host=socket.gethostname(), resumed=now_utc())
+    except OSError as error:
+        raise SegctlError(f"cannot resume run {run.id}: {describe_os_error(error)}") from None
+    return run, lock
+
+
+def _run(plan: Plan, run: Run) -> tuple[Run, dict[str, Any]]:
+    config, function = plan.config, plan.function
     received: list[int] = []
     try:
         with _signals_as_interrupt(received):
@@ -74,15 +150,16 @@ def execute(
             run.finish("failed", error=str(error))
             raise
         if isinstance(error, OSError):  # disk full, read-only store: no traceback to write
-            recorded = run.finish("failed", error=f"{type(error).__name__}: {error}")
+            reason = describe_os_error(error)
+            recorded = run.finish("failed", error=f"{type(error).__name__}: {reason}")
             note = "" if recorded else " (its status could not be written either)"
-            raise SegctlError(f"run {run.id} failed writing its files: {error.strerror or error}{note}") from None
+            raise SegctlError(f"run {run.id} failed writing its files: {reason}{note}") from None
         if not isinstance(error, Exception):  # SystemExit and the like
             run.finish("failed", error=f"{type(error).__name__}")
             raise
         # an unexpected failure: keep the traceback in the run, show one line
         try:
-            (run.path / "error.txt").write_text(traceback.format_exc())
+            write_text_atomic(run.path / "error.txt", traceback.format_exc())
         except OSError:
             pass
         run.finish("failed", error=f"{type(error).__name__}: {error}")
@@ -91,8 +168,9 @@ def execute(
         ) from None
     try:
         run.write_summary(summary)
-    except OSError as error:
-        run.finish("failed", error=f"cannot write summary.json: {error}")
-        raise SegctlError(f"run {run.id} failed writing summary.json: {error.strerror or error}") from None
+    except (OSError, ValueError, TypeError) as error:  # a full disk, or a non-finite figure
+        reason = describe_os_error(error) if isinstance(error, OSError) else str(error)
+        run.finish("failed", error=f"cannot write summary.json: {reason}")
+        raise SegctlError(f"run {run.id} failed writing summary.json: {reason}") from None
     run.finish("completed")
     return run, summary

@@ -10,6 +10,7 @@ and a rename, so a reader never sees half a file and a crash never loses a finis
 from __future__ import annotations
 
 import datetime as dt
+import fcntl
 import json
 import os
 import platform
@@ -23,7 +24,17 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from segctl.errors import InputError, SegctlError
+from segctl.errors import InputError, SegctlError, shorten
+from segctl.files import (
+    append_line,
+    describe_os_error,
+    json_line,
+    path_exists,
+    short_path,
+    read_json,
+    write_json_atomic,
+    write_text_atomic,
+)
 
 RUN_FORMAT = 1
 """Version of run.json's layout; readers refuse others."""
@@ -35,37 +46,13 @@ _PACKAGES = ("numpy", "scipy", "numba", "h5py", "pydantic", "gymnasium", "torch"
 
 def runs_root(runs_dir: Path | str | None = None) -> Path:
     """`--runs-dir`, else $SEGCTL_RUNS_DIR, else ./runs."""
-    if runs_dir is not None:
+    if runs_dir is not None and str(runs_dir) != "":
         return Path(runs_dir)
-    return Path(os.environ.get("SEGCTL_RUNS_DIR", "runs"))
+    return Path(os.environ.get("SEGCTL_RUNS_DIR", "").strip() or "runs")  # set but empty: the default
 
 
 def now_utc() -> str:
     return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to a temp file beside `path`, fsync it and rename it into place."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(3)}.tmp")
-    with open(tmp, "w") as handle:
-        json.dump(data, handle, indent=2, allow_nan=False, default=_json_default)
-        handle.write("\n")
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-
-
-def _json_default(value: Any) -> Any:
-    if hasattr(value, "tolist"):  # numpy arrays and scalars
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def read_json(path: Path) -> Any:
-    with open(path) as handle:
-        return json.load(handle)
 
 
 def _git_state() -> tuple[str | None, bool | None]:
@@ -123,39 +110,43 @@ class Run:
         return load_run_info(self.path)
 
     def config(self) -> dict[str, Any]:
-        return read_json(self.path / "config.json")
+        return read_json(self.path / "config.json", f"config.json of run {self.id}:")
+
+    def write_config(self, config: dict[str, Any]) -> None:
+        write_json_atomic(self.path / "config.json", config)
 
     def summary(self) -> dict[str, Any] | None:
         path = self.path / "summary.json"
-        return read_json(path) if path.exists() else None
+        return read_json(path, f"summary.json of run {self.id}:") if path_exists(path) else None
 
     def log_metrics(self, record: dict[str, Any]) -> None:
         """Append one JSON line to metrics.jsonl and flush it to disk."""
-        line = json.dumps(record, allow_nan=False, default=_json_default)
-        with open(self.path / "metrics.jsonl", "a") as handle:
-            handle.write(line + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
+        append_line(self.path / "metrics.jsonl", json_line(record))
 
     def metrics(self) -> list[dict[str, Any]]:
-        """The metrics lines; a torn last line (a killed writer) is dropped."""
+        """The metrics records up to the first that is not one (a torn last line, garbage)."""
         path = self.path / "metrics.jsonl"
-        if not path.exists():
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
             return []
+        except OSError as error:
+            raise InputError(f"cannot read metrics.jsonl of run {self.id}: {describe_os_error(error)}") from None
         records = []
-        for line in path.read_text().splitlines():
+        for line in raw.split(b"\n"):
             try:
-                records.append(json.loads(line))
-            except json.JSONDecodeError:
+                record = json.loads(line.decode())
+            except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
                 break
+            if not isinstance(record, dict):
+                break
+            records.append(record)
         return records
 
     def keep_metrics(self, count: int) -> None:
         """Keep only the first `count` metrics lines (on resume: those up to the checkpoint)."""
         kept = self.metrics()[:count]
-        tmp = self.path / ".metrics.jsonl.tmp"
-        tmp.write_text("".join(json.dumps(r, allow_nan=False, default=_json_default) + "\n" for r in kept))
-        tmp.replace(self.path / "metrics.jsonl")
+        write_text_atomic(self.path / "metrics.jsonl", "".join(json_line(r) + "\n" for r in kept))
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         write_json_atomic(self.path / "summary.json", summary)
@@ -169,9 +160,69 @@ class Run:
         """Record the final status (completed, failed or interrupted); False if it could not be written."""
         try:
             self.update_info(status=status, finished=now_utc(), error=error)
-        except OSError:
+        except (OSError, InputError):
             return False
         return True
+
+
+LOCK_FILE = "lock"
+
+
+class RunLock:
+    """An OS lock (flock) on a run's lock file: only its holder may change the run.
+
+    The kernel drops the lock when the holding process dies, however it dies, so a lock
+    that can be taken means nobody is changing the run (unlike a pid, which is reused).
+    """
+
+    def __init__(self, directory: Path):
+        self.directory = directory
+        self._fd: int | None = None
+        self._announced = False
+
+    def acquire(self, run_id: str) -> "RunLock":
+        """Take the lock or refuse (InputError naming the holder); writes nothing yet."""
+        fd = os.open(self.directory / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another segctl process (preparing a resume)"
+            os.close(fd)
+            raise InputError(f"run {run_id} is being changed by {holder}; wait for it to end or stop it") from None
+        self._fd = fd
+        return self
+
+    def announce(self) -> None:
+        """Write who holds the lock, once the run is really being changed (a refused resume changes nothing)."""
+        if self._fd is not None:
+            os.ftruncate(self._fd, 0)
+            os.pwrite(self._fd, f"pid {os.getpid()} on {socket.gethostname()} since {now_utc()}".encode(), 0)
+            self._announced = True
+
+    def release(self) -> None:
+        if self._fd is not None:
+            if self._announced:
+                try:
+                    os.ftruncate(self._fd, 0)  # no stale holder is named after this
+                except OSError:
+                    pass
+            os.close(self._fd)  # closing drops the flock
+            self._fd = None
+
+
+def lock_held(directory: Path) -> bool | None:
+    """Whether a live process holds the run's lock (None: the run has no lock file)."""
+    try:
+        fd = os.open(directory / LOCK_FILE, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
 
 
 def claim_run(
@@ -181,13 +232,13 @@ def claim_run(
     argv: list[str],
     seed: int | None,
     parents: list[str] | None = None,
-) -> Run:
-    """Create a fresh run directory with run.json (status running) and config.json."""
+) -> tuple[Run, RunLock]:
+    """Create a fresh run directory with run.json (status running), config.json and its held lock."""
     parent_dir = root / command
     try:
         parent_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise InputError(f"cannot create the runs directory {parent_dir}: {error.strerror}") from None
+        raise InputError(f"cannot create the runs directory {short_path(parent_dir)}: {error.strerror}") from None
     for _ in range(100):
         stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S.%f")[:-3]  # ms: ids sort by time
         path = parent_dir / f"{stamp}-{secrets.token_hex(3)}"
@@ -197,7 +248,7 @@ def claim_run(
         except FileExistsError:
             continue
         except OSError as error:
-            raise InputError(f"cannot create a run in {parent_dir}: {error.strerror}") from None
+            raise InputError(f"cannot create a run in {short_path(parent_dir)}: {error.strerror}") from None
     else:
         raise InputError(f"could not claim a run directory in {parent_dir}")
     commit, dirty = _git_state()
@@ -223,38 +274,69 @@ def claim_run(
     }
     # Fill a hidden staging folder, then rename it onto the (empty) claimed one: readers
     # see an empty folder (skipped) or a complete run, never half of one.
+    # The lock is taken in the staging folder and moves with it: the run is never visible unlocked.
     staging = parent_dir / f".{path.name}.staging"
+    lock = RunLock(staging)
     try:
         staging.mkdir()
+        lock.acquire(path.name).announce()
         write_json_atomic(staging / "config.json", config)
         write_json_atomic(staging / "run.json", info)
         os.replace(staging, path)
     except OSError as error:  # a full disk or a read-only store: leave nothing half-made
+        lock.release()
         shutil.rmtree(staging, ignore_errors=True)
         shutil.rmtree(path, ignore_errors=True)
-        raise SegctlError(f"cannot write a run in {parent_dir}: {error.strerror or error}") from None
-    return Run(path)
+        raise SegctlError(f"cannot write a run in {parent_dir}: {describe_os_error(error)}") from None
+    lock.directory = path
+    return Run(path), lock
+
+
+_INFO_TYPES: dict[str, tuple[type, ...]] = {
+    "id": (str,), "command": (str,), "status": (str,), "started": (str,), "host": (str,), "pid": (int,),
+    "parents": (list,), "argv": (list,), "finished": (str, type(None)), "error": (str, type(None)),
+    "seed": (int, type(None)),
+}
 
 
 def load_run_info(path: Path) -> dict[str, Any]:
-    """run.json of a run directory, refusing unknown formats."""
+    """run.json of a run directory, checked field by field; anything else is an InputError saying what."""
     file = path / "run.json"
-    try:
-        info = read_json(file)
-    except FileNotFoundError:
-        raise InputError(f"{path} is not a segctl run (no run.json)") from None
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise InputError(f"{file} is corrupt (not JSON)") from None
-    if not isinstance(info, dict) or info.get("format") != RUN_FORMAT:
-        found = info.get("format") if isinstance(info, dict) else None
-        raise InputError(f"{file} has run format {found!r}; this segctl reads format {RUN_FORMAT}")
+    if not path_exists(file):
+        raise InputError(f"{path} is not a segctl run (no run.json)")
+    info = read_json(file, "run file")
+    if info.get("format") != RUN_FORMAT:
+        raise InputError(f"{file} has run format {info.get('format')!r}; this segctl reads format {RUN_FORMAT}")
+    for key, types in _INFO_TYPES.items():
+        if key in info and (not isinstance(info[key], types) or isinstance(info[key], bool)):
+            raise InputError(f"{file} is damaged: {key!r} is {type(info[key]).__name__}, expected {types[0].__name__}")
+    if info.get("status") not in STATUSES:
+        raise InputError(f"{file} is damaged: status {str(info.get('status'))[:40]!r} is none of {', '.join(STATUSES)}")
+    if not all(isinstance(parent, str) for parent in info.get("parents", [])):
+        raise InputError(f"{file} is damaged: parents must be run ids")
     return info
 
 
-def is_stale(info: dict[str, Any]) -> bool:
-    """A run still marked running whose process is gone (on this host)."""
+def run_problem(path: Path) -> str | None:
+    """Why a run directory cannot be used (its run.json, config.json or summary.json), or None."""
+    try:
+        info = load_run_info(path)
+        Run(path).config()
+        if info["status"] == "completed" and Run(path).summary() is None:
+            return "completed but summary.json is missing"
+        Run(path).summary()
+    except InputError as error:
+        return str(error)
+    return None
+
+
+def is_stale(info: dict[str, Any], path: Path | None = None) -> bool:
+    """A run still marked running whose process is gone (on this host): its lock is free."""
     if info.get("status") != "running" or info.get("host") != socket.gethostname():
         return False
+    held = lock_held(path) if path is not None else None
+    if held is not None:
+        return not held
     pid = info.get("pid")
     if not isinstance(pid, int):
         return True
@@ -274,8 +356,8 @@ def _is_zombie(pid: int) -> bool:
         return False
 
 
-def display_status(info: dict[str, Any]) -> str:
-    return "stale" if is_stale(info) else str(info.get("status"))
+def display_status(info: dict[str, Any], path: Path | None = None) -> str:
+    return "stale" if is_stale(info, path) else str(info.get("status"))
 
 
 def iter_run_dirs(root: Path, command: str | None = None) -> list[Path]:
@@ -306,27 +388,27 @@ def resolve_run(root: Path, reference: str, command: str | tuple[str, ...] | Non
     """
     wanted = (command,) if isinstance(command, str) else command
     candidate = Path(reference)
-    if reference != "latest" and (candidate / "run.json").exists():
+    if reference != "latest" and path_exists(candidate / "run.json"):
         run = Run(candidate)
     elif reference == "latest":
-        candidates = [p for name in (wanted or COMMANDS) for p in iter_run_dirs(root, name)]
-        completed = sorted(
-            (p for p in candidates if _safe_status(p) == "completed"), key=lambda p: p.name
-        )
-        if not completed:
+        candidates = sorted((p for name in (wanted or COMMANDS) for p in iter_run_dirs(root, name)), key=lambda p: p.name)
+        # newest first; a damaged run is skipped, never chosen and never fatal
+        usable = (p for p in reversed(candidates) if _safe_status(p) == "completed" and run_problem(p) is None)
+        newest = next(usable, None)
+        if newest is None:
             kind = " or ".join(wanted) if wanted else "any"
             raise InputError(f"no completed {kind} run in {root}")
-        run = Run(completed[-1])
+        run = Run(newest)
     else:
         matches = [p for p in iter_run_dirs(root) if p.name.startswith(reference)]
         exact = [p for p in matches if p.name == reference]
         if exact:
             matches = exact
         if not matches:
-            raise InputError(f"no run matches {reference!r} (looked in {root})")
+            raise InputError(f"no run matches {shorten(reference)} (looked in {root})")
         if len(matches) > 1:
             names = ", ".join(f"{p.parent.name}/{p.name}" for p in matches[:5])
-            raise InputError(f"run reference {reference!r} is ambiguous: {names}")
+            raise InputError(f"run reference {shorten(reference)} is ambiguous: {names}")
         run = Run(matches[0])
     info = run.info()
     if wanted and info.get("command") not in wanted:

@@ -15,7 +15,7 @@ from segctl.rl.training import Trainer, build_grid, learner_settings
 from segctl.sae.metrics import code_ranges
 from segctl.sae.model import StackedAutoencoder, save_model
 from segctl.sae.train import train_sae
-from segctl.segway.collection import collect
+from segctl.collection import collect
 from segctl.segway.reward import quadratic_reward
 
 

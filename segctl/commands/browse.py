@@ -12,11 +12,11 @@ from rich.table import Table
 
 from segctl.errors import InputError
 from segctl.runs import (
+    COMMANDS,
     Run,
     display_status,
     iter_run_dirs,
     load_run_info,
-    read_json,
     resolve_run,
 )
 
@@ -27,7 +27,8 @@ HEADLINE_METRIC = {
     "evaluate": "success_rate",
     "report": "figures",
 }
-_STATUS_STYLE = {"completed": "green", "running": "cyan", "failed": "red", "interrupted": "yellow", "stale": "magenta"}
+_STATUS_STYLE = {"completed": "green", "running": "cyan", "failed": "red", "interrupted": "yellow", "stale": "magenta",
+                 "broken": "bold red"}
 
 
 def _age(started: str | None) -> str:
@@ -44,16 +45,13 @@ def _age(started: str | None) -> str:
     return f"{seconds:.0f}s"
 
 
-def _headline(path: Path, command: str) -> str:
-    key = HEADLINE_METRIC.get(command)
-    summary_file = path / "summary.json"
-    if key is None or not summary_file.exists():
+def _headline(run: Run) -> str:
+    key = HEADLINE_METRIC.get(run.command)
+    summary = run.summary()  # an unreadable one raises InputError: the run is listed as broken
+    if key is None or summary is None:
         return ""
-    try:
-        value = read_json(summary_file).get(key)
-    except (json.JSONDecodeError, OSError, AttributeError):
-        return "(unreadable summary)"
-    shown = f"{value:.4g}" if isinstance(value, float) else str(value)
+    value = summary.get(key)
+    shown = f"{value:.4g}" if isinstance(value, float) else str(value)[:40]
     return f"{key}={shown}"
 
 
@@ -62,14 +60,21 @@ RICH_TABLE_ROWS = 200
 
 
 def _row(path: Path) -> tuple[str, str, str, str, str]:
+    """One listing row; a damaged run is `broken`, with the reason where the headline would be."""
     try:
         info = load_run_info(path)
+        run = Run(path)
+        run.config()
+        return path.name, path.parent.name, display_status(info, path), _age(info.get("started")), _headline(run)
     except InputError as error:
-        return path.name, path.parent.name, "unreadable", "", str(error)
-    return path.name, path.parent.name, display_status(info), _age(info.get("started")), _headline(path, path.parent.name)
+        return path.name, path.parent.name, "broken", "", str(error)
 
 
 def list_runs(root: Path, command: str | None, limit: int) -> None:
+    if command is not None and command not in COMMANDS:
+        raise InputError(f"--command {command[:40]!r} is not a segctl command; choose from {', '.join(COMMANDS)}")
+    if limit < 0:
+        raise InputError(f"--limit must be 0 (all) or a positive number, got {limit}")
     paths = iter_run_dirs(root, command)
     if limit > 0:
         paths = paths[-limit:]
@@ -85,26 +90,41 @@ def list_runs(root: Path, command: str | None, limit: int) -> None:
     for column in columns:
         table.add_column(column)
     for name, kind, status, age, headline in rows:
-        style = "red" if status == "unreadable" else _STATUS_STYLE.get(status, "white")
+        style = _STATUS_STYLE.get(status, "white")
         table.add_row(name, kind, f"[{style}]{status}[/]", age, headline)
     Console().print(table)
 
 
-def _lineage(root: Path, run: Run, depth: int = 0) -> list[str]:
+def _lineage(root: Path, run: Run, depth: int = 0, seen: frozenset[str] = frozenset()) -> list[str]:
     lines = [f"{'  ' * depth}{run.command}/{run.id}"]
+    if run.id in seen or depth > 20:  # a damaged run.json could make a cycle
+        return [lines[0] + " (cycle)"]
     for parent in run.info().get("parents", []):
         try:
-            lines += _lineage(root, resolve_run(root, parent), depth + 1)
+            lines += _lineage(root, resolve_run(root, parent), depth + 1, seen | {run.id})
         except InputError:
-            lines.append(f"{'  ' * (depth + 1)}{parent} (missing)")
+            lines.append(f"{'  ' * (depth + 1)}{parent[:60]} (missing or damaged)")
     return lines
+
+
+def _print_json_file(console: Console, title: str, read: Any) -> None:
+    console.print(f"[bold]{title}[/]")
+    try:
+        data = read()
+    except InputError as error:
+        console.print(f"  [bold red]broken:[/] {error}")
+        return
+    if data is None:
+        console.print("  (none yet)")
+    else:
+        console.print_json(json.dumps(data))
 
 
 def show_run(root: Path, reference: str) -> None:
     run = resolve_run(root, reference)
     info = run.info()
     console = Console()
-    status = display_status(info)
+    status = display_status(info, run.path)
     console.print(f"[bold]{run.command}[/] run [bold]{run.id}[/]  status: [{_STATUS_STYLE.get(status, 'white')}]{status}[/]")
     console.print(f"  path: {run.path}\n  started: {info.get('started')}  finished: {info.get('finished')}")
     console.print(f"  segctl {info.get('segctl_version')}  git {info.get('git_commit')} dirty={info.get('git_dirty')}  seed={info.get('seed')}")
@@ -113,11 +133,5 @@ def show_run(root: Path, reference: str) -> None:
     console.print("[bold]lineage[/]")
     for line in _lineage(root, run):
         console.print("  " + line)
-    console.print("[bold]config[/]")
-    console.print_json(json.dumps(run.config()))
-    summary: Any = run.summary()
-    console.print("[bold]summary[/]")
-    if summary is None:
-        console.print("  (none yet)")
-    else:
-        console.print_json(json.dumps(summary))
+    _print_json_file(console, "config", run.config)
+    _print_json_file(console, "summary", run.summary)

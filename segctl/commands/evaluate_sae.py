@@ -9,18 +9,20 @@ from typing import Any
 import numpy as np
 
 from segctl.commands.train_sae import figures_for
-from segctl.config import SaeConfig, SaeEvaluateConfig
+from segctl.config import SaeConfig, SaeEvaluateConfig, validate_config
+from segctl.errors import InputError
+from segctl.files import path_exists, write_npy_atomic
 from segctl.data import training_states
 from segctl.runs import Run
 from segctl.sae.metrics import Pca, Standardiser, probe_r2
 from segctl.sae.model import StackedAutoencoder, load_model
 
 
-def load_inputs(model_run: Run, data_path: Path) -> tuple[StackedAutoencoder, np.ndarray, np.ndarray]:
+def load_inputs(model_run: Run, data_path: Path, max_bytes: float) -> tuple[StackedAutoencoder, np.ndarray, np.ndarray]:
     """The model, the data to evaluate on and the model's training data (InputError if unusable)."""
-    model, _ = load_model(model_run.path)
-    sae_config = SaeConfig.model_validate(model_run.config())
-    return model, training_states(data_path), _training_states_of(model_run, sae_config)
+    model, description = load_model(model_run.path)
+    sae_config = validate_config(SaeConfig, model_run.config())
+    return model, training_states(data_path, None, max_bytes), _training_states_of(model_run, description, sae_config, max_bytes)
 
 
 def run_evaluate_sae(
@@ -39,18 +41,15 @@ def run_evaluate_sae(
         "probe_r2": probe_r2(train_codes, train_states, codes, states, config.probe_degree),
         "samples": len(states),
     }
-    np.save(run.artifact("codes.npy"), codes)
-    np.save(run.artifact("reconstruction.npy"), model.reconstruct(states))
+    write_npy_atomic(run.artifact("codes.npy"), codes)
+    write_npy_atomic(run.artifact("reconstruction.npy"), model.reconstruct(states))
     run.log_metrics({"mse": summary["mse"], "pca3_mse": summary["pca3_mse"], **{f"probe_r2_{k}": v for k, v in summary["probe_r2"].items()}})
     return summary
 
 
-def _training_states_of(model_run: Run, config: SaeConfig) -> np.ndarray:
+def _training_states_of(model_run: Run, description: dict[str, Any], config: SaeConfig, max_bytes: float) -> np.ndarray:
     """The data the model was trained on (recorded in model.json), for the baseline and the probe."""
-    from segctl.errors import InputError
-
-    description = load_model(model_run.path)[1]
     path = description.get("training_data")
-    if not path or not Path(path).is_file():
-        raise InputError(f"the training data of {model_run.id} ({path}) is gone: the PCA baseline and probe need it")
-    return training_states(Path(path), config.max_samples)
+    if not isinstance(path, str) or not path_exists(Path(path)):
+        raise InputError(f"the training data of {model_run.id} ({str(path)[:200]}) is gone: the PCA baseline and probe need it")
+    return training_states(Path(path), config.max_samples, max_bytes)

@@ -17,6 +17,10 @@ from segctl.report.figures import (
     train_ac_figures,
     train_sae_figures,
 )
+from segctl.commands.common import usable_run
+from segctl.config import ReportConfig
+from segctl.files import write_text_atomic
+from segctl.runner import Context, Plan
 from segctl.runs import Run, display_status
 
 FIGURES_BY_COMMAND = {
@@ -72,7 +76,7 @@ def _figure_html(figure: Figure) -> str:
 
 def _run_section(run: Run, index: int, figures: list[Figure], problems: list[str]) -> str:
     info = run.info()
-    status = display_status(info)
+    status = display_status(info, run.path)
     parts = [f'<h2 id="run-{index}">{html.escape(run.command)} run {html.escape(run.id)}</h2>']
     if status != "completed":
         note = f"This run is <b>{html.escape(status)}</b>"
@@ -104,7 +108,7 @@ def _comparison(runs: list[Run], folder: Any) -> str:
     rows = []
     for run in learners:
         summary = run.summary() or {}
-        rows.append({"run": run.id, "status": display_status(run.info()),
+        rows.append({"run": run.id, "status": display_status(run.info(), run.path),
                      **{k: summary.get(k) for k in ("first_balanced_trial", "final_greedy_return", "ms_per_trial", "trials")}})
     parts.append(_rows_table(rows))
     for n, group in enumerate(same_config_groups(learners)):
@@ -118,6 +122,13 @@ def _comparison(runs: list[Run], folder: Any) -> str:
     return "\n".join(parts)
 
 
+def prepare(context: Context, references: list[str]) -> Plan:
+    """The runs a page covers: each must be readable (a damaged one is named, exit 2)."""
+    runs = [usable_run(context.root, reference, None if reference != "latest" else "train-ac") for reference in references]
+    ids = [r.id for r in runs]
+    return Plan("report", ReportConfig(runs=ids), lambda config, run: run_report(runs, run), parents=ids)
+
+
 def run_report(runs: list[Run], run: Run) -> dict[str, Any]:
     folder = run.path
     sections, figure_files = [], []
@@ -125,6 +136,8 @@ def run_report(runs: list[Run], run: Run) -> dict[str, Any]:
         problems: list[str] = []
         try:
             figures = FIGURES_BY_COMMAND.get(target.command, lambda *a: [])(target, folder, f"run{index}")
+        except OSError:  # a full disk: the run fails, never a page without its figures
+            raise
         except Exception as error:  # a half-written run: say so on the page, keep going
             figures = []
             problems.append(f"Some figures could not be drawn: {type(error).__name__}: {error}")
@@ -139,6 +152,6 @@ def run_report(runs: list[Run], run: Run) -> dict[str, Any]:
         f"Reinforcement Learning</i>; each caption names the figure it corresponds to.</p><ul>{contents}</ul>"
         f"{comparison}{''.join(sections)}</body></html>"
     )
-    (folder / "index.html").write_text(page)
+    write_text_atomic(folder / "index.html", page)
     return {"page": str(folder / "index.html"), "figures": len(figure_files), "figure_files": figure_files,
             "runs": [r.id for r in runs]}

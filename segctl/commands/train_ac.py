@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
-import os
+import json
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from segctl.config import TrainAcConfig
+from segctl.commands.common import require_completed, usable_run
+from segctl.config import TrainAcConfig, load_config, validate_config
 from segctl.errors import InputError, RunFailed
+from segctl.files import load_npz, path_exists, write_npz_atomic
+from segctl.memory import Need, learner_needs
+from segctl.rl.features import RbfGrid
+from segctl.runner import Context, Plan, open_for_resume, refuse_completed
 from segctl.progress import progress_bar
 from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.policy import save_policy
@@ -20,23 +26,108 @@ CHECKPOINT = "checkpoint.npz"
 
 
 def save_checkpoint(path: Path, state: dict[str, np.ndarray]) -> None:
-    """Write the checkpoint to a temp file and rename it: it is always the old or the new one."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as handle:
-        np.savez(handle, **state)
-        handle.flush()
-        os.fsync(handle.fileno())
-    tmp.replace(path)
+    """The checkpoint is always the old or the new one (one atomic write)."""
+    write_npz_atomic(path, state)
 
 
-def load_checkpoint(path: Path) -> dict[str, np.ndarray]:
-    if not path.is_file():
+def load_checkpoint(path: Path, features: int, trials: int) -> dict[str, Any]:
+    """A checkpoint's arrays and its parsed `meta`, checked against the run's feature count."""
+    if not path_exists(path):
         raise InputError(f"no checkpoint in {path.parent}: nothing to resume")
+    state = load_npz(path, "checkpoint")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
-    except (ValueError, OSError, EOFError) as error:
-        raise InputError(f"checkpoint {path} is unreadable: {error}") from None
+        meta = json.loads(str(state["meta"]))
+        done = meta["trials_done"]
+        evaluations = [(int(t), bool(b), float(r)) for t, b, r in meta["evaluations"]]
+        shapes_ok = all(np.asarray(state[k]).shape == (features,) and np.asarray(state[k]).dtype == np.float64
+                        for k in ("actor", "critic"))
+        rng_ok = isinstance(meta["rng"], dict) and "state" in meta["rng"]
+        float(meta["learning_seconds"])
+    except (KeyError, TypeError, ValueError, json.JSONDecodeError, RecursionError) as error:
+        raise InputError(f"checkpoint {path} is damaged ({type(error).__name__}: {error})") from None
+    if not shapes_ok or not rng_ok or not isinstance(done, int) or not 0 <= done <= 10_000_000:
+        raise InputError(f"checkpoint {path} does not match the run ({features} features, up to {trials} trials)")
+    if not all(np.isfinite(state[k]).all() for k in ("actor", "critic")) or len(evaluations) > done:
+        raise InputError(f"checkpoint {path} is damaged (non-finite weights or inconsistent evaluations)")
+    return state
+
+
+def prepare(
+    context: Context,
+    config_path: Path | None = None,
+    overrides: list[str] | None = None,
+    seed: int | None = None,
+    resume: str | None = None,
+    encoder: str | None = None,
+) -> Plan:
+    """A new run (Algorithm 1, Algorithm 3 with `encoder`) or the continuation of `resume`."""
+    if resume is not None:
+        if encoder is not None:
+            raise InputError("--resume continues with the encoder the run was started with; drop --encoder")
+        return _prepare_resume(context, resume, config_path, overrides, seed)
+    config = load_config(TrainAcConfig, config_path, overrides, seed)
+    parents: list[str] = []
+    arrays, ranges, encoder_run = None, None, None
+    if encoder is not None:
+        model_run = usable_run(context.root, encoder, "train-sae")
+        require_completed(model_run)
+        arrays, ranges = load_encoder(model_run, config)
+        parents, encoder_run = [model_run.id], model_run.id
+    elif config.features.ranges == "auto" or config.features.widths == "auto":
+        raise InputError("features.ranges or widths = 'auto' needs --encoder <train-sae run>")
+    _check_grid(config, ranges)
+    function = partial(run_train_ac, encoder=arrays, code_ranges=ranges, encoder_run=encoder_run)
+    return Plan("train-ac", config, function, parents=parents, needs=_needs(config))
+
+
+def _prepare_resume(context: Context, reference: str, config_path: Path | None, overrides: list[str] | None,
+                    seed: int | None) -> Plan:
+    """Everything a resume reads is loaded and checked while holding the run's lock, before it changes."""
+    run, lock, info = open_for_resume(context.root, reference, "train-ac")
+    try:
+        stored = validate_config(TrainAcConfig, run.config())
+        config = stored
+        if config_path is not None or overrides or seed is not None:
+            requested = load_config(TrainAcConfig, config_path, overrides, seed)
+            if requested.model_copy(update={"trials": stored.trials}).model_dump(mode="json") != stored.model_dump(mode="json"):
+                raise InputError(f"--resume {run.id}: the config differs from the run's; a resume takes the run's own "
+                                 "config and may only raise `trials`")
+            config = requested
+        parents = info.get("parents", [])
+        arrays, ranges, encoder_run = None, None, None
+        if parents:
+            model_run = usable_run(context.root, parents[0], "train-sae")
+            arrays, ranges = load_encoder(model_run, config)
+            encoder_run = model_run.id
+        grid = _check_grid(config, ranges)
+        checkpoint = load_checkpoint(run.artifact(CHECKPOINT), grid.size, config.trials)
+        done = json.loads(str(checkpoint["meta"]))["trials_done"]
+        if config.trials < done:
+            raise InputError(f"--resume {run.id}: trials = {config.trials} is fewer than the {done} it has done")
+        if config.trials == done:
+            refuse_completed(run, info, f"--set trials=N with N > {done} extends it")
+        records = len(run.metrics())
+        if records < done:
+            raise InputError(f"run {run.id}: metrics.jsonl holds {records} readable records but the checkpoint is at "
+                             f"trial {done}; resuming would lose them")
+    except BaseException:
+        lock.release()
+        raise
+    function = partial(run_train_ac, checkpoint=checkpoint, encoder=arrays, code_ranges=ranges, encoder_run=encoder_run)
+    return Plan("train-ac", config, function, parents=parents, needs=_needs(config), resume=run, lock=lock)
+
+
+def _needs(config: TrainAcConfig) -> list[Need]:
+    steps = int(round(config.trial.duration / config.trial.sample_time))
+    return learner_needs(config.features.size, steps, config.trials)
+
+
+def _check_grid(config: TrainAcConfig, ranges: list[tuple[float, float]] | None) -> RbfGrid:
+    """Build the grid before claiming a run, so layout errors exit 2 with nothing written."""
+    try:
+        return build_grid(config, ranges)
+    except ValueError as error:
+        raise InputError(str(error)) from None
 
 
 def load_encoder(model_run: Run, config: TrainAcConfig) -> tuple[EncoderArrays, list[tuple[float, float]] | None]:
@@ -61,7 +152,7 @@ def load_encoder(model_run: Run, config: TrainAcConfig) -> tuple[EncoderArrays, 
 def run_train_ac(
     config: TrainAcConfig,
     run: Run,
-    resume: bool = False,
+    checkpoint: dict[str, Any] | None = None,
     encoder: EncoderArrays | None = None,
     code_ranges: list[tuple[float, float]] | None = None,
     encoder_run: str | None = None,
@@ -70,8 +161,8 @@ def run_train_ac(
     settings = learner_settings(config, encoder, grid)
     trainer = Trainer(config, settings)
     checkpoint_path = run.artifact(CHECKPOINT)
-    if resume:
-        trainer.restore(load_checkpoint(checkpoint_path))
+    if checkpoint is not None:
+        trainer.restore(checkpoint)
         run.keep_metrics(trainer.trials_done)  # one line per trial; later ones are rerun
     with progress_bar("train-ac", config.trials) as advance:
         advance(steps=trainer.trials_done)
@@ -96,5 +187,6 @@ def run_train_ac(
     )
     if trainer.last_greedy is not None:
         greedy = trainer.last_greedy
-        np.savez(run.artifact("final_greedy.npz"), states=greedy.states, inputs=greedy.inputs, rewards=greedy.rewards)
+        write_npz_atomic(run.artifact("final_greedy.npz"),
+                         {"states": greedy.states, "inputs": greedy.inputs, "rewards": greedy.rewards})
     return trainer.summary()

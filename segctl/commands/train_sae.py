@@ -2,24 +2,33 @@
 
 from __future__ import annotations
 
-import json
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
+from typing import TYPE_CHECKING
 
-from segctl.config import SaeConfig
+import numpy as np
+
+from segctl.commands.common import data_file
+from segctl.config import SaeConfig, load_config, validate_config
+from segctl.data import training_states
 from segctl.errors import InputError, RunFailed
+from segctl.files import load_torch, path_exists, read_json, write_json_atomic, write_npy_atomic, write_torch_atomic
+from segctl.memory import autoencoder_needs
+from segctl.runner import Context, Plan, open_for_resume, refuse_completed
 from segctl.progress import progress_bar
 from segctl.runs import Run
-from segctl.sae.metrics import Pca, Standardiser, code_ranges, reconstruction_figures
-from segctl.sae.model import StackedAutoencoder, save_model
-from segctl.sae.train import train_sae
+
+if TYPE_CHECKING:  # torch is imported by the run, not by prepare: bad input is refused fast
+    from segctl.sae.metrics import Pca, Standardiser
+    from segctl.sae.model import StackedAutoencoder
 
 
 def figures_for(model: StackedAutoencoder, pca: Pca, states: np.ndarray, standardiser: Standardiser, prefix: str) -> dict[str, Any]:
+    from segctl.sae.metrics import reconstruction_figures
+
     ours = reconstruction_figures(states, model.reconstruct(states), standardiser)
     baseline = reconstruction_figures(states, pca.reconstruct(states), standardiser)
     return {
@@ -35,28 +44,78 @@ INPUTS = "inputs.json"
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """torch.save to a temp file, then rename: the checkpoint is always the old or the new one."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)
+    """The checkpoint is always the old or the new one (one atomic write)."""
+    write_torch_atomic(path, state)
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    if not path.is_file():
+    if not path_exists(path):
         raise InputError(f"no checkpoint in {path.parent}: nothing to resume")
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # corrupt or hostile: refuse, run nothing
-        raise InputError(f"checkpoint {path} is unreadable or not plain tensors ({type(error).__name__})") from None
+    state = load_torch(path, "checkpoint")
+    records = state.get("records") if isinstance(state, dict) else None
+    if not isinstance(records, int) or isinstance(records, bool) or records < 0 or "model" not in state:
+        raise InputError(f"checkpoint {path} is damaged: it is not a segctl train-sae checkpoint")
+    return state
 
 
 def recorded_inputs(run: Run) -> tuple[Path, Path | None]:
     """The data files a train-sae run was started on (for --resume)."""
-    try:
-        inputs = json.loads(run.artifact(INPUTS).read_text())
-    except (OSError, json.JSONDecodeError):
-        raise InputError(f"run {run.id} has no readable {INPUTS}: cannot resume it") from None
-    return Path(inputs["data"]), Path(inputs["validation"]) if inputs.get("validation") else None
+    inputs = read_json(run.artifact(INPUTS), f"{INPUTS} of run {run.id}:")
+    data, validation = inputs.get("data"), inputs.get("validation")
+    if not isinstance(data, str) or not isinstance(validation, (str, type(None))):
+        raise InputError(f"{INPUTS} of run {run.id} is damaged: cannot resume it")
+    return Path(data), Path(validation) if validation else None
+
+
+def prepare(
+    context: Context,
+    data: str | None = None,
+    validation: str | None = None,
+    config_path: Path | None = None,
+    overrides: list[str] | None = None,
+    seed: int | None = None,
+    resume: str | None = None,
+) -> Plan:
+    """A new auto-encoder run on collected data, or the continuation of `resume`."""
+    if resume is not None:
+        if config_path is not None or overrides or seed is not None or data or validation:
+            raise InputError(f"--resume {resume} takes the run's own config and data; drop the other options")
+        run, lock, info = open_for_resume(context.root, resume, "train-sae")
+        try:
+            refuse_completed(run, info)
+            config = validate_config(SaeConfig, run.config())
+            train_path, validation_path = recorded_inputs(run)
+            checkpoint = load_checkpoint(run.artifact(CHECKPOINT))
+            if len(run.metrics()) < checkpoint["records"]:
+                raise InputError(f"run {run.id}: metrics.jsonl holds fewer records than its checkpoint; resuming would lose them")
+            plan = _plan(context, config, train_path, validation_path, info.get("parents", []), checkpoint)
+        except BaseException:
+            lock.release()
+            raise
+        plan.resume, plan.lock = run, lock
+        return plan
+    if data is None:
+        raise InputError("train-sae needs --data <collect run>")
+    config = load_config(SaeConfig, config_path, overrides, seed)
+    train_path, train_parent = data_file(context.root, data)
+    validation_path, validation_parent = data_file(context.root, validation) if validation else (None, None)
+    parents = [p for p in (train_parent, validation_parent) if p]
+    return _plan(context, config, train_path, validation_path, parents, None)
+
+
+def _plan(context: Context, config: SaeConfig, train_path: Path, validation_path: Path | None, parents: list[str],
+          checkpoint: dict[str, Any] | None) -> Plan:
+    """Read and check the data (within the memory budget), estimate the training's memory."""
+    train_states = training_states(train_path, config.max_samples, context.memory_budget)
+    validation_states = (training_states(validation_path, config.max_samples, context.memory_budget)
+                         if validation_path else None)
+    rows = len(train_states)
+    batch = rows if config.batch_size == "full" else min(config.batch_size, rows)
+    chunk = min(config.chunk_size or batch, batch)
+    needs = autoencoder_needs(config.layers, rows, chunk, 4 if config.dtype == "float32" else 8)
+    function = partial(run_train_sae, train_states=train_states, validation_states=validation_states,
+                       train_path=train_path, validation_path=validation_path, checkpoint=checkpoint)
+    return Plan("train-sae", config, function, parents=parents, needs=needs)
 
 
 def run_train_sae(
@@ -66,17 +125,21 @@ def run_train_sae(
     validation_states: np.ndarray | None,
     train_path: Path,
     validation_path: Path | None = None,
-    resume: bool = False,
+    checkpoint: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
+    from segctl.sae.metrics import Pca, Standardiser, code_ranges
+    from segctl.sae.model import save_model
+    from segctl.sae.train import train_sae
+
     total = sum(config.pretrain.iterations) + config.finetune.iterations
     checkpoint_path = run.artifact(CHECKPOINT)
-    state = None
-    if resume:
-        state = load_checkpoint(checkpoint_path)
+    state = checkpoint
+    if state is not None:
         run.keep_metrics(int(state["records"]))
     else:
-        run.artifact(INPUTS).write_text(json.dumps(
-            {"data": str(Path(train_path).resolve()), "validation": str(Path(validation_path).resolve()) if validation_path else None}))
+        write_json_atomic(run.artifact(INPUTS), {
+            "data": str(Path(train_path).resolve()),
+            "validation": str(Path(validation_path).resolve()) if validation_path else None})
     started = time.perf_counter()
     with progress_bar("train-sae", total) as advance:
         advance(steps=int(state["records"]) if state else 0)
@@ -99,11 +162,11 @@ def run_train_sae(
     summary["per_variable"] = summary.pop("train_per_variable")
     if validation_states is not None:
         summary.update(figures_for(model, pca, validation_states, standardiser, "validation"))
-        np.save(run.artifact("validation_codes.npy"), model.encode(validation_states))
+        write_npy_atomic(run.artifact("validation_codes.npy"), model.encode(validation_states))
     else:
         summary["validation_mse"] = None
     summary["code_ranges"] = ranges
     summary["seconds"] = seconds
     summary["samples"] = len(train_states)
-    np.save(run.artifact("train_codes.npy"), codes)
+    write_npy_atomic(run.artifact("train_codes.npy"), codes)
     return summary

@@ -6,6 +6,7 @@ caption) pairs; captions name the thesis figure each one corresponds to.
 
 from __future__ import annotations
 
+import io
 import json
 import statistics
 from pathlib import Path
@@ -17,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from segctl.files import write_bytes_atomic  # noqa: E402
 from segctl.runs import Run  # noqa: E402
 from segctl.segway.angles import wrap_angle  # noqa: E402
 from segctl.segway.parameters import STATE_NAMES, STATE_UNITS  # noqa: E402
@@ -27,8 +29,12 @@ LABELS = {"alpha": "link angle α", "beta": "wheel angle β", "alpha_dot": "link
 
 def _save(fig: plt.Figure, folder: Path, name: str) -> str:
     fig.tight_layout()
-    fig.savefig(folder / name, dpi=90)
-    plt.close(fig)
+    buffer = io.BytesIO()
+    try:
+        fig.savefig(buffer, format="png", dpi=90)
+    finally:
+        plt.close(fig)
+    write_bytes_atomic(folder / name, buffer.getvalue())  # a full disk fails here, as an OSError
     return name
 
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-ACTIVATIONS = {"identity": 0, "sigmoid": 1, "tanh": 2, "relu": 3, "elu": 4}
+from segctl.sae.activations import activation_code
+
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ class EncoderArrays:
             np.concatenate([np.ascontiguousarray(w, dtype=np.float64).ravel() for w, _ in layers]),
             np.concatenate([np.asarray(b, dtype=np.float64) for _, b in layers]),
             np.array([w.shape for w, _ in layers], dtype=np.int64),
-            ACTIVATIONS[activation],
+            activation_code(activation),
             np.asarray(mean, dtype=np.float64),
             np.asarray(scale, dtype=np.float64),
         )

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from segctl.errors import InputError
+from segctl.files import load_npz, write_npz_atomic
 from segctl.segway.reward import observe, observed_indices
 
 MLP_POLICY_FILE = "policy-mlp.npz"
@@ -52,20 +53,18 @@ def save_mlp_policy(path: Path, policy: MlpPolicy) -> None:
     description = {"hidden_activation": policy.hidden_activation, "output_transform": policy.output_transform,
                    "observed": list(policy.observed), "u_max": policy.u_max, "layers": len(policy.layers),
                    "metadata": policy.metadata}
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as handle:
-        np.savez(handle, description=np.array(json.dumps(description)), **arrays)
-    tmp.replace(path)
+    write_npz_atomic(path, {"description": np.array(json.dumps(description)), **arrays})
 
 
 def load_mlp_policy(path: Path) -> MlpPolicy:
+    data = load_npz(path, "MLP policy")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            description = json.loads(str(data["description"]))
-            layers = [(data[f"weight_{i}"], data[f"bias_{i}"]) for i in range(int(description["layers"]))]
-    except (ValueError, OSError, KeyError, EOFError, json.JSONDecodeError) as error:
-        raise InputError(f"{path} is not a plain-array MLP policy (refused: {error})") from None
-    if description["hidden_activation"] not in _HIDDEN or description["output_transform"] not in _OUTPUT:
+        description = json.loads(str(data["description"]))
+        layers = [(data[f"weight_{i}"], data[f"bias_{i}"]) for i in range(int(description["layers"]))]
+        known = description["hidden_activation"] in _HIDDEN and description["output_transform"] in _OUTPUT
+    except (ValueError, TypeError, KeyError, json.JSONDecodeError, RecursionError) as error:
+        raise InputError(f"{path} is not a plain-array MLP policy ({type(error).__name__}: {error})") from None
+    if not known:
         raise InputError(f"{path}: unknown activation or output transform")
     return MlpPolicy(layers, description["hidden_activation"], description["output_transform"],
                      tuple(description["observed"]), float(description["u_max"]), description.get("metadata", {}))

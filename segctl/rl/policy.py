@@ -16,6 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from segctl.errors import InputError
+from segctl.files import load_npz, write_npz_atomic
 from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
 from segctl.segway.angles import with_wrapped_link_angle
@@ -136,48 +137,48 @@ def save_policy(
     encoder: EncoderArrays,
     metadata: dict[str, Any],
 ) -> None:
-    """Write policy.npz (plain arrays only) via a temp file and a rename."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as handle:
-        np.savez(
-            handle,
-            format=np.array(POLICY_FORMAT),
-            actor=actor, critic=critic,
-            lows=grid.lows, highs=grid.highs, counts=grid.counts, widths=grid.widths, active=grid.active,
-            observed=np.array(observed, dtype=np.str_),
-            u_max=np.array(u_max),
-            encoder_weights=encoder.weights, encoder_biases=encoder.biases, encoder_shapes=encoder.shapes,
-            encoder_activation=np.array(encoder.activation),
-            encoder_mean=encoder.input_mean, encoder_scale=encoder.input_scale,
-            metadata=np.array(json.dumps(metadata)),
-        )
-    tmp.replace(path)
+    """Write policy.npz (plain arrays only) in one atomic write."""
+    write_npz_atomic(path, dict(
+        format=np.array(POLICY_FORMAT),
+        actor=actor, critic=critic,
+        lows=grid.lows, highs=grid.highs, counts=grid.counts, widths=grid.widths, active=grid.active,
+        observed=np.array(observed, dtype=np.str_),
+        u_max=np.array(u_max),
+        encoder_weights=encoder.weights, encoder_biases=encoder.biases, encoder_shapes=encoder.shapes,
+        encoder_activation=np.array(encoder.activation),
+        encoder_mean=encoder.input_mean, encoder_scale=encoder.input_scale,
+        metadata=np.array(json.dumps(metadata)),
+    ))
 
 
 def load_policy(path: Path) -> RbfPolicy:
     """Read policy.npz without unpickling anything; a malformed file is an InputError."""
-    if not path.is_file():
-        raise InputError(f"policy file not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
-    except ValueError as error:
-        raise InputError(f"{path} is not a plain-array policy (refused to unpickle): {error}") from None
-    except (OSError, EOFError) as error:
-        raise InputError(f"{path} is not a readable policy file: {error}") from None
+    arrays = load_npz(path, "policy file")
     required = {"format", "actor", "critic", "lows", "highs", "counts", "widths", "active", "observed", "u_max"}
     missing = sorted(required - arrays.keys())
     if missing:
         raise InputError(f"{path} lacks {', '.join(missing)}")
+    try:
+        return _policy_from_arrays(arrays)
+    except (ValueError, TypeError, IndexError, OverflowError, json.JSONDecodeError) as error:
+        raise InputError(f"{path} is not a usable policy: {error}") from None
+
+
+def _policy_from_arrays(arrays: dict[str, np.ndarray]) -> RbfPolicy:
+    """Rebuild a policy from policy.npz's arrays, checking what the rollout relies on (ValueError)."""
     if int(arrays["format"]) != POLICY_FORMAT:
-        raise InputError(f"{path} has policy format {int(arrays['format'])}; this segctl reads {POLICY_FORMAT}")
-    grid = RbfGrid(arrays["lows"], arrays["highs"], arrays["counts"].astype(np.int64), arrays["widths"],
-                   arrays["active"].astype(np.int64))
+        raise ValueError(f"policy format {int(arrays['format'])}; this segctl reads {POLICY_FORMAT}")
+    counts = arrays["counts"].astype(np.int64)
+    if counts.ndim != 1 or not 1 <= len(counts) <= 8 or (counts < 1).any() or np.prod(counts.astype(float)) > 1e9:
+        raise ValueError(f"feature counts {arrays['counts'].tolist()} are not a grid segctl makes")
+    grid = RbfGrid(arrays["lows"], arrays["highs"], counts, arrays["widths"], arrays["active"].astype(np.int64))
     if arrays["actor"].shape != (grid.size,) or arrays["critic"].shape != (grid.size,):
-        raise InputError(f"{path}: weights do not match the feature layout ({grid.size} features)")
+        raise ValueError(f"weights do not match the feature layout ({grid.size} features)")
+    if not (np.isfinite(arrays["actor"]).all() and np.isfinite(arrays["critic"]).all()):
+        raise ValueError("the weights hold non-finite values")
     observed = tuple(str(name) for name in arrays["observed"])
     if any(name not in STATE_NAMES for name in observed):
-        raise InputError(f"{path}: unknown observed variables {observed}")
+        raise ValueError(f"unknown observed variables {observed}")
     encoder = EncoderArrays.none()
     if "encoder_shapes" in arrays and arrays["encoder_shapes"].shape[0] > 0:
         encoder = EncoderArrays(

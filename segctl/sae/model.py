@@ -21,14 +21,17 @@ import torch
 from torch import nn
 
 from segctl.errors import InputError
+from segctl.files import load_torch, read_json, write_json_atomic, write_torch_atomic
 from segctl.rl.encoder_kernel import EncoderArrays
+from segctl.sae.activations import ACTIVATION_NAMES
 
 MODEL_FORMAT = 1
-_ACTIVATIONS = {"sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "identity": nn.Identity}
+_TORCH_ACTIVATIONS = {"sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "identity": nn.Identity}
+assert set(_TORCH_ACTIVATIONS) == set(ACTIVATION_NAMES)
 
 
 def activation_module(name: str) -> nn.Module:
-    return _ACTIVATIONS[name]()
+    return _TORCH_ACTIVATIONS[name]()
 
 
 class StackedAutoencoder(nn.Module):
@@ -112,40 +115,54 @@ class StackedAutoencoder(nn.Module):
 
 def save_model(model: StackedAutoencoder, directory: Path, extra: dict[str, Any] | None = None) -> None:
     """model.pt (state_dict only) and model.json (architecture, normalisation, extras), atomically."""
-    model_tmp = directory / ".model.pt.tmp"
-    torch.save({k: v.detach().cpu() for k, v in model.state_dict().items()}, model_tmp)
-    model_tmp.replace(directory / "model.pt")
-    description = {**model.description(), **(extra or {})}
-    json_tmp = directory / ".model.json.tmp"
-    json_tmp.write_text(json.dumps(description, indent=2))
-    json_tmp.replace(directory / "model.json")
+    write_torch_atomic(directory / "model.pt", {k: v.detach().cpu() for k, v in model.state_dict().items()})
+    write_json_atomic(directory / "model.json", {**model.description(), **(extra or {})})
+
+
+MAX_LAYER_UNITS = 1_000_000
 
 
 def load_model(directory: Path) -> tuple[StackedAutoencoder, dict[str, Any]]:
-    """Rebuild a model from model.json and load model.pt with weights_only=True."""
+    """Rebuild a model from model.json and load model.pt with weights_only=True.
+
+    The weights are checked against the described layers before the model is built, so
+    a damaged model.json (say a layer of 10^12 units) is refused instead of allocated.
+    """
     description_file, weights_file = directory / "model.json", directory / "model.pt"
     for file in (description_file, weights_file):
         if not file.is_file():
             raise InputError(f"{directory} has no {file.name}: not a completed train-sae run")
-    try:
-        description = json.loads(description_file.read_text())
-        layers, activation = description["layers"], description["activation"]
-    except (json.JSONDecodeError, KeyError, TypeError) as error:
-        raise InputError(f"{description_file} is not a segctl model description: {error}") from None
+    description = read_json(description_file, "model description")
+    layers, activation = description.get("layers"), description.get("activation")
     if description.get("format") != MODEL_FORMAT:
-        raise InputError(f"{description_file} has model format {description.get('format')!r}; this segctl reads {MODEL_FORMAT}")
-    if activation not in _ACTIVATIONS:
-        raise InputError(f"{description_file}: unknown activation {activation!r}")
-    try:
-        state = torch.load(weights_file, map_location="cpu", weights_only=True)
-    except Exception as error:  # torch raises many kinds for a corrupt or hostile file
-        raise InputError(f"{weights_file} is corrupt or not a plain state_dict (refused: {type(error).__name__}: {error})") from None
+        raise InputError(f"{description_file} has model format {str(description.get('format'))[:40]!r}; this segctl reads {MODEL_FORMAT}")
+    if (not isinstance(layers, list) or not 2 <= len(layers) <= 32
+            or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_LAYER_UNITS for n in layers)):
+        raise InputError(f"{description_file}: layers {str(layers)[:80]} are not 2 to 32 sizes of 1 to {MAX_LAYER_UNITS} units")
+    if activation not in ACTIVATION_NAMES:
+        raise InputError(f"{description_file}: unknown activation {str(activation)[:40]!r}")
+    state = load_torch(weights_file, "model weights")
+    expected = _state_shapes(layers)
+    found = {k: tuple(v.shape) for k, v in state.items()} if isinstance(state, dict) and all(
+        isinstance(v, torch.Tensor) for v in state.values()) else None
+    if found != expected:
+        raise InputError(f"{weights_file} does not match the architecture in {description_file.name} (layers {layers})")
+    if not all(torch.isfinite(v).all() for v in state.values()):
+        raise InputError(f"{weights_file} holds non-finite weights")
     model = StackedAutoencoder(layers, activation)
     if description.get("dtype") == "float64":
         model = model.double()
-    try:
-        model.load_state_dict(state)
-    except (RuntimeError, TypeError, AttributeError) as error:
-        raise InputError(f"{weights_file} does not match the architecture in {description_file.name}: {error}") from None
+    model.load_state_dict(state)
     model.eval()
     return model, description
+
+
+def _state_shapes(layers: list[int]) -> dict[str, tuple[int, ...]]:
+    """The state_dict shapes of a StackedAutoencoder with these layers."""
+    shapes: dict[str, tuple[int, ...]] = {}
+    for part, sizes in (("encoder_linear", layers), ("decoder_linear", layers[::-1])):
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+            shapes[f"{part}.{i}.weight"] = (b, a)
+            shapes[f"{part}.{i}.bias"] = (b,)
+    shapes["input_mean"] = shapes["input_scale"] = (layers[0],)
+    return shapes

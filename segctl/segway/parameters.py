@@ -7,7 +7,9 @@ order of that array is fixed by `PARAMETER_ORDER` and produced by `as_array`.
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
+
+from segctl.schema import StrictModel
 
 STATE_NAMES: tuple[str, ...] = ("alpha", "beta", "alpha_dot", "beta_dot")
 """Full state order everywhere (thesis Eq. 3.1.5): link angle, wheel angle, their rates."""
@@ -36,14 +38,14 @@ PARAMETER_ORDER: tuple[str, ...] = (
 )
 
 
-class SegwayParameters(BaseModel):
+class SegwayParameters(StrictModel):
     """Table 3.1 of the thesis; every value must be positive.
 
     `input_gain` (N_s, volts) is the motor voltage at full input: V = N_s / u_max * u
     (segway-model.md), and `max_input` is u_max = 5.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(frozen=True)
 
     link_inertia: float = Field(2.60e-2, gt=0, description="I_b, kg m^2")
     link_mass: float = Field(2.55, gt=0, description="m_b, kg")

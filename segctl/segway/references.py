@@ -10,18 +10,20 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from segctl.schema import StrictModel
 
 
-class _Reference(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class _Reference(StrictModel):
+    """Base of the references: strict, finite, bounded (segctl.schema)."""
 
 
 class StepsReference(_Reference):
     """Wheel positions `levels` (rad), each held `hold_time` s, joined by raised-cosine ramps."""
 
     kind: Literal["steps"] = "steps"
-    levels: list[float] = Field(default_factory=lambda: [0.0, 4.0, -2.0, 6.0, 1.0], min_length=1)
+    levels: list[float] = Field(default_factory=lambda: [0.0, 4.0, -2.0, 6.0, 1.0], min_length=1, max_length=10_000)
     hold_time: float = Field(4.0, gt=0)
     transition_time: float = Field(1.5, ge=0)
 
@@ -60,7 +62,7 @@ class MultisineReference(_Reference):
     """Sum of sines with given amplitudes, frequencies (Hz) and phases (rad)."""
 
     kind: Literal["multisine"] = "multisine"
-    amplitudes: list[float] = Field(default_factory=lambda: [2.0, 1.0, 0.5], min_length=1)
+    amplitudes: list[float] = Field(default_factory=lambda: [2.0, 1.0, 0.5], min_length=1, max_length=1_000)
     frequencies: list[float] = Field(default_factory=lambda: [0.05, 0.13, 0.31], min_length=1)
     phases: list[float] | None = None
 

@@ -1,6 +1,7 @@
 """Closed-loop data collection (thesis Section 4.1.2): episodes of the observer-based LQR.
 
-Takes a `CollectConfig`, returns plain arrays; knows nothing of files or the run store.
+Takes a `CollectConfig`, returns plain arrays (`CollectedData`); knows nothing of files or the run
+store. It lives beside config.py and data.py, which it uses, not in segway/, which uses neither.
 """
 
 from __future__ import annotations
