@@ -33,12 +33,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from segctl.commands.evaluate import env_for  # noqa: E402
+from segctl.commands.evaluate import env_for, lqr_baseline  # noqa: E402
 from segctl.config import TrainAcConfig, read_toml, validate_config  # noqa: E402
-from segctl.rl.actor_critic import balanced  # noqa: E402
-from segctl.rl.policy import LqrPolicy, rollout  # noqa: E402
+from segctl.rl.actor_critic import balanced, first_balanced_index  # noqa: E402
+from segctl.rl.policy import rollout  # noqa: E402
 from segctl.rl.training import Trainer, learner_settings  # noqa: E402
-from segctl.segway.reward import weight_matrix  # noqa: E402
 
 TASKS = {"link": "ac-link.toml", "link-wheel": "ac-link-wheel.toml"}
 THESIS = {  # quoted from the thesis, not rerun: first balanced trial and seconds per trial
@@ -68,13 +67,11 @@ def task_config(task: str, trials: int | None = None) -> TrainAcConfig:
 
 def first_balanced(evaluations: list[tuple[int, bool, float, float, int]]) -> tuple[int, float, int] | None:
     """(trial, seconds, steps) of the first evaluation from which all later ones balanced."""
-    first = None
-    for trial, is_balanced, _, seconds, steps in evaluations:
-        if is_balanced and first is None:
-            first = (trial, seconds, steps)
-        elif not is_balanced:
-            first = None
-    return first
+    index = first_balanced_index([is_balanced for _, is_balanced, *_ in evaluations])
+    if index is None:
+        return None
+    trial, _, _, seconds, steps = evaluations[index]
+    return trial, seconds, steps
 
 
 def peak_memory_mb() -> float:
@@ -177,19 +174,18 @@ def export_run(root: Path, task: str, actor: Any, result: dict[str, Any], kind: 
     from segctl.runs import claim_run
 
     config = task_config(task).model_copy(update={"seed": seed})
-    run = claim_run(root, "train-ac", config.model_dump(mode="json"), ["benchmarks/compare.py", kind, task], seed)
+    run, lock = claim_run(root, "train-ac", config.model_dump(mode="json"), ["benchmarks/compare.py", kind, task], seed)
     save_mlp_policy(run.artifact(MLP_POLICY_FILE), actor)
     final = result["evaluations"][-1] if result["evaluations"] else None
     run.write_summary({"method": f"sb3-{kind}", "final_greedy_return": final[2] if final else None,
                        "trials": result["trials"], "first_balanced_trial": (first_balanced(result["evaluations"]) or [None])[0]})
     run.finish("completed")
+    lock.release()
 
 
 def lqr_return(task: str) -> float:
     config = task_config(task)
-    policy = LqrPolicy.for_reward(config.observed, weight_matrix(config.reward.state_weights, len(config.observed)),
-                                  config.reward.input_weight, config.trial.sample_time, config.segway)
-    return rollout(policy, env_for(config), np.array(config.trial.start_state)).total_reward
+    return rollout(lqr_baseline(config), env_for(config), np.array(config.trial.start_state)).total_reward
 
 
 def job(spec: tuple[str, str, int, int, str | None]) -> tuple[str, str, int, dict[str, Any]]:

@@ -20,11 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from segctl.commands.evaluate import env_for
+from segctl.commands.evaluate import env_for, lqr_baseline
 from segctl.config import TrainAcConfig, apply_overrides, read_toml, validate_config
-from segctl.rl.policy import LqrPolicy, rollout
+from segctl.rl.policy import rollout
 from segctl.rl.training import Trainer, learner_settings
-from segctl.segway.reward import weight_matrix
 
 
 def train_one(preset: str, overrides: list[str], seed: int) -> dict[str, Any]:
@@ -41,9 +40,7 @@ def train_one(preset: str, overrides: list[str], seed: int) -> dict[str, Any]:
 
 def lqr_return(preset: str, overrides: list[str]) -> float:
     config = validate_config(TrainAcConfig, apply_overrides(read_toml(Path(preset)), overrides))
-    lqr = LqrPolicy.for_reward(config.observed, weight_matrix(config.reward.state_weights, len(config.observed)),
-                               config.reward.input_weight, config.trial.sample_time, config.segway)
-    return rollout(lqr, env_for(config), np.array(config.trial.start_state)).total_reward
+    return rollout(lqr_baseline(config), env_for(config), np.array(config.trial.start_state)).total_reward
 
 
 def main() -> None:

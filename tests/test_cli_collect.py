@@ -83,7 +83,7 @@ def test_unknown_key_in_preset_file(segctl, runs_dir: Path, tmp_path: Path) -> N
 def test_interrupt_marks_run_interrupted(runs_dir: Path, sig: int) -> None:
     env = {**os.environ, "SEGCTL_RUNS_DIR": str(runs_dir)}
     process = subprocess.Popen(
-        [sys.executable, "-m", "segctl.cli", "collect", "--set", "episodes=100000", "--set", "duration=0.5"],
+        [sys.executable, "-m", "segctl.cli", "collect", "--set", "episodes=20000", "--set", "duration=0.5"],
         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     deadline = time.time() + 60

@@ -108,10 +108,26 @@ def test_resume_refusals(segctl, runs_dir: Path) -> None:
     segctl("train-ac", *QUICK, check=True)
     (run,) = run_dirs(runs_dir, "train-ac")
     before = (run / "metrics.jsonl").read_text()
-    result = segctl("train-ac", "--resume", run.name, "--set", "trials=25", "--config", CONFIGS / "ac-link.toml")
+    result = segctl("train-ac", "--resume", run.name, "--set", "trials=25", "--set", "learning.actor_rate=0.5",
+                    "--config", CONFIGS / "ac-link.toml")
     assert_input_error(result, "config differs")
     assert (run / "metrics.jsonl").read_text() == before
     assert segctl("train-ac", "--resume", "nonexistent").returncode == 2
+
+
+def test_a_larger_trials_extends_a_completed_run_as_if_it_had_run_on(segctl, runs_dir: Path) -> None:
+    segctl("train-ac", *QUICK, check=True)
+    (run,) = run_dirs(runs_dir, "train-ac")
+    kept = (run / "metrics.jsonl").read_text()
+    segctl("train-ac", "--resume", run.name, *QUICK[:2], "--set", "trials=30", check=True)
+    extended = (run / "metrics.jsonl").read_text()
+    assert extended.startswith(kept) and len(extended.splitlines()) == 30  # appended, nothing rewritten
+    assert json.loads((run / "config.json").read_text())["trials"] == 30
+    segctl("train-ac", *QUICK[:2], "--set", "trials=30", "--set", "eval_every=5", check=True)
+    straight = max(run_dirs(runs_dir, "train-ac"), key=lambda p: p.name)
+    without_time = [{k: v for k, v in json.loads(line).items() if k != "seconds"} for line in extended.splitlines()]
+    assert without_time == [{k: v for k, v in json.loads(line).items() if k != "seconds"}
+                            for line in (straight / "metrics.jsonl").read_text().splitlines()]
 
 
 def test_diverging_learner_fails_and_keeps_last_good_checkpoint(segctl, runs_dir: Path) -> None:

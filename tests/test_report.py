@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from segctl.runs import RunLock
 from conftest import CONFIGS, REPO, assert_input_error, run_dirs
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -79,7 +80,9 @@ def test_report_on_failed_and_running_runs(store: Path, tmp_path: Path) -> None:
     info = json.loads((other / "run.json").read_text())
     info.update(status="running", pid=os.getpid())
     (other / "run.json").write_text(json.dumps(info))
+    lock = RunLock(other).acquire(other.name)  # held, as by the live process that runs it
     result = cli(runs, "report", learner.name, other.name)
+    lock.release()
     text = Path(result.stdout.strip().splitlines()[-1]).read_text()
     assert "<b>failed</b>" in text and "non-finite values at trial 7" in text
     assert "<b>running</b>" in text and "(no summary yet)" in text

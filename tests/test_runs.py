@@ -8,12 +8,16 @@ from pathlib import Path
 import pytest
 
 from segctl.errors import InputError
-from segctl.runs import claim_run, display_status, resolve_run, write_json_atomic
+from segctl.files import write_json_atomic
+from segctl.runs import RunLock, claim_run, display_status, resolve_run
 
 
 def make_run(root: Path, command: str = "collect", status: str = "completed") -> Path:
-    run = claim_run(root, command, {"seed": 0}, ["test"], 0)
-    run.finish(status) if status != "running" else None
+    run, lock = claim_run(root, command, {"seed": 0}, ["test"], 0)
+    if status != "running":
+        run.write_summary({"seconds": 0.0})
+        run.finish(status)
+    lock.release()  # as when the claiming process ends
     return run.path
 
 
@@ -47,10 +51,24 @@ def test_references_by_path_id_prefix_and_latest(runs_dir: Path) -> None:
 def test_dead_running_run_is_stale(runs_dir: Path) -> None:
     path = make_run(runs_dir, status="running")
     info = json.loads((path / "run.json").read_text())
-    assert display_status(info) == "running"  # this process is alive
+    assert display_status(info) == "running"  # without its folder: by pid, and this process is alive
     info["pid"] = 2**22 + 12345  # no such process
     write_json_atomic(path / "run.json", info)
     assert display_status(info) == "stale"
+
+
+def test_a_run_is_live_while_its_lock_is_held(runs_dir: Path) -> None:
+    run, lock = claim_run(runs_dir, "collect", {"seed": 0}, ["test"], 0)
+    info = json.loads((run.path / "run.json").read_text())
+    info["pid"] = 2**22 + 12345  # a pid says nothing: the lock decides
+    assert display_status(info, run.path) == "running"
+    assert "pid" in (run.path / "lock").read_text()  # the holder is named
+    with pytest.raises(InputError, match="is being changed by pid"):
+        RunLock(run.path).acquire(run.id)
+    lock.release()
+    assert display_status(info, run.path) == "stale"
+    assert (run.path / "lock").read_text() == ""  # no stale holder is named after the release
+    RunLock(run.path).acquire(run.id).release()
 
 
 def test_unknown_format_is_refused(runs_dir: Path) -> None:

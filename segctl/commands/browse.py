@@ -18,6 +18,7 @@ from segctl.runs import (
     iter_run_dirs,
     load_run_info,
     resolve_run,
+    run_problem,
 )
 
 HEADLINE_METRIC = {
@@ -61,13 +62,11 @@ RICH_TABLE_ROWS = 200
 
 def _row(path: Path) -> tuple[str, str, str, str, str]:
     """One listing row; a damaged run is `broken`, with the reason where the headline would be."""
-    try:
-        info = load_run_info(path)
-        run = Run(path)
-        run.config()
-        return path.name, path.parent.name, display_status(info, path), _age(info.get("started")), _headline(run)
-    except InputError as error:
-        return path.name, path.parent.name, "broken", "", str(error)
+    problem = run_problem(path)
+    if problem:
+        return path.name, path.parent.name, "broken", "", problem
+    info = load_run_info(path)
+    return path.name, path.parent.name, display_status(info, path), _age(info.get("started")), _headline(Run(path))
 
 
 def list_runs(root: Path, command: str | None, limit: int) -> None:

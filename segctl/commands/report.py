@@ -130,6 +130,15 @@ def prepare(context: Context, references: list[str]) -> Plan:
 
 
 def run_report(runs: list[Run], run: Run) -> dict[str, Any]:
+    try:
+        return _write_report(runs, run)
+    except OSError:  # a full disk: no half page is left behind, and its space goes back to run.json
+        for figure in run.path.glob("*.png"):
+            figure.unlink(missing_ok=True)
+        raise
+
+
+def _write_report(runs: list[Run], run: Run) -> dict[str, Any]:
     folder = run.path
     sections, figure_files = [], []
     for index, target in enumerate(runs):

@@ -219,6 +219,17 @@ class ActorCritic:
         return self.trial(start_state, np.zeros(self.settings.steps + 1), None, learn=False)
 
 
+def first_balanced_index(balanced_flags: list[bool]) -> int | None:
+    """The index of the first greedy evaluation from which every later one balanced (None if the last fell)."""
+    first = None
+    for index, is_balanced in enumerate(balanced_flags):
+        if not is_balanced:
+            first = None
+        elif first is None:
+            first = index
+    return first
+
+
 def balanced(states: np.ndarray, sample_time: float, window: float = 2.0, threshold: float = 0.1) -> bool:
     """|alpha| < threshold (wrapped) throughout the last `window` seconds of a trial."""
     last = max(1, int(round(window / sample_time)))

@@ -19,6 +19,7 @@ from segctl.rl.actor_critic import (
     LearnerSettings,
     TrialResult,
     balanced,
+    first_balanced_index,
     trace_window,
 )
 from segctl.rl.encoder_kernel import EncoderArrays
@@ -157,13 +158,8 @@ class Trainer:
 
     def first_balanced_trial(self) -> int | None:
         """The first trial from which every later greedy evaluation balanced (None if the last did not)."""
-        first = None
-        for trial, is_balanced, _ in self.evaluations:
-            if is_balanced and first is None:
-                first = trial
-            elif not is_balanced:
-                first = None
-        return first
+        index = first_balanced_index([is_balanced for _, is_balanced, _ in self.evaluations])
+        return None if index is None else self.evaluations[index][0]
 
     def summary(self) -> dict[str, Any]:
         final = self.evaluations[-1] if self.evaluations else None
