@@ -96,7 +96,9 @@ def test_missing_run_exits_2(store: Path) -> None:
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (apt-get install chromium)")
+# CI installs chromium (.ci/run) and must run this test: it is skipped only elsewhere
+@pytest.mark.skipif(CHROMIUM is None and not os.environ.get("CI"),
+                    reason="Debian's chromium is not installed (apt-get install chromium)")
 def test_every_image_loads_in_headless_chromium(store: Path, tmp_path: Path) -> None:
     result = cli(store, "report", *(p.name for p in all_runs(store)))
     page = Path(result.stdout.strip().splitlines()[-1])

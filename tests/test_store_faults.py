@@ -77,11 +77,12 @@ def tiny_disk(tmp_path: Path) -> Iterator[Path]:
     """A real file system of 4 MB (tmpfs), so a full disk is ENOSPC as users meet it."""
     mount_point = tmp_path / "disk"
     mount_point.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root (CI runs as root)")
+    if os.geteuid() != 0:  # CI runs as root, so it runs these
+        pytest.skip("mounting a tmpfs needs root")
     mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mount_point)], capture_output=True)
     if mounted.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+        reason = f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}"
+        pytest.fail(reason) if os.environ.get("CI") else pytest.skip(reason)
     try:
         yield mount_point
     finally:
