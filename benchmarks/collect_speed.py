@@ -13,8 +13,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from segctl.config import CollectConfig, read_toml, validate_config
 from segctl.collection import collect
+from segctl.config import CollectConfig, read_toml, validate_config
 
 REPO = Path(__file__).resolve().parents[1]
 

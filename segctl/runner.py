@@ -12,11 +12,11 @@ changes it; the lock is released when `execute` returns, or by the kernel on any
 
 from __future__ import annotations
 
+import os
 import signal
+import socket
 import sys
 import traceback
-import os
-import socket
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field

@@ -30,8 +30,8 @@ from segctl.files import (
     describe_os_error,
     json_line,
     path_exists,
-    short_path,
     read_json,
+    short_path,
     write_json_atomic,
     write_text_atomic,
 )

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from segctl.config import CollectConfig, apply_overrides, read_toml, validate_config
 from segctl.collection import collect, collection_summary
+from segctl.config import CollectConfig, apply_overrides, read_toml, validate_config
 from segctl.segway.control import discrete_lqr, discretise, linearise
 from segctl.segway.parameters import SegwayParameters
 

@@ -10,8 +10,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from segctl.runs import RunLock
 from conftest import CONFIGS, REPO, assert_input_error, run_dirs
+
+from segctl.runs import RunLock
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

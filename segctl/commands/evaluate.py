@@ -9,7 +9,13 @@ from typing import Any
 import numpy as np
 
 from segctl.commands.common import data_file, require_completed, usable_run
-from segctl.config import EvaluateConfig, SaeEvaluateConfig, TrainAcConfig, load_config, validate_config
+from segctl.config import (
+    EvaluateConfig,
+    SaeEvaluateConfig,
+    TrainAcConfig,
+    load_config,
+    validate_config,
+)
 from segctl.errors import InputError
 from segctl.files import write_h5_atomic
 from segctl.rl.actor_critic import balanced

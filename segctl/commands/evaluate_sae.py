@@ -10,9 +10,9 @@ import numpy as np
 
 from segctl.commands.train_sae import figures_for
 from segctl.config import SaeConfig, SaeEvaluateConfig, validate_config
+from segctl.data import training_states
 from segctl.errors import InputError
 from segctl.files import path_exists, write_npy_atomic
-from segctl.data import training_states
 from segctl.runs import Run
 from segctl.sae.metrics import Pca, Standardiser, probe_r2
 from segctl.sae.model import StackedAutoencoder, load_model

@@ -6,6 +6,9 @@ import html
 import json
 from typing import Any
 
+from segctl.commands.common import usable_run
+from segctl.config import ReportConfig
+from segctl.files import write_text_atomic
 from segctl.report.figures import (
     Figure,
     collect_figures,
@@ -17,9 +20,6 @@ from segctl.report.figures import (
     train_ac_figures,
     train_sae_figures,
 )
-from segctl.commands.common import usable_run
-from segctl.config import ReportConfig
-from segctl.files import write_text_atomic
 from segctl.runner import Context, Plan
 from segctl.runs import Run, display_status
 

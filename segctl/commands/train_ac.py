@@ -14,12 +14,12 @@ from segctl.config import TrainAcConfig, load_config, validate_config
 from segctl.errors import InputError, RunFailed
 from segctl.files import load_npz, path_exists, write_npz_atomic
 from segctl.memory import Need, learner_needs
-from segctl.rl.features import RbfGrid
-from segctl.runner import Context, Plan, open_for_resume, refuse_completed
 from segctl.progress import progress_bar
 from segctl.rl.encoder_kernel import EncoderArrays
+from segctl.rl.features import RbfGrid
 from segctl.rl.policy import save_policy
 from segctl.rl.training import Trainer, build_grid, learner_settings
+from segctl.runner import Context, Plan, open_for_resume, refuse_completed
 from segctl.runs import Run
 
 CHECKPOINT = "checkpoint.npz"

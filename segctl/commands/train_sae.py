@@ -5,9 +5,7 @@ from __future__ import annotations
 import time
 from functools import partial
 from pathlib import Path
-from typing import Any
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -15,10 +13,17 @@ from segctl.commands.common import data_file
 from segctl.config import SaeConfig, load_config, validate_config
 from segctl.data import training_states
 from segctl.errors import InputError, RunFailed
-from segctl.files import load_torch, path_exists, read_json, write_json_atomic, write_npy_atomic, write_torch_atomic
+from segctl.files import (
+    load_torch,
+    path_exists,
+    read_json,
+    write_json_atomic,
+    write_npy_atomic,
+    write_torch_atomic,
+)
 from segctl.memory import autoencoder_needs
-from segctl.runner import Context, Plan, open_for_resume, refuse_completed
 from segctl.progress import progress_bar
+from segctl.runner import Context, Plan, open_for_resume, refuse_completed
 from segctl.runs import Run
 
 if TYPE_CHECKING:  # torch is imported by the run, not by prepare: bad input is refused fast

@@ -17,7 +17,6 @@ from numba import njit
 from segctl.sae.activations import activation_code
 
 
-
 @dataclass(frozen=True)
 class EncoderArrays:
     """Layers y = act(W x + b), the last one linear; inputs standardised by (x - mean) / scale."""

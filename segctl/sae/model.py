@@ -12,7 +12,6 @@ from elsewhere cannot run code) and `model.json` the architecture and normalisat
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
