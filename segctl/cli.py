@@ -202,6 +202,27 @@ def report(references: Annotated[list[str], typer.Argument(help="Runs to report 
     _guarded(body)
 
 
+@app.command()
+def sweep(
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    seed: SeedOption = None,
+    workers: Annotated[int, typer.Option("--workers", help="Worker processes on this machine.")] = 1,
+    storage: Annotated[Optional[str], typer.Option("--storage", help="Optuna RDB storage URL (postgresql://...) instead of the run's journal file.")] = None,
+    join: Annotated[Optional[str], typer.Option("--join", help="Add this machine's workers to a study in --storage.")] = None,
+    resume: Annotated[Optional[str], typer.Option("--resume", help="Continue this killed sweep run.")] = None,
+) -> None:
+    """Multi-objective search over a train-ac preset (Optuna), tuning seeds apart from hold-out seeds."""
+
+    def body() -> None:
+        from segctl.commands import sweep
+
+        _print_summary(*_launch(sweep.prepare, config, set_, seed, workers=workers, storage=storage, join=join,
+                                resume=resume))
+
+    _guarded(body)
+
+
 @runs_app.command("list")
 def runs_list(
     command: Annotated[Optional[str], typer.Option("--command", help="Only runs of this command.")] = None,

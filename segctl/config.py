@@ -217,9 +217,10 @@ def load_config(
     path: Path | None,
     overrides: list[str] | None = None,
     seed: int | None = None,
+    preset: dict[str, Any] | None = None,
 ) -> ConfigT:
-    """Preset (or the model's defaults) -> overrides -> `--seed` -> validated config."""
-    data = read_toml(path) if path is not None else {}
+    """Preset file (or the `preset` dict, or the model's defaults) -> overrides -> `--seed` -> validated config."""
+    data = read_toml(path) if path is not None else (preset or {})
     data = apply_overrides(data, overrides or [])
     if seed is not None:
         data["seed"] = seed
@@ -429,3 +430,91 @@ class ReportConfig(StrictModel):
     """`segctl report`: which runs the page covers."""
 
     runs: list[str] = Field(default_factory=list)
+
+
+class FloatRange(StrictModel):
+    """A float in [low, high], sampled uniformly or (log) log-uniformly."""
+
+    kind: Literal["float"] = "float"
+    low: float
+    high: float
+    log: bool = False
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "FloatRange":
+        if self.low > self.high:
+            raise ValueError(f"low ({self.low}) exceeds high ({self.high})")
+        if self.log and self.low <= 0:
+            raise ValueError(f"a log range must lie above zero, got [{self.low}, {self.high}]")
+        return self
+
+
+class IntRange(StrictModel):
+    """An integer in [low, high]."""
+
+    kind: Literal["int"]
+    low: int
+    high: int
+    log: bool = False
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "IntRange":
+        if self.low > self.high:
+            raise ValueError(f"low ({self.low}) exceeds high ({self.high})")
+        if self.log and self.low <= 0:
+            raise ValueError(f"a log range must lie above zero, got [{self.low}, {self.high}]")
+        return self
+
+
+class Choices(StrictModel):
+    """One of a list of values (numbers, strings, booleans or lists of them)."""
+
+    kind: Literal["choice"]
+    choices: list[Any] = Field(min_length=1, max_length=1000)
+
+
+Dimension = Annotated[FloatRange | IntRange | Choices, Field(discriminator="kind")]
+Objective = Literal["first_balanced_trial", "return_ratio", "seconds_to_balance"]
+
+
+class SweepConfig(StrictModel):
+    """`segctl sweep`: a multi-objective search over a train-ac preset (Optuna)."""
+
+    seed: Seed = Field(0, description="the sampler's seed")
+    base: str = Field("configs/ac-link.toml", description="the train-ac preset every configuration starts from")
+    set: list[str] = Field(default_factory=list, max_length=100, description="fixed --set overrides of the base")
+    encoder: str | None = Field(None, description="a train-sae run: configurations run as train-ac --encoder")
+    space: dict[str, Dimension] = Field(min_length=1, max_length=50, description="config key -> range or choices")
+    seeds: list[Seed] = Field(default_factory=lambda: list(range(5)), min_length=1, max_length=100)
+    holdout_seeds: list[Seed] = Field(default_factory=lambda: list(range(1000, 1010)), max_length=1000)
+    objectives: list[Objective] = Field(default_factory=lambda: ["first_balanced_trial"], min_length=1, max_length=3)
+    trials: Annotated[int, Field(ge=1, le=100_000)] = Field(20, description="configurations to try")
+    sampler: Literal["auto", "tpe", "nsga2", "grid", "random"] = Field(
+        "auto", description="auto: TPE for one objective, NSGA-II for several")
+    front_size: Annotated[int, Field(ge=1, le=50)] = Field(5, description="Pareto configurations checked on hold-out seeds")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _float_by_default(cls, data: Any) -> Any:
+        """A range without `kind` is a float range; one with `choices` is a choice."""
+        if isinstance(data, dict) and isinstance(data.get("space"), dict):
+            space = {}
+            for key, value in data["space"].items():
+                if isinstance(value, dict) and "kind" not in value:
+                    value = {"kind": "choice" if "choices" in value else "float", **value}
+                space[key] = value
+            data = {**data, "space": space}
+        return data
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "SweepConfig":
+        if len(set(self.seeds)) != len(self.seeds) or len(set(self.holdout_seeds)) != len(self.holdout_seeds):
+            raise ValueError("seeds and holdout_seeds must not repeat")
+        overlap = sorted(set(self.seeds) & set(self.holdout_seeds))
+        if overlap:
+            raise ValueError(f"seeds and holdout_seeds overlap in {overlap}: hold-out seeds are never tuned on")
+        if len(set(self.objectives)) != len(self.objectives):
+            raise ValueError(f"objectives repeat: {self.objectives}")
+        if self.sampler == "grid" and any(isinstance(d, FloatRange) for d in self.space.values()):
+            raise ValueError("the grid sampler needs choices or int ranges, not float ranges")
+        return self

@@ -16,9 +16,20 @@ from rich.progress import (
 )
 
 
+_ENABLED = [True]
+
+
+def show_progress(enabled: bool) -> None:
+    """Turn the bars of this process on or off (a sweep's workers run hundreds of quiet runs)."""
+    _ENABLED[0] = enabled
+
+
 @contextmanager
 def progress_bar(description: str, total: int) -> Iterator[Callable[..., None]]:
     """Yields `advance(status="...")`: one step forward, with a short status text."""
+    if not _ENABLED[0]:
+        yield lambda status="", steps=1: None
+        return
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),

@@ -39,7 +39,7 @@ from segctl.files import (
 RUN_FORMAT = 1
 """Version of run.json's layout; readers refuse others."""
 
-COMMANDS = ("collect", "train-sae", "train-ac", "evaluate", "report")
+COMMANDS = ("collect", "train-sae", "train-ac", "evaluate", "report", "sweep")
 STATUSES = ("running", "completed", "failed", "interrupted")
 _PACKAGES = ("numpy", "scipy", "numba", "h5py", "pydantic", "gymnasium", "torch", "typer", "rich")
 

@@ -27,6 +27,7 @@ HEADLINE_METRIC = {
     "train-sae": "validation_mse",
     "evaluate": "success_rate",
     "report": "figures",
+    "sweep": "configurations",
 }
 _STATUS_STYLE = {"completed": "green", "running": "cyan", "failed": "red", "interrupted": "yellow", "stale": "magenta",
                  "broken": "bold red"}

@@ -59,13 +59,17 @@ def prepare(
     seed: int | None = None,
     resume: str | None = None,
     encoder: str | None = None,
+    preset: dict[str, Any] | None = None,
 ) -> Plan:
-    """A new run (Algorithm 1, Algorithm 3 with `encoder`) or the continuation of `resume`."""
+    """A new run (Algorithm 1, Algorithm 3 with `encoder`) or the continuation of `resume`.
+
+    `preset` is an already-read preset (the sweep's base), used instead of `config_path`.
+    """
     if resume is not None:
         if encoder is not None:
             raise InputError("--resume continues with the encoder the run was started with; drop --encoder")
         return _prepare_resume(context, resume, config_path, overrides, seed)
-    config = load_config(TrainAcConfig, config_path, overrides, seed)
+    config = load_config(TrainAcConfig, config_path, overrides, seed, preset)
     parents: list[str] = []
     arrays, ranges, encoder_run = None, None, None
     if encoder is not None:

@@ -1,0 +1,285 @@
+"""`segctl sweep`: a multi-objective search over a train-ac preset, on Optuna (thesis Chapter 6).
+
+The sweep run supervises `workers` worker processes (segctl/commands/sweep_worker.py) that
+share one Optuna study: a journal file in the run directory, or `--storage URL` (a database
+other machines join with `segctl sweep --join <study> --storage URL`). When the study holds
+`trials` configurations, the Pareto front (the best one, for one objective) is rerun on the
+hold-out seeds, which no configuration was chosen on; summary.json reports both with the
+median, the IQM and 95 % bootstrap intervals, and trials.csv has one row per configuration.
+
+Faults: a worker that dies has its configuration failed and queued again (never counted
+twice, never lost) and is replaced; rerunning the same command (or `--resume <run>`)
+continues a killed sweep from the storage; Ctrl-C stops the workers and ends it interrupted.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import socket
+import time
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+from segctl.commands.common import require_completed, usable_run
+from segctl.commands.sweep_results import front, holdout_attr, sweep_summary, write_trials_csv
+from segctl.commands.sweep_storage import JOURNAL, load_study, open_storage, redacted, storage_spec
+from segctl.commands.sweep_worker import (
+    SEEDS_ATTR,
+    WORKER_ATTR,
+    WorkerSpec,
+    run_seed,
+    toml_value,
+    worker_process,
+)
+from segctl.config import Choices, SweepConfig, TrainAcConfig, load_config, read_toml, validate_config
+from segctl.errors import InputError, RunFailed
+from segctl.files import path_exists, read_json, write_json_atomic
+from segctl.runner import Context, Plan, open_for_resume, refuse_completed
+from segctl.runs import Run, is_stale, iter_run_dirs, load_run_info
+
+STUDY_ATTR = "segctl_sweep"
+MAX_WORKERS = 64
+
+
+def checked_base(config: SweepConfig, root: Path) -> tuple[dict[str, Any], str | None]:
+    """The base preset (read once), every space key checked against it, and the encoder run."""
+    base = read_toml(Path(config.base))
+    validate_config(TrainAcConfig, _apply(base, config.set))
+    for key, dimension in config.space.items():
+        values = dimension.choices if isinstance(dimension, Choices) else [dimension.low, dimension.high]
+        for value in values:
+            try:
+                validate_config(TrainAcConfig, _apply(base, [*config.set, f"{key}={toml_value(value)}"]))
+            except InputError as error:
+                detail = str(error).removeprefix("invalid config:\n").replace("\n", "; ")
+                raise InputError(f"space.{key} = {toml_value(value)[:60]} does not fit {config.base}: {detail}") from None
+    encoder_run = None
+    if config.encoder is not None:
+        model_run = usable_run(root, config.encoder, "train-sae")
+        require_completed(model_run)
+        encoder_run = model_run.id
+    return base, encoder_run
+
+
+def _apply(base: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    from segctl.config import apply_overrides
+
+    return apply_overrides(base, overrides)
+
+
+def prepare(
+    context: Context,
+    config_path: Path | None = None,
+    overrides: list[str] | None = None,
+    seed: int | None = None,
+    workers: int = 1,
+    storage: str | None = None,
+    join: str | None = None,
+    resume: str | None = None,
+) -> Plan:
+    """A new sweep, the continuation of a killed one, or (`join`) more workers for a study elsewhere."""
+    if not 1 <= workers <= MAX_WORKERS:
+        raise InputError(f"--workers must be 1 to {MAX_WORKERS}, got {workers}")
+    if join is not None:
+        if storage is None:
+            raise InputError("--join needs --storage URL: the database that holds the study")
+        if config_path is not None or overrides or resume:
+            raise InputError("--join takes the study's own config; drop --config, --set and --resume")
+        study = load_study(storage_spec(storage, None), join)
+        stored = study.user_attrs.get(STUDY_ATTR)
+        if not isinstance(stored, dict):
+            raise InputError(f"study {join!r} was not made by segctl sweep")
+        config = validate_config(SweepConfig, stored["config"])
+        function = partial(run_join, study=join, storage=storage, workers=workers, base=stored["base"],
+                           encoder_run=stored.get("encoder_run"), context=context)
+        return Plan("sweep", config, function, parents=[join])
+    if resume is not None:
+        run, lock, info = open_for_resume(context.root, resume, "sweep")
+        try:
+            refuse_completed(run, info)
+            config = validate_config(SweepConfig, run.config())
+            recorded = read_json(run.artifact("storage.json"), "storage.json") if path_exists(run.artifact("storage.json")) else {}
+            if recorded.get("url") and storage is None:
+                raise InputError(f"sweep {run.id} lives in {recorded['url']}: give --storage again (passwords are not stored)")
+            base, encoder_run = checked_base(config, context.root)
+            _check_storage(storage)
+        except BaseException:
+            lock.release()
+            raise
+        plan = _plan(context, config, base, encoder_run, storage, workers)
+        plan.resume, plan.lock = run, lock
+        return plan
+    config = load_config(SweepConfig, config_path, overrides, seed)
+    base, encoder_run = checked_base(config, context.root)
+    _check_storage(storage)
+    killed = _killed_sweep(context.root, config)
+    if killed is not None:  # rerunning the same command continues it
+        return prepare(context, workers=workers, storage=storage, resume=killed.id)
+    return _plan(context, config, base, encoder_run, storage, workers)
+
+
+def _check_storage(url: str | None) -> None:
+    if url is not None:
+        open_storage(storage_spec(url, None))  # reachable, or an InputError naming it
+
+
+def _killed_sweep(root: Path, config: SweepConfig) -> Run | None:
+    """The newest sweep run with this very config that did not complete and is not running."""
+    wanted = config.model_dump(mode="json")
+    for path in reversed(iter_run_dirs(root, "sweep")):
+        try:
+            info = load_run_info(path)
+            if info["status"] == "completed" or (info["status"] == "running" and not is_stale(info, path)):
+                continue
+            if Run(path).config() == wanted:
+                return Run(path)
+        except InputError:
+            continue
+    return None
+
+
+def _plan(context: Context, config: SweepConfig, base: dict[str, Any], encoder_run: str | None, storage: str | None,
+          workers: int) -> Plan:
+    function = partial(run_sweep, base=base, encoder_run=encoder_run, storage=storage, workers=workers, context=context)
+    return Plan("sweep", config, function, parents=[encoder_run] if encoder_run else [])
+
+
+def _spec(run: Run, config: SweepConfig, study: str, storage: str | None, base: dict[str, Any],
+          encoder_run: str | None, context: Context, index: int) -> WorkerSpec:
+    return WorkerSpec(study=study, storage=storage_spec(storage, str(run.path / JOURNAL)),
+                      config=config.model_dump(mode="json"), base=base, encoder_run=encoder_run, sweep_run=run.id,
+                      root=str(context.root), memory_budget=context.memory_budget, index=index)
+
+
+def requeue_dead_trials(study: Any, alive: set[str]) -> int:
+    """Fail and queue again the running trials of workers on this host that are gone."""
+    from optuna.trial import TrialState
+
+    host = socket.gethostname()
+    count = 0
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        worker = str(trial.user_attrs.get(WORKER_ATTR, ""))
+        if not worker.startswith(f"{host}:") or worker in alive:
+            continue
+        study.tell(trial.number, state=TrialState.FAIL)
+        study.enqueue_trial(trial.params, user_attrs={"retry_of": trial.number}, skip_if_exists=False)
+        count += 1
+    return count
+
+
+def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec]) -> None:
+    """Run the workers to the end, replacing any that dies; Ctrl-C stops them all."""
+    from optuna.trial import TrialState
+
+    from segctl.progress import progress_bar
+
+    context = multiprocessing.get_context("spawn")  # a fresh interpreter: no inherited locks or engines
+    processes: dict[int, Any] = {}
+    replacements = 0
+
+    def start(spec: WorkerSpec) -> None:
+        process = context.Process(target=worker_process, args=(spec,), daemon=False)
+        process.start()
+        processes[spec.index] = (process, spec)
+
+    def alive() -> set[str]:
+        return {f"{socket.gethostname()}:{p.pid}" for p, _ in processes.values() if p.is_alive()}
+
+    for spec in specs:
+        start(spec)
+    try:
+        with progress_bar("sweep", config.trials) as advance:
+            shown = 0
+            while processes:
+                time.sleep(0.5)
+                for index, (process, spec) in list(processes.items()):
+                    if process.is_alive():
+                        continue
+                    del processes[index]
+                    if process.exitcode != 0:  # killed or failed mid-configuration: its trial goes again
+                        requeue_dead_trials(study, alive())
+                        replacements += 1
+                        if replacements > 3 * len(specs):
+                            raise RunFailed(f"sweep workers keep dying (exit code {process.exitcode}); see their runs")
+                        start(spec)
+                complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+                if complete > shown:
+                    advance(status=f"{complete} configurations done", steps=complete - shown)
+                    shown = complete
+    finally:
+        for process, _ in processes.values():  # interrupted: stop the workers, their trials go again
+            process.terminate()
+        for process, _ in processes.values():
+            process.join(timeout=30)
+        if processes:
+            requeue_dead_trials(study, set())
+
+
+def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: str | None, storage: str | None,
+              workers: int, context: Context) -> dict[str, Any]:
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    spec = storage_spec(storage, str(run.path / JOURNAL))
+    write_json_atomic(run.artifact("storage.json"), {"url": redacted(storage) if storage else None, "journal": JOURNAL})
+    started = time.perf_counter()
+    study = optuna.create_study(study_name=run.id, storage=open_storage(spec), load_if_exists=True,
+                                directions=["minimize"] * len(config.objectives))
+    study.set_user_attr(STUDY_ATTR, {"config": config.model_dump(mode="json"), "base": base, "encoder_run": encoder_run})
+    requeue_dead_trials(study, set())  # a resumed sweep: whatever its old workers had running goes again
+    specs = [_spec(run, config, run.id, storage, base, encoder_run, context, i) for i in range(workers)]
+    _supervise(run, config, study, specs)
+    search_seconds = time.perf_counter() - started
+    holdout_all(study, config, specs[0], workers)
+    write_trials_csv(run.artifact("trials.csv"), study, config)
+    summary = sweep_summary(study, config)
+    summary.update(search_seconds=search_seconds, workers=workers, study=run.id,
+                   storage=redacted(storage) if storage else JOURNAL)
+    run.log_metrics({"configurations": summary["configurations"], "search_seconds": search_seconds})
+    return summary
+
+
+def holdout_all(study: Any, config: SweepConfig, spec: WorkerSpec, workers: int) -> None:
+    """Rerun each front configuration on the hold-out seeds (stored in the study, so a resume skips them)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from segctl.progress import progress_bar
+
+    todo = [t for t in front(study, config)[: config.front_size] if holdout_attr(t.number) not in study.user_attrs]
+    if not todo or not config.holdout_seeds:
+        return
+    jobs = [(t, seed) for t in todo for seed in config.holdout_seeds]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_quiet) as pool, progress_bar("hold-out", len(jobs)) as advance:
+        futures = [pool.submit(run_seed, spec, t.user_attrs["overrides"], seed) for t, seed in jobs]
+        results: dict[int, list[dict[str, Any]]] = {}
+        for (trial, _), future in zip(jobs, futures):
+            results.setdefault(trial.number, []).append(future.result())
+            advance(status=f"configuration {trial.number}")
+    for number, seeds in results.items():
+        study.set_user_attr(holdout_attr(number), seeds)
+
+
+def _quiet() -> None:
+    from segctl.progress import show_progress
+
+    show_progress(False)
+
+
+def run_join(config: SweepConfig, run: Run, study: str, storage: str, workers: int, base: dict[str, Any],
+             encoder_run: str | None, context: Context) -> dict[str, Any]:
+    """More workers for a study that lives in a database; the sweep that made it reports the results."""
+    import optuna
+
+    handle = load_study(storage_spec(storage, None), study)
+    write_json_atomic(run.artifact("storage.json"), {"url": redacted(storage), "joined": study})
+    specs = [_spec(run, config, study, storage, base, encoder_run, context, 1000 + os.getpid() % 1000 + i)
+             for i in range(workers)]
+    for spec in specs:
+        spec.sweep_run = study  # the configurations' runs belong to the study's sweep
+    _supervise(run, config, handle, specs)
+    mine = [t for t in handle.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+            if str(t.user_attrs.get(WORKER_ATTR, "")).startswith(f"{socket.gethostname()}:")]
+    return {"joined": study, "configurations": len(mine), "seeds_run": sum(len(t.user_attrs.get(SEEDS_ATTR, [])) for t in mine)}
