@@ -153,7 +153,8 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     """
     key, sep, raw = text.partition("=")
     key = key.strip()
-    if not sep or not key or any(not part.strip() for part in key.split(".")):
+    path = _key_path(key) if sep and key else None
+    if path is None:
         raise InputError(f"--set expects key=value, got {shorten(text)}")
     if "\n" in text or "\r" in text:
         raise InputError(f"--set {shorten(key)}: the value must be on one line")
@@ -162,12 +163,29 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     try:
         parsed = tomllib.loads(f"value = {raw}")
     except tomllib.TOMLDecodeError:
-        return key.split("."), raw.strip()
+        return path, raw.strip()
     except RecursionError:
         raise InputError(f"--set {shorten(key)}: the value nests more than {MAX_NESTING} levels deep") from None
     if _depth(parsed["value"]) > MAX_NESTING:
         raise InputError(f"--set {shorten(key)}: the value nests more than {MAX_NESTING} levels deep")
-    return key.split("."), parsed["value"]
+    return path, parsed["value"]
+
+
+def _key_path(key: str) -> list[str] | None:
+    """A dotted TOML key as its parts: `a.b` -> [a, b]; `space."learning.rate"` -> [space, learning.rate]."""
+    if "\n" in key or "\r" in key:
+        return None
+    try:
+        table: Any = tomllib.loads(f"{key} = 0")
+    except tomllib.TOMLDecodeError:
+        return None
+    path = []
+    while isinstance(table, dict):
+        if len(table) != 1:
+            return None
+        (part, table), = table.items()
+        path.append(part)
+    return path if all(part.strip() for part in path) else None
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:

@@ -46,7 +46,7 @@ def open_storage(spec: dict[str, Any]) -> Any:
         return optuna.storages.RDBStorage(
             url, engine_kwargs={"connect_args": connect_args, "pool_pre_ping": True},
             heartbeat_interval=20, grace_period=90,
-            failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=3),
+            heartbeat_stale_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=3),
         )
     except Exception as error:  # sqlalchemy raises many kinds: a bad URL, a refused connection, a driver
         reason = shorten(str(error).splitlines()[0] if str(error) else type(error).__name__, 200, quote=False)
