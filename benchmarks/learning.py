@@ -2,6 +2,9 @@
 
     .venv/bin/python benchmarks/learning.py configs/ac-link.toml --seeds 5
     .venv/bin/python benchmarks/learning.py configs/ac-link-wheel.toml --seeds 5 --jobs 2
+    .venv/bin/python benchmarks/learning.py configs/ac-link-wheel.toml --seeds 10 --first-seed 1000 --jobs 2
+
+Report learning figures on hold-out seeds (--first-seed 1000: the sweeps tune on 0-4).
 
 Per seed: first balanced greedy trial, final greedy return, ms per learning trial. Then
 the median, how many seeds balanced within the budget, and the LQR's return on the same
@@ -24,6 +27,7 @@ from segctl.commands.evaluate import env_for, lqr_baseline
 from segctl.config import TrainAcConfig, apply_overrides, read_toml, validate_config
 from segctl.rl.policy import rollout
 from segctl.rl.training import Trainer, learner_settings
+from segctl.stats import describe
 
 
 def train_one(preset: str, overrides: list[str], seed: int) -> dict[str, Any]:
@@ -47,11 +51,12 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("preset")
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args()
-    seeds = list(range(args.seeds))
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(train_one, [args.preset] * len(seeds), [args.overrides] * len(seeds), seeds))
     reference = lqr_return(args.preset, args.overrides)
@@ -67,6 +72,12 @@ def main() -> None:
     print(f"  features {results[0]['features']}, trace window {results[0]['trace_window']}")
     print(f"  median first balanced trial: {median}; balanced by trial {trials}: {sum(f is not None for f in firsts)}/{len(firsts)}")
     print(f"  final greedy return: median {statistics.median(finals):.1f} (LQR {reference:.1f}, ratio {statistics.median(finals) / reference:.2f})")
+    penalised = [f if f is not None else 2 * trials for f in firsts]  # never balanced: twice the budget
+    ratios = [abs(f) / abs(reference) for f in finals]
+    for name, values in (("first balanced trial", penalised), ("|return| / |LQR return|", ratios)):
+        figures = describe(values, seed=0)
+        print(f"  {name}: median {figures['median']:.4g}, IQM {figures['iqm']:.4g}, "
+              f"95 % CI of the IQM {figures['iqm_ci95']}, seeds {seeds[0]}..{seeds[-1]}")
     print(f"  ms per trial: median {statistics.median(r['ms_per_trial'] for r in results):.2f} (jobs={args.jobs})")
     if args.json:
         args.json.write_text(json.dumps({"preset": args.preset, "overrides": args.overrides, "results": results,

@@ -20,6 +20,7 @@ from segctl.report.figures import (
     train_ac_figures,
     train_sae_figures,
 )
+from segctl.report.sweep_figures import sweep_figures
 from segctl.runner import Context, Plan
 from segctl.runs import Run, display_status
 
@@ -28,6 +29,7 @@ FIGURES_BY_COMMAND = {
     "train-ac": train_ac_figures,
     "train-sae": train_sae_figures,
     "evaluate": evaluate_figures,
+    "sweep": sweep_figures,
 }
 _STYLE = """
 body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; color: #222; }

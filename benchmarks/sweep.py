@@ -1,0 +1,49 @@
+"""The sweep's own cost and what it found (issue 12 targets).
+
+    .venv/bin/python benchmarks/sweep.py <sweep run directory>
+
+Overhead: the search's wall-clock seconds against (sum of its tuning learners' own learning
+seconds) / workers, from the same run (target: within 1.2x). Findings: each front member's
+tuning-seed and hold-out-seed figures (median, IQM, 95 % bootstrap CI of the IQM).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def main() -> None:
+    sweep = Path(sys.argv[1])
+    summary = json.loads((sweep / "summary.json").read_text())
+    store = sweep.parent.parent / "train-ac"
+    holdout_runs = {r for m in summary["front"] if m["holdout"] for r in m["holdout"]["runs"]}
+    learning = 0.0
+    runs = 0
+    for path in store.iterdir():
+        info = json.loads((path / "run.json").read_text())
+        if sweep.name not in info["parents"] or path.name in holdout_runs or not (path / "summary.json").exists():
+            continue
+        figures = json.loads((path / "summary.json").read_text())
+        learning += figures["ms_per_trial"] * figures["trials"] / 1000.0
+        runs += 1
+    workers = summary["workers"]
+    ideal = learning / workers
+    print(f"{sweep.name}: {summary['configurations']} configurations, {runs} tuning runs, {workers} workers")
+    print(f"  search wall-clock {summary['search_seconds']:.1f} s; learners' own seconds {learning:.1f} s "
+          f"(/ {workers} = {ideal:.1f} s); ratio {summary['search_seconds'] / ideal:.2f} (target <= 1.2)")
+    for member in summary["front"]:
+        print(f"  trial {member['trial']}: {' '.join(member['overrides'])}")
+        for part in ("tuning", "holdout"):
+            figures = member[part]
+            if not figures:
+                continue
+            for name in ("first_balanced_trial", "return_ratio"):
+                stats = figures[name]
+                print(f"    {part:8s} {name:22s} median {stats['median']:.4g}  IQM {stats['iqm']:.4g}  "
+                      f"95% CI {stats['iqm_ci95']}  (n={stats['n']}, balanced {figures['balanced_seeds']})")
+
+
+if __name__ == "__main__":
+    main()
