@@ -450,7 +450,20 @@ class ReportConfig(StrictModel):
     runs: list[str] = Field(default_factory=list)
 
 
-class FloatRange(StrictModel):
+class _Range(StrictModel):
+    """A [low, high] range, ordered, above zero when sampled on a log scale."""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "_Range":
+        low, high, log = getattr(self, "low"), getattr(self, "high"), getattr(self, "log")
+        if low > high:
+            raise ValueError(f"low ({low}) exceeds high ({high})")
+        if log and low <= 0:
+            raise ValueError(f"a log range must lie above zero, got [{low}, {high}]")
+        return self
+
+
+class FloatRange(_Range):
     """A float in [low, high], sampled uniformly or (log) log-uniformly."""
 
     kind: Literal["float"] = "float"
@@ -458,30 +471,14 @@ class FloatRange(StrictModel):
     high: float
     log: bool = False
 
-    @model_validator(mode="after")
-    def _ordered(self) -> "FloatRange":
-        if self.low > self.high:
-            raise ValueError(f"low ({self.low}) exceeds high ({self.high})")
-        if self.log and self.low <= 0:
-            raise ValueError(f"a log range must lie above zero, got [{self.low}, {self.high}]")
-        return self
 
-
-class IntRange(StrictModel):
+class IntRange(_Range):
     """An integer in [low, high]."""
 
     kind: Literal["int"]
     low: int
     high: int
     log: bool = False
-
-    @model_validator(mode="after")
-    def _ordered(self) -> "IntRange":
-        if self.low > self.high:
-            raise ValueError(f"low ({self.low}) exceeds high ({self.high})")
-        if self.log and self.low <= 0:
-            raise ValueError(f"a log range must lie above zero, got [{self.low}, {self.high}]")
-        return self
 
 
 class Choices(StrictModel):
