@@ -19,7 +19,7 @@ def main() -> None:
     summary = json.loads((sweep / "summary.json").read_text())
     store = sweep.parent.parent / "train-ac"
     holdout_runs = {r for m in summary["front"] if m["holdout"] for r in m["holdout"]["runs"]}
-    learning = 0.0
+    learning = evaluation = 0.0
     runs = 0
     for path in store.iterdir():
         info = json.loads((path / "run.json").read_text())
@@ -27,12 +27,16 @@ def main() -> None:
             continue
         figures = json.loads((path / "summary.json").read_text())
         learning += figures["ms_per_trial"] * figures["trials"] / 1000.0
+        evaluation += figures.get("evaluation_seconds", 0.0)
         runs += 1
     workers = summary["workers"]
     ideal = learning / workers
     print(f"{sweep.name}: {summary['configurations']} configurations, {runs} tuning runs, {workers} workers")
     print(f"  search wall-clock {summary['search_seconds']:.1f} s; learners' own seconds {learning:.1f} s "
           f"(/ {workers} = {ideal:.1f} s); ratio {summary['search_seconds'] / ideal:.2f} (target <= 1.2)")
+    if evaluation:
+        with_greedy = (learning + evaluation) / workers
+        print(f"  with their greedy evaluations ({evaluation:.1f} s): ratio {summary['search_seconds'] / with_greedy:.2f}")
     for member in summary["front"]:
         print(f"  trial {member['trial']}: {' '.join(member['overrides'])}")
         for part in ("tuning", "holdout"):

@@ -116,11 +116,19 @@ def write_h5_atomic(path: Path, fill: Callable[[Any], None]) -> None:
     write_bytes_atomic(path, image)
 
 
-def append_line(path: Path, line: str) -> None:
-    """Append one line and flush it to disk (metrics.jsonl)."""
+def append_line(path: Path, line: str, durable: bool = True) -> None:
+    """Append one line and flush it to the OS (a crash of the process loses nothing); `durable`
+    also fsyncs it (a crash of the machine loses nothing either)."""
     with open(path, "a") as handle:
         handle.write(line + "\n")
         handle.flush()
+        if durable:
+            os.fsync(handle.fileno())
+
+
+def sync_file(path: Path) -> None:
+    """fsync a file appended to without `durable` (before a checkpoint that counts its lines)."""
+    with open(path, "rb") as handle:
         os.fsync(handle.fileno())
 
 

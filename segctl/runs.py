@@ -32,6 +32,7 @@ from segctl.files import (
     path_exists,
     read_json,
     short_path,
+    sync_file,
     write_json_atomic,
     write_text_atomic,
 )
@@ -119,9 +120,14 @@ class Run:
         path = self.path / "summary.json"
         return read_json(path, f"summary.json of run {self.id}:") if path_exists(path) else None
 
-    def log_metrics(self, record: dict[str, Any]) -> None:
-        """Append one JSON line to metrics.jsonl and flush it to disk."""
-        append_line(self.path / "metrics.jsonl", json_line(record))
+    def log_metrics(self, record: dict[str, Any], durable: bool = True) -> None:
+        """Append one JSON line to metrics.jsonl, flushed (and, if `durable`, fsynced)."""
+        append_line(self.path / "metrics.jsonl", json_line(record), durable)
+
+    def sync_metrics(self) -> None:
+        """fsync metrics.jsonl: lines logged without `durable` reach the disk before a checkpoint."""
+        if path_exists(self.path / "metrics.jsonl"):
+            sync_file(self.path / "metrics.jsonl")
 
     def metrics(self) -> list[dict[str, Any]]:
         """The metrics records up to the first that is not one (a torn last line, garbage)."""

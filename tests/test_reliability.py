@@ -51,7 +51,7 @@ def metrics(run_dir: Path) -> list[dict]:
 
 def summary(run_dir: Path) -> dict:
     data = json.loads((run_dir / "summary.json").read_text())
-    for key in ("seconds", "ms_per_trial", "page", "runs"):
+    for key in ("seconds", "ms_per_trial", "learning_seconds", "evaluation_seconds", "page", "runs"):
         data.pop(key, None)
     return data
 

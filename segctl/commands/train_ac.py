@@ -175,13 +175,15 @@ def run_train_ac(
                 record = trainer.next_trial()
             except FloatingPointError as error:
                 raise RunFailed(f"{error}; the last good checkpoint is kept in {checkpoint_path}") from None
-            run.log_metrics(record)
+            run.log_metrics(record, durable=False)  # fsynced with each checkpoint: one fsync per trial cost more than a trial
             status = f"return {record['return']:8.1f}"
             if "greedy_return" in record:
                 status += f"  greedy {record['greedy_return']:8.1f} {'balanced' if record['greedy_balanced'] else 'fell'}"
             advance(status=status)
             if trainer.trials_done % config.checkpoint_every == 0:
+                run.sync_metrics()  # the checkpoint never counts more trials than the disk holds lines
                 save_checkpoint(checkpoint_path, trainer.state())
+    run.sync_metrics()
     save_checkpoint(checkpoint_path, trainer.state())
     encoder = encoder or EncoderArrays.none()
     save_policy(

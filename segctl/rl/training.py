@@ -98,6 +98,7 @@ class Trainer:
         self.trials_done = 0
         self.evaluations: list[tuple[int, bool, float]] = []  # (trial, balanced, greedy return)
         self.learning_seconds = 0.0
+        self.evaluation_seconds = 0.0
         self.last_greedy: TrialResult | None = None
         ActorCritic(settings).greedy_trial(self.start_state)  # compile or load the kernel outside the timings
 
@@ -146,7 +147,9 @@ class Trainer:
             "seconds": seconds,
         }
         if trial % self.config.eval_every == 0 or trial == self.config.trials:
+            started = time.perf_counter()
             greedy = self.learner.greedy_trial(self.start_state)
+            self.evaluation_seconds += time.perf_counter() - started
             if greedy.failed_step:
                 raise FloatingPointError(f"non-finite values in the greedy evaluation after trial {trial}")
             self.last_greedy = greedy
@@ -168,6 +171,8 @@ class Trainer:
             "final_greedy_return": final[2] if final else None,
             "final_greedy_balanced": final[1] if final else None,
             "ms_per_trial": 1000.0 * self.learning_seconds / max(self.trials_done, 1),
+            "learning_seconds": self.learning_seconds,
+            "evaluation_seconds": self.evaluation_seconds,
             "trials": self.trials_done,
             "features": self.settings.grid.size,
             "active_features": self.settings.grid.max_active,
@@ -181,6 +186,7 @@ class Trainer:
             "rng": self.rng.bit_generator.state,
             "evaluations": self.evaluations,
             "learning_seconds": self.learning_seconds,
+            "evaluation_seconds": self.evaluation_seconds,
         }
         return {"critic": self.learner.critic, "actor": self.learner.actor, "meta": np.array(json.dumps(meta))}
 
@@ -192,3 +198,4 @@ class Trainer:
         self.rng.bit_generator.state = meta["rng"]
         self.evaluations = [(int(t), bool(b), float(r)) for t, b, r in meta["evaluations"]]
         self.learning_seconds = float(meta["learning_seconds"])
+        self.evaluation_seconds = float(meta.get("evaluation_seconds", 0.0))
