@@ -153,20 +153,32 @@ def _spec(run: Run, config: SweepConfig, study: str, storage: str | None, base: 
                       root=str(context.root), memory_budget=context.memory_budget, index=index)
 
 
-def requeue_dead_trials(study: Any, alive: set[str]) -> int:
-    """Fail and queue again the running trials of workers on this host that are gone."""
+def requeue_dead_trials(study: Any, dead: Any) -> int:
+    """Fail and queue again the running trials whose worker (`host:pid`) `dead(worker)` says is gone."""
     from optuna.trial import TrialState
 
-    host = socket.gethostname()
     count = 0
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        worker = str(trial.user_attrs.get(WORKER_ATTR, ""))
-        if not worker.startswith(f"{host}:") or worker in alive:
+        if not dead(str(trial.user_attrs.get(WORKER_ATTR, ""))):
             continue
         study.tell(trial.number, state=TrialState.FAIL)
         study.enqueue_trial(trial.params, user_attrs={"retry_of": trial.number}, skip_if_exists=False)
         count += 1
     return count
+
+
+def gone_from_this_host(worker: str) -> bool:
+    """A worker of this host whose process no longer exists (another host's is not ours to judge)."""
+    host, _, pid = worker.rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
 
 
 def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec]) -> None:
@@ -177,15 +189,18 @@ def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec
 
     context = multiprocessing.get_context("spawn")  # a fresh interpreter: no inherited locks or engines
     processes: dict[int, Any] = {}
+    started: set[str] = set()  # every worker this supervisor ran: only their trials are its to requeue
     replacements = 0
 
     def start(spec: WorkerSpec) -> None:
         process = context.Process(target=worker_process, args=(spec,), daemon=False)
         process.start()
         processes[spec.index] = (process, spec)
+        started.add(f"{socket.gethostname()}:{process.pid}")
 
-    def alive() -> set[str]:
-        return {f"{socket.gethostname()}:{p.pid}" for p, _ in processes.values() if p.is_alive()}
+    def dead_worker(worker: str) -> bool:
+        alive = {f"{socket.gethostname()}:{p.pid}" for p, _ in processes.values() if p.is_alive()}
+        return worker in started and worker not in alive
 
     for spec in specs:
         start(spec)
@@ -199,7 +214,7 @@ def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec
                         continue
                     del processes[index]
                     if process.exitcode != 0:  # killed or failed mid-configuration: its trial goes again
-                        requeue_dead_trials(study, alive())
+                        requeue_dead_trials(study, dead_worker)
                         replacements += 1
                         if replacements > 3 * len(specs):
                             raise RunFailed(f"sweep workers keep dying (exit code {process.exitcode}); see their runs")
@@ -214,7 +229,7 @@ def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec
         for process, _ in processes.values():
             process.join(timeout=30)
         if processes:
-            requeue_dead_trials(study, set())
+            requeue_dead_trials(study, dead_worker)
 
 
 def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: str | None, storage: str | None,
@@ -228,7 +243,7 @@ def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: 
     study = optuna.create_study(study_name=run.id, storage=open_storage(spec), load_if_exists=True,
                                 directions=["minimize"] * len(config.objectives))
     study.set_user_attr(STUDY_ATTR, {"config": config.model_dump(mode="json"), "base": base, "encoder_run": encoder_run})
-    requeue_dead_trials(study, set())  # a resumed sweep: whatever its old workers had running goes again
+    requeue_dead_trials(study, gone_from_this_host)  # a resumed sweep: what its dead workers had running goes again
     specs = [_spec(run, config, run.id, storage, base, encoder_run, context, i) for i in range(workers)]
     _supervise(run, config, study, specs)
     search_seconds = time.perf_counter() - started
