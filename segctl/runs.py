@@ -344,15 +344,18 @@ def is_stale(info: dict[str, Any], path: Path | None = None) -> bool:
     if held is not None:
         return not held
     pid = info.get("pid")
-    if not isinstance(pid, int):
-        return True
+    return not isinstance(pid, int) or not process_alive(pid)
+
+
+def process_alive(pid: int) -> bool:
+    """Whether process `pid` of this host runs (a zombie, dead but not yet reaped, does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
-        return True
-    except PermissionError:
         return False
-    return _is_zombie(pid)
+    except PermissionError:
+        return True
+    return not _is_zombie(pid)
 
 
 def _is_zombie(pid: int) -> bool:

@@ -91,7 +91,7 @@ def test_tiny_sweep_with_two_workers_on_the_journal(tmp_path: Path) -> None:
     page = Path(cli(runs, "report", sweep.name).stdout.strip().splitlines()[-1])
     for figure in ("run0-front.png", "run0-parameters.png", "run0-holdout.png"):
         assert (page.parent / figure).stat().st_size > 5000, figure  # Pareto front, parameters, hold-out band
-    assert "Pareto front" in page.read_text() and "hold-out seeds" in page.read_text()
+    assert "the Pareto front" in page.read_text() and "Hold-out learning curves" in page.read_text()
     values = [tuple(t.values) for t in trials]
     front_values = [tuple(m["objectives"].values()) for m in summary["front"]]
     for point in front_values:  # nothing in the study dominates a front member

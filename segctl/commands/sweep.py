@@ -23,8 +23,19 @@ from pathlib import Path
 from typing import Any
 
 from segctl.commands.common import require_completed, usable_run
-from segctl.commands.sweep_results import front, holdout_attr, sweep_summary, write_trials_csv
-from segctl.commands.sweep_storage import JOURNAL, load_study, open_storage, redacted, storage_spec
+from segctl.commands.sweep_results import (
+    front,
+    holdout_attr,
+    sweep_summary,
+    write_trials_csv,
+)
+from segctl.commands.sweep_storage import (
+    JOURNAL,
+    load_study,
+    open_storage,
+    redacted,
+    storage_spec,
+)
 from segctl.commands.sweep_worker import (
     SEEDS_ATTR,
     WORKER_ATTR,
@@ -33,11 +44,18 @@ from segctl.commands.sweep_worker import (
     toml_value,
     worker_process,
 )
-from segctl.config import Choices, SweepConfig, TrainAcConfig, load_config, read_toml, validate_config
+from segctl.config import (
+    Choices,
+    SweepConfig,
+    TrainAcConfig,
+    load_config,
+    read_toml,
+    validate_config,
+)
 from segctl.errors import InputError, RunFailed
 from segctl.files import path_exists, read_json, write_json_atomic
 from segctl.runner import Context, Plan, open_for_resume, refuse_completed
-from segctl.runs import Run, is_stale, iter_run_dirs, load_run_info
+from segctl.runs import Run, is_stale, iter_run_dirs, load_run_info, process_alive
 
 STUDY_ATTR = "segctl_sweep"
 MAX_WORKERS = 64
@@ -170,15 +188,7 @@ def requeue_dead_trials(study: Any, dead: Any) -> int:
 def gone_from_this_host(worker: str) -> bool:
     """A worker of this host whose process no longer exists (another host's is not ours to judge)."""
     host, _, pid = worker.rpartition(":")
-    if host != socket.gethostname() or not pid.isdigit():
-        return False
-    try:
-        os.kill(int(pid), 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:
-        return False
-    return False
+    return host == socket.gethostname() and pid.isdigit() and not process_alive(int(pid))
 
 
 def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec]) -> None:

@@ -7,7 +7,12 @@ import io
 from pathlib import Path
 from typing import Any
 
-from segctl.commands.sweep_worker import OVERRIDES_ATTR, SEEDS_ATTR, WORKER_ATTR, penalised
+from segctl.commands.sweep_worker import (
+    OVERRIDES_ATTR,
+    SEEDS_ATTR,
+    WORKER_ATTR,
+    penalised,
+)
 from segctl.config import SweepConfig
 from segctl.files import write_text_atomic
 from segctl.stats import describe
