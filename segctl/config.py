@@ -489,14 +489,23 @@ class Choices(StrictModel):
 
 
 Dimension = Annotated[FloatRange | IntRange | Choices, Field(discriminator="kind")]
-Objective = Literal["first_balanced_trial", "return_ratio", "seconds_to_balance"]
+Objective = Literal["first_balanced_trial", "return_ratio", "seconds_to_balance", "train_mse", "validation_mse",
+                    "seconds"]
+OBJECTIVES_OF = {
+    "train-ac": ("first_balanced_trial", "return_ratio", "seconds_to_balance"),
+    "train-sae": ("train_mse", "validation_mse", "seconds"),
+}
+"""What each base command produces: a sweep's objectives must be among its command's."""
 
 
 class SweepConfig(StrictModel):
     """`segctl sweep`: a multi-objective search over a train-ac preset (Optuna)."""
 
     seed: Seed = Field(0, description="the sampler's seed")
-    base: str = Field("configs/ac-link.toml", description="the train-ac preset every configuration starts from")
+    command: Literal["train-ac", "train-sae"] = Field("train-ac", description="what each configuration runs")
+    base: str = Field("configs/ac-link.toml", description="the preset (of `command`) every configuration starts from")
+    data: str | None = Field(None, description="train-sae: the collect run (or data.h5) to train on")
+    validation: str | None = Field(None, description="train-sae: the collect run to validate on")
     set: list[str] = Field(default_factory=list, max_length=100, description="fixed --set overrides of the base")
     encoder: str | None = Field(None, description="a train-sae run: configurations run as train-ac --encoder")
     space: dict[str, Dimension] = Field(min_length=1, max_length=50, description="config key -> range or choices")
@@ -530,6 +539,16 @@ class SweepConfig(StrictModel):
             raise ValueError(f"seeds and holdout_seeds overlap in {overlap}: hold-out seeds are never tuned on")
         if len(set(self.objectives)) != len(self.objectives):
             raise ValueError(f"objectives repeat: {self.objectives}")
+        foreign = [o for o in self.objectives if o not in OBJECTIVES_OF[self.command]]
+        if foreign:
+            raise ValueError(f"{self.command} does not produce the objective(s) {foreign}; it produces "
+                             f"{', '.join(OBJECTIVES_OF[self.command])}")
+        if self.command == "train-sae" and self.data is None:
+            raise ValueError("a train-sae sweep needs `data` (a collect run or data.h5)")
+        if "validation_mse" in self.objectives and self.validation is None:
+            raise ValueError("the objective validation_mse needs `validation` (a collect run)")
+        if self.command == "train-ac" and (self.data or self.validation):
+            raise ValueError("`data` and `validation` are for train-sae sweeps")
         if self.sampler == "grid" and any(isinstance(d, FloatRange) for d in self.space.values()):
             raise ValueError("the grid sampler needs choices or int ranges, not float ranges")
         return self

@@ -185,17 +185,55 @@ def test_sigint_stops_the_workers_and_the_sweep_ends_interrupted(tmp_path: Path)
     assert running == []  # their configurations were failed and queued again for a resume
 
 
+def test_a_train_sae_sweep_minimises_the_reconstruction_error(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    assert cli(runs, "collect", "--set", "duration=2").returncode == 0
+    (collect,) = run_dirs(runs, "collect")
+    config = tmp_path / "sae.toml"
+    config.write_text(f"""
+command = "train-sae"
+base = "configs/sae.toml"
+data = "{collect.name}"
+validation = "{collect.name}"
+set = ["finetune.iterations=3", "pretrain.iterations=[1, 1, 1]"]
+seeds = [0]
+holdout_seeds = [1000, 1001]
+objectives = ["validation_mse", "seconds"]
+trials = 2
+
+[space]
+"finetune.learning_rate" = {{low = 1e-4, high = 1e-2, log = true}}
+""")
+    result = cli(runs, "sweep", "--config", config)
+    assert result.returncode == 0, result.stderr
+    (sweep,) = run_dirs(runs, "sweep")
+    trials = complete(journal_study(sweep))
+    assert len(trials) == 2
+    for trial in trials:
+        (seed,) = trial.user_attrs["seeds"]
+        model = json.loads((runs / "train-sae" / seed["run"] / "summary.json").read_text())
+        assert trial.values[0] == model["validation_mse"]  # the objective is the run's own figure
+        assert json.loads((runs / "train-sae" / seed["run"] / "run.json").read_text())["parents"] == [collect.name, sweep.name]
+    holdout = json.loads((sweep / "summary.json").read_text())["front"][0]["holdout"]
+    assert holdout["seeds"] == [1000, 1001] and holdout["validation_mse"]["n"] == 2
+    wrong = cli(runs, "sweep", "--config", config, "--set", 'objectives=["first_balanced_trial"]')
+    assert_input_error(wrong, "train-sae does not produce the objective(s) ['first_balanced_trial']")
+
+
 SWEEP_BAD_INPUT: list[tuple[list[str], str]] = [
     (["--set", "space.bogus={low=1, high=2}"], "space.bogus = 1.0 does not fit configs/ac-link.toml: bogus: unknown key"),
     (["--set", 'space."learning.actor_rate"={low=0.5, high=0.1}'], "low (0.5) exceeds high (0.1)"),
     (["--set", 'space."learning.actor_rate"={low=-1, high=0.1, log=true}'], "a log range must lie above zero"),
     (["--set", 'space."features.counts"={choices=[]}'], "List should have at least 1 item"),
-    (["--set", "objectives=[\"validation_mse\"]"], "objectives.0: Input should be 'first_balanced_trial'"),
+    (["--set", "objectives=[\"bogus_metric\"]"], "objectives.0: Input should be 'first_balanced_trial'"),
     (["--set", "seeds=[0, 1000]"], "seeds and holdout_seeds overlap in [1000]"),
     (["--set", 'space."learning.trace_decay"={low=0.5, high=1.5}'], "learning.trace_decay: Input should be less than 1"),
     (["--set", "sampler=\"grid\""], "the grid sampler needs choices or int ranges"),
     (["--set", "base=\"configs/nope.toml\""], "config file not found"),
     (["--workers", "0"], "--workers must be 1 to 64"),
+    (["--set", "objectives=[\"validation_mse\"]", "--set", "command=\"train-ac\""],
+     "train-ac does not produce the objective(s) ['validation_mse']"),
+    (["--set", "command=\"train-sae\"", "--set", "objectives=[\"train_mse\"]"], "a train-sae sweep needs `data`"),
     (["--join", "some-study"], "--join needs --storage URL"),
     (["--storage", "postgresql://nobody@127.0.0.1:1/none"], "cannot use the storage postgresql://nobody@127.0.0.1:1/none"),
     (["--storage", "notaurl"], "cannot use the storage"),

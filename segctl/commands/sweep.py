@@ -22,7 +22,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from segctl.commands.common import require_completed, usable_run
+from segctl.commands.common import data_file, require_completed, usable_run
 from segctl.commands.sweep_results import (
     front,
     holdout_attr,
@@ -46,6 +46,7 @@ from segctl.commands.sweep_worker import (
 )
 from segctl.config import (
     Choices,
+    SaeConfig,
     SweepConfig,
     TrainAcConfig,
     load_config,
@@ -64,15 +65,21 @@ MAX_WORKERS = 64
 def checked_base(config: SweepConfig, root: Path) -> tuple[dict[str, Any], str | None]:
     """The base preset (read once), every space key checked against it, and the encoder run."""
     base = read_toml(Path(config.base))
-    validate_config(TrainAcConfig, _apply(base, config.set))
+    model = TrainAcConfig if config.command == "train-ac" else SaeConfig
+    validate_config(model, _apply(base, config.set))
     for key, dimension in config.space.items():
         values = dimension.choices if isinstance(dimension, Choices) else [dimension.low, dimension.high]
         for value in values:
             try:
-                validate_config(TrainAcConfig, _apply(base, [*config.set, f"{key}={toml_value(value)}"]))
+                validate_config(model, _apply(base, [*config.set, f"{key}={toml_value(value)}"]))
             except InputError as error:
                 detail = str(error).removeprefix("invalid config:\n").replace("\n", "; ")
                 raise InputError(f"space.{key} = {toml_value(value)[:60]} does not fit {config.base}: {detail}") from None
+    for reference in (config.data, config.validation):  # a train-sae sweep's data, read once to check it
+        if reference is not None:
+            from segctl.data import read_states
+
+            read_states(data_file(root, reference)[0])
     encoder_run = None
     if config.encoder is not None:
         model_run = usable_run(root, config.encoder, "train-sae")

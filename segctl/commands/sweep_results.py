@@ -13,7 +13,7 @@ from segctl.commands.sweep_worker import (
     WORKER_ATTR,
     penalised,
 )
-from segctl.config import SweepConfig
+from segctl.config import OBJECTIVES_OF, SweepConfig
 from segctl.files import write_text_atomic
 from segctl.stats import describe
 
@@ -34,16 +34,15 @@ def front(study: Any, config: SweepConfig) -> list[Any]:
     return sorted(study.best_trials, key=lambda t: (t.values[0], t.number))
 
 
-def figures(results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
-    """Median, IQM and 95 % bootstrap intervals of first balanced trial and return ratio over seeds."""
-    return {
-        "seeds": [r["seed"] for r in results],
-        "runs": [r["run"] for r in results],
-        "balanced_seeds": sum(r["first_balanced_trial"] is not None for r in results),
-        "first_balanced_trial": describe([penalised(r, "first_balanced_trial") for r in results], seed),
-        "return_ratio": describe([penalised(r, "return_ratio") for r in results], seed),
-        "seconds_to_balance": describe([penalised(r, "seconds_to_balance") for r in results], seed),
-    }
+def figures(results: list[dict[str, Any]], command: str, seed: int) -> dict[str, Any]:
+    """Median, IQM and 95 % bootstrap intervals over seeds of every figure the command produces."""
+    found: dict[str, Any] = {"seeds": [r["seed"] for r in results], "runs": [r["run"] for r in results]}
+    if command == "train-ac":
+        found["balanced_seeds"] = sum(r["first_balanced_trial"] is not None for r in results)
+    for objective in OBJECTIVES_OF[command]:
+        if all(r.get(objective) is not None or command == "train-ac" for r in results):
+            found[objective] = describe([penalised(r, objective) for r in results], seed)
+    return found
 
 
 def sweep_summary(study: Any, config: SweepConfig) -> dict[str, Any]:
@@ -59,15 +58,15 @@ def sweep_summary(study: Any, config: SweepConfig) -> dict[str, Any]:
             "params": dict(trial.params),
             "overrides": trial.user_attrs.get(OVERRIDES_ATTR, []),
             "objectives": dict(zip(config.objectives, trial.values)),
-            "tuning": figures(trial.user_attrs[SEEDS_ATTR], config.seed),
-            "holdout": figures(holdout, config.seed) if holdout else None,
+            "tuning": figures(trial.user_attrs[SEEDS_ATTR], config.command, config.seed),
+            "holdout": figures(holdout, config.command, config.seed) if holdout else None,
         })
     return {
         "configurations": counts["complete"],
         "failed_configurations": counts["fail"],
         "objectives": list(config.objectives),
         "front": members,
-        "best_holdout_first_balanced_median": members[0]["holdout"]["first_balanced_trial"]["median"]
+        f"best_holdout_{config.objectives[0]}_median": members[0]["holdout"][config.objectives[0]]["median"]
         if members and members[0]["holdout"] else None,
     }
 
@@ -82,6 +81,6 @@ def write_trials_csv(path: Path, study: Any, config: SweepConfig) -> None:
         seeds = trial.user_attrs.get(SEEDS_ATTR, [])
         values = list(trial.values) if trial.values else [""] * len(config.objectives)
         writer.writerow([trial.number, trial.state.name.lower(), *(trial.params.get(k, "") for k in keys), *values,
-                         sum(s["first_balanced_trial"] is not None for s in seeds), len(seeds),
+                         sum(s.get("first_balanced_trial") is not None for s in seeds), len(seeds),
                          trial.user_attrs.get(WORKER_ATTR, ""), " ".join(s["run"] for s in seeds)])
     write_text_atomic(path, buffer.getvalue())

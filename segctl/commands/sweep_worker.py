@@ -48,6 +48,8 @@ def suggest(trial: Any, space: dict[str, Any]) -> list[str]:
 
 def penalised(result: dict[str, Any], objective: str) -> float:
     """One seed's figure for an objective; a seed that never balanced counts as twice the budget."""
+    if objective in ("train_mse", "validation_mse", "seconds"):  # train-sae: as measured
+        return float(result[objective])
     budget = 2 * result["trials"]
     if objective == "first_balanced_trial":
         first = result["first_balanced_trial"]
@@ -96,11 +98,18 @@ def lqr_return(config: TrainAcConfig) -> float:
 
 
 def run_seed(spec: WorkerSpec, overrides: list[str], seed: int) -> dict[str, Any]:
-    """One train-ac run of a configuration (its parent: the sweep run); its headline figures."""
-    from segctl.commands import train_ac
+    """One run of a configuration (its parent: the sweep run); its headline figures."""
+    from segctl.commands import train_ac, train_sae
     from segctl.runner import Context, execute
 
     context = Context(Path(spec.root), spec.memory_budget)
+    sweep = SweepConfig.model_validate(spec.config)
+    if sweep.command == "train-sae":
+        plan = train_sae.prepare(context, sweep.data, sweep.validation, None, overrides, seed, preset=spec.base)
+        plan.parents = [*plan.parents, spec.sweep_run]
+        run, summary = execute(plan, context)
+        return {"seed": seed, "run": run.id, "host": socket.gethostname(), "train_mse": summary["train_mse"],
+                "validation_mse": summary["validation_mse"], "seconds": summary["seconds"]}
     plan = train_ac.prepare(context, None, overrides, seed, encoder=spec.encoder_run, preset=spec.base)
     plan.parents = [*plan.parents, spec.sweep_run]
     run, summary = execute(plan, context)

@@ -80,8 +80,9 @@ def prepare(
     overrides: list[str] | None = None,
     seed: int | None = None,
     resume: str | None = None,
+    preset: dict[str, Any] | None = None,
 ) -> Plan:
-    """A new auto-encoder run on collected data, or the continuation of `resume`."""
+    """A new auto-encoder run on collected data, or the continuation of `resume` (`preset`: a read preset)."""
     if resume is not None:
         if config_path is not None or overrides or seed is not None or data or validation:
             raise InputError(f"--resume {resume} takes the run's own config and data; drop the other options")
@@ -101,10 +102,10 @@ def prepare(
         return plan
     if data is None:
         raise InputError("train-sae needs --data <collect run>")
-    config = load_config(SaeConfig, config_path, overrides, seed)
+    config = load_config(SaeConfig, config_path, overrides, seed, preset)
     train_path, train_parent = data_file(context.root, data)
     validation_path, validation_parent = data_file(context.root, validation) if validation else (None, None)
-    parents = [p for p in (train_parent, validation_parent) if p]
+    parents = list(dict.fromkeys(p for p in (train_parent, validation_parent) if p))  # once, if both are one run
     return _plan(context, config, train_path, validation_path, parents, None)
 
 
