@@ -1,0 +1,23 @@
+"""Every shipped preset is a valid config of its command (a sweep: its base and whole space too)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from conftest import CONFIGS, REPO
+
+from segctl.commands.sweep import checked_base
+from segctl.config import CollectConfig, SaeConfig, SweepConfig, TrainAcConfig, read_toml, validate_config
+
+MODELS = {"collect": CollectConfig, "sae": SaeConfig, "ac": TrainAcConfig, "drl": TrainAcConfig, "sweep": SweepConfig}
+
+
+@pytest.mark.parametrize("preset", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.name)
+def test_preset_is_valid(preset: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    model = MODELS[preset.stem.split("-")[0]]
+    config = validate_config(model, read_toml(preset))
+    if isinstance(config, SweepConfig):
+        monkeypatch.chdir(REPO)  # bases are named relative to the repository, as the README runs them
+        checked_base(config.model_copy(update={"encoder": None}), tmp_path)  # sweep-drl's encoder is a run
+
