@@ -241,12 +241,28 @@ def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec
                     advance(status=f"{complete} configurations done", steps=complete - shown)
                     shown = complete
     finally:
-        for process, _ in processes.values():  # interrupted: stop the workers, their trials go again
-            process.terminate()
-        for process, _ in processes.values():
-            process.join(timeout=30)
-        if processes:
+        if processes:  # interrupted: stop the workers (one signal each), their trials go again
+            _stop(process for process, _ in processes.values())
             requeue_dead_trials(study, dead_worker)
+
+
+def _stop(workers: Any) -> None:
+    """Stop workers: Ctrl-C reached them with the supervisor (one process group), so first let
+    them end their runs as interrupted; SIGINT those that did not get it; SIGTERM as a last resort.
+    A second signal inside a worker's clean-up would only garble it."""
+    import signal
+
+    workers = list(workers)
+    for grace, action in ((3.0, None), (20.0, signal.SIGINT), (10.0, signal.SIGTERM)):
+        alive = [w for w in workers if w.is_alive()]
+        if not alive:
+            return
+        for worker in alive:
+            if action is not None:
+                os.kill(worker.pid, action)
+        deadline = time.monotonic() + grace
+        for worker in alive:
+            worker.join(timeout=max(deadline - time.monotonic(), 0.0))
 
 
 def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: str | None, storage: str | None,
