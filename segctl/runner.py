@@ -89,7 +89,10 @@ def _signals_as_interrupt(received: list[int]) -> Iterator[None]:
     """SIGINT and SIGTERM raise Interrupted and are remembered in `received`.
 
     Remembering matters: a signal that lands inside a compiled (numba) call can surface
-    as a SystemError instead of the exception the handler raised.
+    as a SystemError instead of the exception the handler raised, and one that lands in
+    a callback (llvmlite's cache, a finaliser) is swallowed there: Python would print it
+    as "Exception ignored" and carry on. Those are silenced here, and `check_interrupt`
+    (called by long loops) and the end of the run raise what was swallowed.
     """
 
     def handler(signum: int, frame: object) -> None:
@@ -97,11 +100,31 @@ def _signals_as_interrupt(received: list[int]) -> Iterator[None]:
         raise Interrupted(f"interrupted by {signal.Signals(signum).name}")
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous_hook = sys.unraisablehook
+
+    def quiet_hook(unraisable: Any) -> None:
+        if not isinstance(unraisable.exc_value, Interrupted):
+            previous_hook(unraisable)
+
+    sys.unraisablehook = quiet_hook
+    _PENDING.append(received)
     try:
         yield
     finally:
+        _PENDING.remove(received)
+        sys.unraisablehook = previous_hook
         for sig, old in previous.items():
             signal.signal(sig, old)
+
+
+_PENDING: list[list[int]] = []
+
+
+def check_interrupt() -> None:
+    """Raise Interrupted if a signal arrived that a callback swallowed (call it in long loops)."""
+    for received in _PENDING:
+        if received:
+            raise Interrupted(f"interrupted by {signal.Signals(received[0]).name}")
 
 
 def execute(plan: Plan, context: Context) -> tuple[Run, dict[str, Any]]:
@@ -141,6 +164,7 @@ def _run(plan: Plan, run: Run) -> tuple[Run, dict[str, Any]]:
     try:
         with _signals_as_interrupt(received):
             summary = function(config, run)
+            check_interrupt()  # a signal swallowed on the way is still an interruption
     except BaseException as error:
         if received or isinstance(error, (KeyboardInterrupt, Interrupted)):
             reason = f"interrupted by {signal.Signals(received[0]).name}" if received else "interrupted by the user"

@@ -19,7 +19,7 @@ from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
 from segctl.rl.policy import save_policy
 from segctl.rl.training import Trainer, build_grid, learner_settings
-from segctl.runner import Context, Plan, open_for_resume, refuse_completed
+from segctl.runner import Context, Plan, check_interrupt, open_for_resume, refuse_completed
 from segctl.runs import Run
 
 CHECKPOINT = "checkpoint.npz"
@@ -171,6 +171,7 @@ def run_train_ac(
     with progress_bar("train-ac", config.trials) as advance:
         advance(steps=trainer.trials_done)
         while trainer.trials_done < config.trials:
+            check_interrupt()
             try:
                 record = trainer.next_trial()
             except FloatingPointError as error:
