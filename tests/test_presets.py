@@ -8,7 +8,14 @@ import pytest
 from conftest import CONFIGS, REPO
 
 from segctl.commands.sweep import checked_base
-from segctl.config import CollectConfig, SaeConfig, SweepConfig, TrainAcConfig, read_toml, validate_config
+from segctl.config import (
+    CollectConfig,
+    SaeConfig,
+    SweepConfig,
+    TrainAcConfig,
+    read_toml,
+    validate_config,
+)
 
 MODELS = {"collect": CollectConfig, "sae": SaeConfig, "ac": TrainAcConfig, "drl": TrainAcConfig, "sweep": SweepConfig}
 

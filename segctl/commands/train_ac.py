@@ -19,7 +19,13 @@ from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
 from segctl.rl.policy import save_policy
 from segctl.rl.training import Trainer, build_grid, learner_settings
-from segctl.runner import Context, Plan, check_interrupt, open_for_resume, refuse_completed
+from segctl.runner import (
+    Context,
+    Plan,
+    check_interrupt,
+    open_for_resume,
+    refuse_completed,
+)
 from segctl.runs import Run
 
 CHECKPOINT = "checkpoint.npz"
