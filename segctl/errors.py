@@ -19,6 +19,12 @@ class InputError(SegctlError):
     exit_code = 2
 
 
+class RunInterrupted(SegctlError):
+    """The run was stopped by Ctrl-C or SIGTERM and ended `interrupted`. Exit code 1."""
+
+    exit_code = 1
+
+
 class RunFailed(SegctlError):
     """The computation failed (e.g. non-finite weights). Exit code 1."""
 

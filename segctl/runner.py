@@ -25,7 +25,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from segctl.errors import InputError, SegctlError
+from segctl.errors import InputError, RunInterrupted, SegctlError
 from segctl.files import describe_os_error, write_text_atomic
 from segctl.memory import Need, check_memory
 from segctl.runs import Run, RunLock, claim_run, now_utc, resolve_run
@@ -169,7 +169,7 @@ def _run(plan: Plan, run: Run) -> tuple[Run, dict[str, Any]]:
         if received or isinstance(error, (KeyboardInterrupt, Interrupted)):
             reason = f"interrupted by {signal.Signals(received[0]).name}" if received else "interrupted by the user"
             run.finish("interrupted", error=reason)
-            raise SegctlError(f"run {run.id} {reason}; its files so far are in {run.path}") from None
+            raise RunInterrupted(f"run {run.id} {reason}; its files so far are in {run.path}") from None
         if isinstance(error, SegctlError):
             run.finish("failed", error=str(error))
             raise

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from segctl.config import Choices, FloatRange, IntRange, SweepConfig, TrainAcConfig
-from segctl.errors import InputError, SegctlError
+from segctl.errors import InputError, RunInterrupted, SegctlError
 
 WORKER_ATTR = "worker"
 SEEDS_ATTR = "seeds"
@@ -188,9 +188,9 @@ def worker_main(spec: WorkerSpec) -> int:
             trial.set_user_attr("error", str(error))
             study.tell(trial, state=TrialState.FAIL)
             continue
+        except RunInterrupted:
+            raise  # the worker stops; the supervisor queues its configuration again
         except SegctlError as error:
-            if "interrupted" in str(error):
-                raise
             trial.set_user_attr("error", str(error))  # e.g. a diverging learner: the configuration failed
             study.tell(trial, state=TrialState.FAIL)
             continue
