@@ -21,6 +21,8 @@ import pytest
 from conftest import REPO, assert_input_error, run_dirs
 from test_bad_input_catalogue import snapshot
 
+from segctl.config import read_toml
+
 TINY = """
 base = "configs/ac-link.toml"
 set = ["trials={trials}", "eval_every=5"]
@@ -140,6 +142,7 @@ def test_a_worker_killed_mid_configuration_is_replaced_and_nothing_counts_twice(
     failed = study.get_trials(states=(optuna.trial.TrialState.FAIL,))
     assert len(failed) >= 1
     retried = [t for t in complete(study) if "retry_of" in t.user_attrs]
+    assert retried  # the killed configuration ran again
     assert {t.user_attrs["retry_of"] for t in retried} <= {t.number for t in failed}
     assert all(t.params == study.trials[t.user_attrs["retry_of"]].params for t in retried)
 
@@ -161,6 +164,7 @@ def test_a_killed_sweep_continues_when_the_same_command_runs_again(tmp_path: Pat
     result = cli(runs, "sweep", "--config", config, "--set", "holdout_seeds=[]")
     assert result.returncode == 0, result.stderr
     assert run_dirs(runs, "sweep") == [run]  # the same sweep run, continued
+    assert json.loads((run / "base.json").read_text()) == read_toml(REPO / "configs" / "ac-link.toml")  # resumes run on it
     assert len(complete(journal_study(run))) == 5
     assert json.loads((run / "run.json").read_text())["status"] == "completed"
 

@@ -49,6 +49,7 @@ from segctl.config import (
     SaeConfig,
     SweepConfig,
     TrainAcConfig,
+    apply_overrides,
     load_config,
     read_toml,
     validate_config,
@@ -62,16 +63,20 @@ STUDY_ATTR = "segctl_sweep"
 MAX_WORKERS = 64
 
 
-def checked_base(config: SweepConfig, root: Path) -> tuple[dict[str, Any], str | None]:
-    """The base preset (read once), every space key checked against it, and the encoder run."""
-    base = read_toml(Path(config.base))
+BASE = "base.json"
+"""The base preset as the sweep read it: a resume runs on this, not on the preset file as it is now."""
+
+
+def checked_base(config: SweepConfig, root: Path, base: dict[str, Any] | None = None) -> tuple[dict[str, Any], str | None]:
+    """The base preset (read once, unless given), every space key checked against it, and the encoder run."""
+    base = read_toml(Path(config.base)) if base is None else base
     model = TrainAcConfig if config.command == "train-ac" else SaeConfig
-    validate_config(model, _apply(base, config.set))
+    validate_config(model, apply_overrides(base, config.set))
     for key, dimension in config.space.items():
         values = dimension.choices if isinstance(dimension, Choices) else [dimension.low, dimension.high]
         for value in values:
             try:
-                validate_config(model, _apply(base, [*config.set, f"{key}={toml_value(value)}"]))
+                validate_config(model, apply_overrides(base, [*config.set, f"{key}={toml_value(value)}"]))
             except InputError as error:
                 detail = str(error).removeprefix("invalid config:\n").replace("\n", "; ")
                 raise InputError(f"space.{key} = {toml_value(value)[:60]} does not fit {config.base}: {detail}") from None
@@ -86,12 +91,6 @@ def checked_base(config: SweepConfig, root: Path) -> tuple[dict[str, Any], str |
         require_completed(model_run)
         encoder_run = model_run.id
     return base, encoder_run
-
-
-def _apply(base: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    from segctl.config import apply_overrides
-
-    return apply_overrides(base, overrides)
 
 
 def prepare(
@@ -128,7 +127,8 @@ def prepare(
             recorded = read_json(run.artifact("storage.json"), "storage.json") if path_exists(run.artifact("storage.json")) else {}
             if recorded.get("url") and storage is None:
                 raise InputError(f"sweep {run.id} lives in {recorded['url']}: give --storage again (passwords are not stored)")
-            base, encoder_run = checked_base(config, context.root)
+            stored_base = read_json(run.artifact(BASE), BASE) if path_exists(run.artifact(BASE)) else None
+            base, encoder_run = checked_base(config, context.root, stored_base)
             _check_storage(storage)
         except BaseException:
             lock.release()
@@ -272,6 +272,7 @@ def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     spec = storage_spec(storage, str(run.path / JOURNAL))
     write_json_atomic(run.artifact("storage.json"), {"url": redacted(storage) if storage else None, "journal": JOURNAL})
+    write_json_atomic(run.artifact(BASE), base)
     started = time.perf_counter()
     study = optuna.create_study(study_name=run.id, storage=open_storage(spec), load_if_exists=True,
                                 directions=["minimize"] * len(config.objectives))
