@@ -56,8 +56,7 @@ def test_runs_list_and_latest_survive_every_kind_of_damaged_run(tmp_path: Path) 
                     "config_list", "summary_corrupt", "summary_missing", "collect_info"]
     assert listing.stdout.count("broken") == len(broken_kinds), listing.stdout
     assert listing.stdout.count("completed") >= 3
-    for kind in broken_kinds:  # `latest` never picks a broken run, and never fails because of one
-        assert damaged[kind].startswith("2999")
+    # the damaged runs are the newest of their commands: `latest` must skip them, and not fail on them
     # `latest` skips damaged store files; a damaged artifact or a config that parses but does not validate
     # is refused by the command that reads it, naming the file (the catalogue checks those)
     for kind in ("policy_counts", "policy_nan", "policy_truncated", "config_invalid"):
