@@ -36,8 +36,8 @@ def save_checkpoint(path: Path, state: dict[str, np.ndarray]) -> None:
     write_npz_atomic(path, state)
 
 
-def load_checkpoint(path: Path, features: int, trials: int) -> dict[str, Any]:
-    """A checkpoint's arrays and its parsed `meta`, checked against the run's feature count."""
+def load_checkpoint(path: Path, features: int) -> tuple[dict[str, Any], int]:
+    """A checkpoint's arrays and its trial count, checked against the run's feature count."""
     if not path_exists(path):
         raise InputError(f"no checkpoint in {path.parent}: nothing to resume")
     state = load_npz(path, "checkpoint")
@@ -52,10 +52,10 @@ def load_checkpoint(path: Path, features: int, trials: int) -> dict[str, Any]:
     except (KeyError, TypeError, ValueError, json.JSONDecodeError, RecursionError) as error:
         raise InputError(f"checkpoint {path} is damaged ({type(error).__name__}: {error})") from None
     if not shapes_ok or not rng_ok or not isinstance(done, int) or not 0 <= done <= 10_000_000:
-        raise InputError(f"checkpoint {path} does not match the run ({features} features, up to {trials} trials)")
+        raise InputError(f"checkpoint {path} does not match the run ({features} features)")
     if not all(np.isfinite(state[k]).all() for k in ("actor", "critic")) or len(evaluations) > done:
         raise InputError(f"checkpoint {path} is damaged (non-finite weights or inconsistent evaluations)")
-    return state
+    return state, done
 
 
 def prepare(
@@ -110,8 +110,7 @@ def _prepare_resume(context: Context, reference: str, config_path: Path | None, 
             arrays, ranges = load_encoder(model_run, config)
             encoder_run = model_run.id
         grid = _check_grid(config, ranges)
-        checkpoint = load_checkpoint(run.artifact(CHECKPOINT), grid.size, config.trials)
-        done = json.loads(str(checkpoint["meta"]))["trials_done"]
+        checkpoint, done = load_checkpoint(run.artifact(CHECKPOINT), grid.size)
         if config.trials < done:
             raise InputError(f"--resume {run.id}: trials = {config.trials} is fewer than the {done} it has done")
         if config.trials == done:
