@@ -53,7 +53,7 @@ SB3_SETTINGS = {
 SCALES = {
     "quick": {"seeds": 2, "sac_steps": {"link": 8000, "link-wheel": 8000}, "ppo_steps": {"link": 16000, "link-wheel": 16000},
               "ac_trials": {"link": 200, "link-wheel": 800}},
-    "full": {"seeds": 5, "sac_steps": {"link": 60000, "link-wheel": 100000},
+    "full": {"seeds": 3, "sac_steps": {"link": 60000, "link-wheel": 80000},
              "ppo_steps": {"link": 200000, "link-wheel": 320000}, "ac_trials": {"link": 200, "link-wheel": 800}},
 }
 
@@ -195,6 +195,31 @@ def job(spec: tuple[str, str, int, int, str | None]) -> tuple[str, str, int, dic
     return method, task, seed, run_sb3(task, seed, method.removeprefix("sb3-"), budget, export_to)
 
 
+def spec_key(spec: tuple[str, str, int, int, str | None]) -> tuple[str, str, int, int]:
+    """What makes two jobs the same job: method, task, seed and budget."""
+    method, task, seed, budget, _ = spec
+    return method, task, seed, budget
+
+
+def budgets_of(specs: list[tuple[str, str, int, int, str | None]]) -> dict[tuple[str, str], int]:
+    return {(m, t): b for m, t, _, b, _ in specs}
+
+
+def load_partial(path: Path) -> dict[tuple[str, str, int, int], tuple[str, str, int, dict[str, Any]]]:
+    """Finished jobs of an earlier run (a torn last line, from a kill, is ignored)."""
+    done = {}
+    if not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            entry = json.loads(line)
+            key = tuple(entry["spec"])
+            done[key] = tuple(entry["result"])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return done
+
+
 def median_or_none(values: list[float | None]) -> float | None:
     numbers = [v for v in values if v is not None]
     return statistics.median(numbers) if numbers else None
@@ -315,6 +340,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--export-runs", type=Path, help="store SB3 actors as train-ac runs here (for segctl evaluate)")
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "out")
+    parser.add_argument("--fresh", action="store_true", help="forget the finished jobs in --out/partial.jsonl")
     args = parser.parse_args()
     scale = "full" if args.full else "quick"
     settings = SCALES[scale]
@@ -344,13 +370,19 @@ def main() -> None:
     started = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
     partial = args.out / "partial.jsonl"  # each finished job, so a long run that is stopped keeps what it did
-    partial.write_text("")
-    results = []
+    if args.fresh:
+        partial.write_text("")
+    done = load_partial(partial)
+    results = [done[key] for key in map(spec_key, specs) if key in done]
+    todo = [spec for spec in specs if spec_key(spec) not in done]
+    print(f"{len(results)} of {len(specs)} jobs already in {partial}; running {len(todo)}", flush=True)
     with ProcessPoolExecutor(args.jobs, max_tasks_per_child=1) as pool:
-        for result in pool.map(job, specs):
+        for spec, result in zip(todo, pool.map(job, todo)):
             results.append(result)
             with open(partial, "a") as handle:
-                handle.write(json.dumps(list(result)) + "\n")
+                handle.write(json.dumps({"spec": spec_key(spec), "result": list(result)}) + "\n")
+    order = {spec_key(spec): index for index, spec in enumerate(specs)}
+    results.sort(key=lambda r: order[(r[0], r[1], r[2], budgets_of(specs)[(r[0], r[1])])])
     lqr = {task: lqr_return(task) for task in args.tasks}
     rows = summarise(results, lqr)
     machine = machine_info()
