@@ -261,6 +261,11 @@ class FeatureConfig(StrictModel):
         description="B's diagonal (variances), or 'auto': (width_overlap * spacing)^2",
     )
     active: Annotated[int, Field(ge=1, le=64)] = Field(5, description="centres used per dimension at each state")
+    window: Literal["taper", "nearest"] = Field(
+        "taper",
+        description="'taper': each Gaussian lowered to zero at the window's edge, so features and policy are "
+        "continuous; 'nearest': Eq. 2.1.20's values at the nearest centres (jumps where the window moves)",
+    )
     width_overlap: Positive = Field(0.9, description="auto widths: std / grid spacing (thesis presets: 0.86-0.92)")
     auto_margin: NonNegative = Field(0.1, description="auto ranges: fraction of the 1-99 % range added each side")
 
@@ -310,6 +315,26 @@ class LearningConfig(StrictModel):
     trace_tolerance: Annotated[float, Field(gt=0, lt=1)] = Field(
         1e-4, description="trace entries with (lambda gamma)^age below this are dropped"
     )
+    algorithm: Literal["ac", "er-ac", "mlac"] = Field(
+        "ac",
+        description="'ac': Algorithm 1; 'er-ac': with experience replay (Adam et al. 2012, [replay]); "
+        "'mlac': model-learning actor-critic (Grondman et al. 2012, [model])",
+    )
+
+
+class ReplayConfig(StrictModel):
+    """Experience replay (er-ac; optional for mlac): transitions kept, replayed after each trial."""
+
+    capacity: Annotated[int, Field(ge=0, le=100_000_000)] = Field(40_000, description="transitions kept (ring buffer)")
+    updates: Annotated[int, Field(ge=0, le=10_000_000)] = Field(0, description="transitions replayed after each trial")
+    critic_rate: Positive = Field(0.1, description="alpha_c of a replayed TD(0) update")
+    actor_rate: Positive = Field(0.001, description="alpha_a of a replayed actor update")
+
+
+class ModelConfig(StrictModel):
+    """MLAC's process model: affine in u, linear in the critic's features, fitted by normalised LMS."""
+
+    rate: Annotated[float, Field(gt=0, lt=2)] = Field(0.5, description="normalised LMS step (stable below 2)")
 
 
 class TrialConfig(StrictModel):
@@ -345,6 +370,8 @@ class TrainAcConfig(StrictModel):
     features: FeatureConfig = Field(default_factory=FeatureConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
     learning: LearningConfig = Field(default_factory=LearningConfig)
+    replay: ReplayConfig = Field(default_factory=ReplayConfig)
+    model: ModelConfig = Field(default_factory=ModelConfig)
     trial: TrialConfig = Field(default_factory=TrialConfig)
     balance: BalanceConfig = Field(default_factory=BalanceConfig)
     segway: SegwayParameters = Field(default_factory=SegwayParameters)
@@ -352,6 +379,13 @@ class TrainAcConfig(StrictModel):
 
     @model_validator(mode="after")
     def _consistent(self) -> "TrainAcConfig":
+        algorithm = self.learning.algorithm
+        if algorithm == "er-ac" and (self.replay.updates == 0 or self.replay.capacity == 0):
+            raise ValueError("learning.algorithm = 'er-ac' needs replay.updates > 0 and replay.capacity > 0")
+        if algorithm == "ac" and self.replay.updates > 0:
+            raise ValueError("replay.updates > 0 needs learning.algorithm = 'er-ac' or 'mlac'; 'ac' replays nothing")
+        if self.replay.updates > 0 and self.replay.capacity == 0:
+            raise ValueError("replay.updates > 0 needs replay.capacity > 0")
         check_time_grid(self.trial.duration, self.trial.sample_time, self.max_substep, MAX_STEPS_PER_TRIAL, "trial.duration")
         unknown = [name for name in self.observed if name not in STATE_NAMES]
         if unknown:

@@ -72,13 +72,23 @@ def _size(count: float) -> str:
 FLOAT = 8
 
 
-def learner_needs(features: int, steps: int, trials: int, trace_window: int = 64) -> list[Need]:
-    """Actor and critic weights, their checkpoint copies and a trial's trajectory (Algorithm 1)."""
-    return [
+def learner_needs(
+    features: int, steps: int, trials: int, model_outputs: int = 0, replay_capacity: int = 0, dims: int = 1
+) -> list[Need]:
+    """Actor and critic weights, their checkpoint copies and a trial's trajectory (Algorithm 1);
+    MLAC's model (2 coefficients per feature and output) and the replay buffer, each with a checkpoint copy."""
+    needs = [
         Need("features.counts", 6.0 * features * FLOAT, f"{features:.3g} features x 6 weight arrays"),
         Need("trial.duration / trial.sample_time", 16.0 * steps * FLOAT, f"{steps:.3g} steps per trial"),
         Need("trials", 64.0 * trials, f"{trials:.3g} trial records"),
     ]
+    if model_outputs:
+        needs.append(Need("features.counts (mlac's model)", 3.0 * 2 * model_outputs * features * FLOAT,
+                          f"{features:.3g} features x {model_outputs} outputs x 2"))
+    if replay_capacity:
+        needs.append(Need("replay.capacity", 3.0 * (2 * dims + 2) * replay_capacity * FLOAT,
+                          f"{replay_capacity:.3g} transitions"))
+    return needs
 
 
 def collect_needs(samples: int) -> list[Need]:

@@ -51,7 +51,7 @@ def test_encoded_observation_is_the_encoder_of_the_true_state(encoder) -> None:
     for _ in range(5):
         state = rng.uniform(-1, 1, 4) * np.array([6.0, 3.0, 8.0, 20.0])  # alpha beyond pi too
         out = np.empty(3)
-        learner_observation(state, np.zeros(0, dtype=np.int64), *arrays.kernel_arrays(), out)
+        learner_observation(state, np.zeros(0, dtype=np.int64), arrays.record(), out)
         wrapped = state.copy()
         wrapped[0] = (wrapped[0] + np.pi) % (2 * np.pi) - np.pi
         np.testing.assert_allclose(out, model.encode(wrapped[None])[0], rtol=1e-5, atol=1e-5)

@@ -18,7 +18,7 @@ from segctl.progress import progress_bar
 from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
 from segctl.rl.policy import save_policy
-from segctl.rl.training import Trainer, build_grid, learner_settings
+from segctl.rl.training import Trainer, build_grid, check_extra_state, learner_settings
 from segctl.runner import (
     Context,
     Plan,
@@ -36,8 +36,8 @@ def save_checkpoint(path: Path, state: dict[str, np.ndarray]) -> None:
     write_npz_atomic(path, state)
 
 
-def load_checkpoint(path: Path, features: int) -> tuple[dict[str, Any], int]:
-    """A checkpoint's arrays and its trial count, checked against the run's feature count."""
+def load_checkpoint(path: Path, features: int, config: TrainAcConfig) -> tuple[dict[str, Any], int]:
+    """A checkpoint's arrays and its trial count, checked against the run's feature count and learner."""
     if not path_exists(path):
         raise InputError(f"no checkpoint in {path.parent}: nothing to resume")
     state = load_npz(path, "checkpoint")
@@ -55,6 +55,10 @@ def load_checkpoint(path: Path, features: int) -> tuple[dict[str, Any], int]:
         raise InputError(f"checkpoint {path} does not match the run ({features} features)")
     if not all(np.isfinite(state[k]).all() for k in ("actor", "critic")) or len(evaluations) > done:
         raise InputError(f"checkpoint {path} is damaged (non-finite weights or inconsistent evaluations)")
+    try:
+        check_extra_state(state, config)
+    except ValueError as error:
+        raise InputError(f"checkpoint {path} does not match the run: {error}") from None
     return state, done
 
 
@@ -110,7 +114,7 @@ def _prepare_resume(context: Context, reference: str, config_path: Path | None, 
             arrays, ranges = load_encoder(model_run, config)
             encoder_run = model_run.id
         grid = _check_grid(config, ranges)
-        checkpoint, done = load_checkpoint(run.artifact(CHECKPOINT), grid.size)
+        checkpoint, done = load_checkpoint(run.artifact(CHECKPOINT), grid.size, config)
         if config.trials < done:
             raise InputError(f"--resume {run.id}: trials = {config.trials} is fewer than the {done} it has done")
         if config.trials == done:
@@ -128,7 +132,9 @@ def _prepare_resume(context: Context, reference: str, config_path: Path | None, 
 
 def _needs(config: TrainAcConfig) -> list[Need]:
     steps = int(round(config.trial.duration / config.trial.sample_time))
-    return learner_needs(config.features.size, steps, config.trials)
+    return learner_needs(config.features.size, steps, config.trials, model_outputs=(
+        len(config.features.counts) + 1 if config.learning.algorithm == "mlac" else 0),
+        replay_capacity=config.replay.capacity if config.replay.updates else 0, dims=len(config.features.counts))
 
 
 def _check_grid(config: TrainAcConfig, ranges: list[tuple[float, float]] | None) -> RbfGrid:

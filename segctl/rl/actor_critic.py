@@ -1,32 +1,58 @@
-"""The standard actor-critic of thesis Algorithm 1 (and Algorithm 3 with an encoder).
+"""The learners of `learning.algorithm`: Algorithm 1 (and 3 with an encoder), ER-AC and MLAC.
 
-One trial runs in one compiled call (`run_trial`), over sparse RBF features:
+One trial runs in one compiled call (`run_trial`), over sparse RBF features, and reads as
+Algorithm 1's pseudo-code; its steps are the named functions of rl/updates.py:
 
-    delta_k  = r_k + gamma V(x_k) - V(x_{k-1})                        (Eq. 2.1.10)
-    e_k      = lambda gamma e_{k-1} + phi(x_{k-1})                     (Eq. 2.1.12, accumulating)
-    theta_k  = theta_{k-1} + alpha_c delta_k e_k                       (Eq. 2.1.13)
-    u_k      = sat(pi(x_k) + Delta u_k)                                 (Eq. 2.1.15)
-    vartheta_k = vartheta_{k-1} + alpha_a delta_k Delta u_{k-1} phi(x_{k-1})   (Eq. 2.1.16)
+    x_k = F(x_{k-1}, u_{k-1}),  r_k = r(x_k, u_{k-1})                  (simulator, Eq. 3.1.6)
+    delta_k = td_error(...)                                             (Eq. 2.1.10)
+    trace and critic: push_trace, critic_trace_update                   (Eq. 2.1.12, 2.1.13)
+    actor: "ac", "er-ac": actor_exploration_update                      (Eq. 2.1.16)
+           "mlac": model_update, actor_model_update                     (rl/process_model.py)
+    u_k = explore(pi(x_k), Delta u_k)                                   (Eq. 2.1.15)
 
-The trace is truncated: it keeps the last `trace_window` feature vectors, the ones whose
-weight (lambda gamma)^age is at least `trace_tolerance` (a config value); older entries
-would add less than that fraction. Delta u_k is the exploration actually applied,
-sat(pi + Delta u) - sat(pi), so a saturated input teaches the actor nothing it cannot do.
+"er-ac" also stores every transition and replays some after each trial (rl/replay.py).
+Delta u_k is the exploration actually applied, sat(pi + Delta u) - sat(pi), so a
+saturated input teaches the actor nothing it cannot do.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from segctl.rl.encoder_kernel import EncoderArrays, encode_state
-from segctl.rl.features import RbfGrid, active_features, linear_value
+from segctl.rl.encoder_kernel import EncoderArrays, EncoderRecord, encode_state
+from segctl.rl.features import GridRecord, RbfGrid, active_features, linear_value
+from segctl.rl.process_model import (
+    actor_model_update,
+    model_targets,
+    model_update,
+    model_work,
+)
+from segctl.rl.replay import (
+    ReplayBuffer,
+    empty_buffer,
+    replay_updates,
+    store_transition,
+)
+from segctl.rl.updates import (
+    actor_exploration_update,
+    critic_trace_update,
+    empty_trace,
+    explore,
+    push_trace,
+    saturate,
+    td_error,
+)
 from segctl.segway.angles import wrap_angle
 from segctl.segway.dynamics import rk4_step
 from segctl.segway.reward import observe, quadratic_reward, wrapped
+
+ALGORITHMS = ("ac", "er-ac", "mlac")
+MLAC = ALGORITHMS.index("mlac")
 
 
 def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
@@ -35,6 +61,44 @@ def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
     if decay <= 0.0:
         return 1
     return max(1, int(math.floor(math.log(tolerance) / math.log(decay))) + 1)
+
+
+class PlantRecord(NamedTuple):
+    """The simulated segway, the sampling and the reward, packed for the compiled trial."""
+
+    segway: np.ndarray  # SegwayParameters.as_array()
+    sample_time: float
+    substeps: int
+    steps: int
+    observed: np.ndarray  # indices of the observed variables in the full state
+    state_weights: np.ndarray  # Q
+    input_weight: float  # P
+    periodic: np.ndarray  # bool per learner dimension: an angle, whose differences wrap
+
+
+class LearnerRecord(NamedTuple):
+    """The learner's constants, packed for the compiled trial."""
+
+    algorithm: int  # index in ALGORITHMS
+    discount: float
+    trace_decay: float
+    critic_rate: float
+    actor_rate: float
+    window: int
+    model_rate: float
+
+
+class Weights(NamedTuple):
+    critic: np.ndarray  # theta
+    actor: np.ndarray  # vartheta
+    model: np.ndarray  # (features, outputs, 2) for mlac, else (0, 0, 2)
+
+
+class TrialArrays(NamedTuple):
+    states: np.ndarray  # (steps + 1, 4), x_0 .. x_N
+    inputs: np.ndarray  # (steps,), u_0 .. u_{N-1}
+    rewards: np.ndarray  # (steps,), r_1 .. r_N
+    td_errors: np.ndarray  # (steps,), delta_1 .. delta_N
 
 
 @dataclass(frozen=True)
@@ -55,6 +119,29 @@ class LearnerSettings:
     steps: int
     segway: np.ndarray
     encoder: EncoderArrays
+    algorithm: str = "ac"
+    model_rate: float = 0.5
+    replay_capacity: int = 0
+    replay_updates: int = 0
+    replay_critic_rate: float = 0.0
+    replay_actor_rate: float = 0.0
+
+    def plant(self) -> PlantRecord:
+        if self.encoder.enabled:  # a code has no angles
+            periodic = np.zeros(self.encoder.code_size, dtype=np.bool_)
+        else:
+            periodic = np.asarray(self.observed_indices) == 0
+        return PlantRecord(self.segway, self.sample_time, self.substeps, self.steps, self.observed_indices,
+                           self.state_weights, self.input_weight, periodic)
+
+    def learner(self) -> LearnerRecord:
+        return LearnerRecord(ALGORITHMS.index(self.algorithm), self.discount, self.trace_decay, self.critic_rate,
+                             self.actor_rate, self.trace_window, self.model_rate)
+
+    @property
+    def model_shape(self) -> tuple[int, int, int]:
+        """(features, outputs, 2) of the process model: the observation's change and r + P u^2."""
+        return (self.grid.size, self.grid.dimensions + 1, 2) if self.algorithm == "mlac" else (0, 0, 2)
 
 
 @dataclass
@@ -71,15 +158,12 @@ class TrialResult:
 
 
 @njit(cache=True)
-def learner_observation(
-    state: np.ndarray, observed: np.ndarray, enc_w: np.ndarray, enc_b: np.ndarray, enc_shapes: np.ndarray,
-    enc_act: int, enc_mean: np.ndarray, enc_scale: np.ndarray, out: np.ndarray,
-) -> None:
+def learner_observation(state: np.ndarray, observed: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> None:
     """What the learner sees: the observed variables (alpha wrapped), or the code of the full state."""
-    if enc_shapes.shape[0] > 0:
+    if encoder.shapes.shape[0] > 0:
         full = state.copy()
         full[0] = wrapped(full[0])
-        encode_state(full, enc_w, enc_b, enc_shapes, enc_act, enc_mean, enc_scale, out)
+        encode_state(full, encoder, out)
     else:
         observe(state, observed, out)
 
@@ -87,96 +171,80 @@ def learner_observation(
 @njit(cache=True)
 def run_trial(
     x0: np.ndarray, first_input: float, exploration: np.ndarray, learn: bool, random_first: bool,
-    critic: np.ndarray, actor: np.ndarray,
-    lows: np.ndarray, spacings: np.ndarray, counts: np.ndarray, variances: np.ndarray,
-    active: np.ndarray, strides: np.ndarray,
-    observed: np.ndarray, q: np.ndarray, input_weight: float,
-    enc_w: np.ndarray, enc_b: np.ndarray, enc_shapes: np.ndarray, enc_act: int,
-    enc_mean: np.ndarray, enc_scale: np.ndarray,
-    discount: float, trace_decay: float, critic_rate: float, actor_rate: float, window: int,
-    dt: float, substeps: int, p: np.ndarray, steps: int,
-    states: np.ndarray, inputs: np.ndarray, rewards: np.ndarray, td_errors: np.ndarray,
+    weights: Weights, grid: GridRecord, plant: PlantRecord, encoder: EncoderRecord, rates: LearnerRecord,
+    buffer: ReplayBuffer, out: TrialArrays,
 ) -> int:
-    """One trial of Algorithm 1 (Algorithm 3 when an encoder is given); updates weights in place if `learn`.
+    """One trial (Algorithm 1, or 3 with an encoder; MLAC's actor when rates.algorithm says so).
 
-    Returns 0, or the 1-based step at which the TD error or the policy became non-finite
-    (the trial stops there; the caller keeps its last good checkpoint).
+    Updates the weights in place if `learn`. Returns 0, or the 1-based step at which the TD
+    error or the policy became non-finite (the trial stops there; the caller keeps its last
+    good checkpoint).
     """
-    u_max = p[14]
-    dims = lows.shape[0]
+    u_max = plant.segway[14]
+    dims = grid.lows.shape[0]
     max_active = 1
-    for d in range(dims):
-        max_active *= active[d]
     widest = 0
     for d in range(dims):
-        widest = max(widest, active[d])
+        max_active *= grid.active[d]
+        widest = max(widest, grid.active[d])
     scratch = np.empty((dims, widest))
+    trace = empty_trace(rates.window, max_active)
+    work = model_work(dims, widest)
+    decay = rates.trace_decay * rates.discount
+    critic, actor = weights.critic, weights.actor
+    previous_observation = np.empty(dims)
     observation = np.empty(dims)
-    # ring buffer of the last `window` feature vectors: the truncated eligibility trace
-    trace_indices = np.empty((window, max_active), dtype=np.int64)
-    trace_values = np.empty((window, max_active))
-    trace_sizes = np.zeros(window, dtype=np.int64)
-    head = 0
-    filled = 0
-    decay = trace_decay * discount
-
-    x = x0.copy()
-    states[0] = x
-    learner_observation(x, observed, enc_w, enc_b, enc_shapes, enc_act, enc_mean, enc_scale, observation)
     prev_indices = np.empty(max_active, dtype=np.int64)
     prev_values = np.empty(max_active)
     indices = np.empty(max_active, dtype=np.int64)
     values = np.empty(max_active)
-    n_prev = active_features(observation, lows, spacings, counts, variances, active, strides, prev_indices, prev_values, scratch)
-    policy = min(max(linear_value(actor, prev_indices, prev_values, n_prev), -u_max), u_max)
-    u = min(max(first_input, -u_max), u_max) if random_first else policy
+
+    x = x0.copy()
+    out.states[0] = x
+    learner_observation(x, plant.observed, encoder, previous_observation)
+    n_prev = active_features(previous_observation, grid, prev_indices, prev_values, scratch)
+    policy = saturate(linear_value(actor, prev_indices, prev_values, n_prev), u_max)
+    u = saturate(first_input, u_max) if random_first else policy
     applied_exploration = u - policy  # Delta u_0: the random first input is exploration too
 
-    for k in range(1, steps + 1):
-        inputs[k - 1] = u
-        x = rk4_step(x, u, dt, substeps, p)
-        states[k] = x
-        reward = quadratic_reward(x, u, observed, q, input_weight)
-        rewards[k - 1] = reward
-        learner_observation(x, observed, enc_w, enc_b, enc_shapes, enc_act, enc_mean, enc_scale, observation)
-        n = active_features(observation, lows, spacings, counts, variances, active, strides, indices, values, scratch)
-        value = linear_value(critic, indices, values, n)
-        prev_value = linear_value(critic, prev_indices, prev_values, n_prev)
+    for k in range(1, plant.steps + 1):
+        out.inputs[k - 1] = u
+        x = rk4_step(x, u, plant.sample_time, plant.substeps, plant.segway)
+        out.states[k] = x
+        reward = quadratic_reward(x, u, plant.observed, plant.state_weights, plant.input_weight)
+        out.rewards[k - 1] = reward
+        learner_observation(x, plant.observed, encoder, observation)
+        n = active_features(observation, grid, indices, values, scratch)
+        delta = td_error(reward, rates.discount, linear_value(critic, indices, values, n),
+                         linear_value(critic, prev_indices, prev_values, n_prev))
         raw_policy = linear_value(actor, indices, values, n)  # pi(x_k, vartheta_{k-1}), before the update
-        delta = reward + discount * value - prev_value
-        td_errors[k - 1] = delta
+        out.td_errors[k - 1] = delta
         if not (math.isfinite(delta) and math.isfinite(raw_policy)):
             return k
         if learn:
-            # e_k = lambda gamma e_{k-1} + phi(x_{k-1}), kept as the last `window` feature vectors
-            head = (head + 1) % window
-            trace_sizes[head] = n_prev
-            for j in range(n_prev):
-                trace_indices[head, j] = prev_indices[j]
-                trace_values[head, j] = prev_values[j]
-            filled = min(filled + 1, window)
-            weight = critic_rate * delta
-            for age in range(filled):
-                slot = (head - age) % window
-                for j in range(trace_sizes[slot]):
-                    critic[trace_indices[slot, j]] += weight * trace_values[slot, j]
-                weight *= decay
-            step_size = actor_rate * delta * applied_exploration
-            if step_size != 0.0:
-                for j in range(n_prev):
-                    actor[prev_indices[j]] += step_size * prev_values[j]
-        policy = min(max(raw_policy, -u_max), u_max)
-        u = min(max(policy + exploration[k], -u_max), u_max)
-        applied_exploration = u - policy
-        for j in range(n):
-            prev_indices[j] = indices[j]
-            prev_values[j] = values[j]
+            push_trace(trace, prev_indices, prev_values, n_prev)
+            critic_trace_update(critic, trace, rates.critic_rate * delta, decay)
+            if rates.algorithm == MLAC:
+                model_targets(previous_observation, observation, reward, u, plant.input_weight, plant.periodic,
+                              work.target)
+                model_update(weights.model, prev_indices, prev_values, n_prev, u, rates.model_rate, work)
+                actor_model_update(critic, actor, weights.model, grid, prev_indices, prev_values, n_prev,
+                                   previous_observation, u_max, plant.input_weight, rates.discount,
+                                   rates.actor_rate, plant.periodic, work)
+            else:
+                actor_exploration_update(actor, prev_indices, prev_values, n_prev,
+                                         rates.actor_rate * delta * applied_exploration)
+            store_transition(buffer, previous_observation, u, reward, observation)
+        u, applied_exploration = explore(saturate(raw_policy, u_max), exploration[k], u_max)
+        prev_indices, indices = indices, prev_indices
+        prev_values, values = values, prev_values
+        previous_observation, observation = observation, previous_observation
         n_prev = n
     return 0
 
 
 class ActorCritic:
-    """Critic and actor weights on one RBF grid, and the trials that change them."""
+    """Critic and actor weights on one RBF grid (and MLAC's model, ER's buffer), and the trials that change them."""
 
     def __init__(self, settings: LearnerSettings, critic: np.ndarray | None = None, actor: np.ndarray | None = None):
         self.settings = settings
@@ -185,6 +253,9 @@ class ActorCritic:
         self.actor = np.zeros(size) if actor is None else np.ascontiguousarray(actor, dtype=np.float64)
         if self.critic.shape != (size,) or self.actor.shape != (size,):
             raise ValueError(f"weights must have {size} entries, one per feature")
+        self.model = np.zeros(settings.model_shape)
+        self.buffer = empty_buffer(settings.replay_capacity, settings.grid.dimensions)
+        self._records = (settings.grid.record(), settings.plant(), settings.encoder.record(), settings.learner())
 
     def trial(
         self,
@@ -195,24 +266,28 @@ class ActorCritic:
     ) -> TrialResult:
         """Run one trial; `first_input=None` starts with the policy's own input (greedy)."""
         s = self.settings
-        states = np.empty((s.steps + 1, 4))
-        inputs = np.empty(s.steps)
-        rewards = np.zeros(s.steps)
-        td_errors = np.zeros(s.steps)
+        out = TrialArrays(np.empty((s.steps + 1, 4)), np.empty(s.steps), np.zeros(s.steps), np.zeros(s.steps))
         if exploration.shape != (s.steps + 1,):
             raise ValueError(f"exploration must have {s.steps + 1} entries")
+        grid, plant, encoder, rates = self._records
         failed = run_trial(
             np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
             exploration, learn, first_input is not None,
-            self.critic, self.actor,
-            *s.grid.kernel_arrays(),
-            s.observed_indices, s.state_weights, s.input_weight,
-            *s.encoder.kernel_arrays(),
-            s.discount, s.trace_decay, s.critic_rate, s.actor_rate, s.trace_window,
-            s.sample_time, s.substeps, s.segway, s.steps,
-            states, inputs, rewards, td_errors,
+            Weights(self.critic, self.actor, self.model), grid, plant, encoder, rates, self.buffer, out,
         )
-        return TrialResult(states, inputs, rewards, td_errors, failed)
+        return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, failed)
+
+    def replay(self, picks: np.ndarray) -> None:
+        """Replay the stored transitions at `picks` (rl/replay.py); costs no trial."""
+        s = self.settings
+        grid, plant, _, rates = self._records
+        replay_updates(self.critic, self.actor, self.model, grid, self.buffer, np.asarray(picks, dtype=np.int64),
+                       s.algorithm == "mlac", s.discount, s.replay_critic_rate, s.replay_actor_rate, s.model_rate,
+                       float(s.segway[14]), s.input_weight, plant.periodic)
+
+    @property
+    def transitions_held(self) -> int:
+        return int(self.buffer.counters[0])
 
     def greedy_trial(self, start_state: np.ndarray) -> TrialResult:
         """No exploration, no learning: the policy as it stands."""

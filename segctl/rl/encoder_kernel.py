@@ -10,11 +10,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from segctl.sae.activations import activation_code
+
+
+class EncoderRecord(NamedTuple):
+    """An `EncoderArrays` packed for the compiled kernels."""
+
+    weights: np.ndarray
+    biases: np.ndarray
+    shapes: np.ndarray
+    activation: int
+    input_mean: np.ndarray
+    input_scale: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -53,15 +65,15 @@ class EncoderArrays:
     def code_size(self) -> int:
         return int(self.shapes[-1, 0]) if self.enabled else 0
 
-    def kernel_arrays(self) -> tuple:
-        return self.weights, self.biases, self.shapes, self.activation, self.input_mean, self.input_scale
+    def record(self) -> EncoderRecord:
+        return EncoderRecord(self.weights, self.biases, self.shapes, self.activation, self.input_mean, self.input_scale)
 
     def encode(self, states: np.ndarray) -> np.ndarray:
         """Codes of a batch of full states (N, 4) -> (N, code_size), as the learner computes them."""
         states = np.atleast_2d(np.asarray(states, dtype=np.float64))
         out = np.empty((states.shape[0], self.code_size))
         for i in range(states.shape[0]):
-            encode_state(states[i], *self.kernel_arrays(), out[i])
+            encode_state(states[i], self.record(), out[i])
         return out
 
 
@@ -79,17 +91,10 @@ def _activate(value: float, activation: int) -> float:
 
 
 @njit(cache=True)
-def encode_state(
-    state: np.ndarray,
-    weights: np.ndarray,
-    biases: np.ndarray,
-    shapes: np.ndarray,
-    activation: int,
-    input_mean: np.ndarray,
-    input_scale: np.ndarray,
-    out: np.ndarray,
-) -> None:
+def encode_state(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> None:
     """out = encoder(state): standardise, then each layer act(W x + b), the last linear."""
+    weights, biases, shapes, activation = encoder.weights, encoder.biases, encoder.shapes, encoder.activation
+    input_mean, input_scale = encoder.input_mean, encoder.input_scale
     width = state.shape[0]
     for i in range(shapes.shape[0]):
         width = max(width, shapes[i, 0])

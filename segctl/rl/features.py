@@ -11,21 +11,46 @@ and so does its normaliser (Eq. 2.1.20), because the grid is a Cartesian product
 The normalised feature vector is therefore the outer product of one small normalised
 vector per dimension. Only a few centres per dimension carry weight at any state, so the
 learner uses the `active` centres nearest to x in each dimension: prod_d active_d
-features (25 of 900, 625 of 810,000 for 5 per dimension) whose values equal the dense
-Eq. 2.1.20 values exactly; the ones left out are each below the value of the sixth-
-nearest centre (about 3e-3 of the largest for the thesis's widths).
+features (25 of 900, 625 of 810,000 for 5 per dimension).
+
+A hard window of the nearest centres is discontinuous: where the window moves (midway
+between centres, which is where alpha = 0 lies on the thesis's 30-centre grid) the
+feature it drops still has a few per cent of the largest's value, and the policy jumps.
+So by default (`taper`) each 1-D Gaussian is lowered by its value at the window's
+radius R = active / 2 spacings and cut at zero there,
+
+    g(x - c) = max(exp(-(x - c)^2 / (2 B)) - exp(-R^2 / (2 B)), 0),
+
+and x is held inside the grid's range. Every centre within R of x is in the window, the
+ones outside have g = 0, so the window's features are the whole normalised vector and
+they are continuous in x. They differ from Eq. 2.1.20's by at most the lowered mass
+(a few per cent for the thesis's widths; `RbfGrid.dense_gaussian` is that reference).
+With `taper=False` the features are Eq. 2.1.20's values exactly at the window's centres.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 _NORMALISER_REACH = 12.0
 """Centres further than this many standard deviations add nothing to the normaliser in float64."""
+
+
+class GridRecord(NamedTuple):
+    """An `RbfGrid` packed for the compiled kernels."""
+
+    lows: np.ndarray
+    spacings: np.ndarray
+    counts: np.ndarray
+    variances: np.ndarray
+    active: np.ndarray
+    strides: np.ndarray
+    taper: bool
 
 
 @dataclass(frozen=True)
@@ -37,10 +62,12 @@ class RbfGrid:
     counts: np.ndarray
     widths: np.ndarray
     active: np.ndarray
+    taper: bool = True
 
     @classmethod
     def build(
-        cls, lows: list[float], highs: list[float], counts: list[int], widths: list[float], active: list[int]
+        cls, lows: list[float], highs: list[float], counts: list[int], widths: list[float], active: list[int],
+        taper: bool = True,
     ) -> "RbfGrid":
         counts_arr = np.asarray(counts, dtype=np.int64)
         return cls(
@@ -49,6 +76,7 @@ class RbfGrid:
             counts_arr,
             np.asarray(widths, dtype=np.float64),
             np.minimum(np.asarray(active, dtype=np.int64), counts_arr),
+            bool(taper),
         )
 
     @property
@@ -79,19 +107,36 @@ class RbfGrid:
     def centres(self, dimension: int) -> np.ndarray:
         return np.linspace(self.lows[dimension], self.highs[dimension], int(self.counts[dimension]))
 
-    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
-        """The arrays the compiled kernels take, in their order."""
-        return self.lows, self.spacings, self.counts, self.widths, self.active, self.strides
+    def record(self) -> "GridRecord":
+        """The grid as the compiled kernels take it."""
+        return GridRecord(self.lows, self.spacings, self.counts, self.widths, self.active, self.strides, self.taper)
 
     def sparse(self, observation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(indices, values) of the active normalised features at one observation."""
         indices = np.empty(self.max_active, dtype=np.int64)
         values = np.empty(self.max_active)
         scratch = np.empty((self.dimensions, int(self.active.max())))
-        n = active_features(np.asarray(observation, dtype=np.float64), *self.kernel_arrays(), indices, values, scratch)
+        n = active_features(np.asarray(observation, dtype=np.float64), self.record(), indices, values, scratch)
         return indices[:n], values[:n]
 
     def dense(self, observation: np.ndarray) -> np.ndarray:
+        """The full feature vector the kernel's sparse one is part of, over every centre (tests, small grids).
+
+        Without the taper it is Eq. 2.1.20 and 2.1.21 (`dense_gaussian`); with it, each Gaussian
+        lowered and cut at the window's radius, x held in the grid, then normalised the same way.
+        """
+        if not self.taper:
+            return self.dense_gaussian(observation)
+        x = np.clip(np.asarray(observation, dtype=np.float64), self.lows, self.lows + (self.counts - 1) * self.spacings)
+        mesh = np.meshgrid(*(self.centres(d) for d in range(self.dimensions)), indexing="ij")
+        unnormalised = np.ones(self.size)
+        for d in range(self.dimensions):
+            radius = 0.5 * self.active[d] * self.spacings[d]
+            exponent = -((x[d] - mesh[d].ravel()) ** 2) / (2.0 * self.widths[d])
+            unnormalised *= np.maximum(np.exp(exponent) - np.exp(-(radius**2) / (2.0 * self.widths[d])), 0.0)
+        return unnormalised / unnormalised.sum()
+
+    def dense_gaussian(self, observation: np.ndarray) -> np.ndarray:
         """The full feature vector of Eq. 2.1.20 and 2.1.21, computed directly (for tests, small grids)."""
         x = np.asarray(observation, dtype=np.float64)
         mesh = np.meshgrid(*(self.centres(d) for d in range(self.dimensions)), indexing="ij")
@@ -133,23 +178,69 @@ def dimension_factors(
 
 
 @njit(cache=True)
-def active_features(
-    x: np.ndarray,
-    lows: np.ndarray,
-    spacings: np.ndarray,
-    counts: np.ndarray,
-    variances: np.ndarray,
-    active: np.ndarray,
-    strides: np.ndarray,
-    indices: np.ndarray,
-    values: np.ndarray,
-    scratch: np.ndarray,
+def tapered_dimension_factors(
+    x: float, low: float, spacing: float, count: int, variance: float, active: int, out: np.ndarray
 ) -> int:
+    """The tapered, normalised 1-D factors of the window around x; returns the first centre's index.
+
+    g_j = max(exp(-(x - c_j)^2 / (2 B)) - exp(-R^2 / (2 B)), 0) with R = active / 2 spacings and x
+    held in [c_0, c_last]; the window starts at the first centre closer than R, so it holds
+    every non-zero g and its normalised values are the whole feature vector of this dimension.
+    Both exponentials are shifted by the nearest centre's exponent, so narrow widths cannot
+    underflow to 0 / 0.
+    """
+    held = min(max(x, low), low + (count - 1) * spacing)
+    position = (held - low) / spacing
+    start = min(max(int(math.floor(position - 0.5 * active)) + 1, 0), count - active)
+    nearest = min(max(int(math.floor(position + 0.5)), 0), count - 1)
+    peak = -((held - (low + nearest * spacing)) ** 2) / (2.0 * variance)
+    radius = 0.5 * active * spacing
+    floor = math.exp(-(radius * radius) / (2.0 * variance) - peak)
+    total = 0.0
+    for j in range(active):
+        centre = low + (start + j) * spacing
+        value = max(math.exp(-((held - centre) ** 2) / (2.0 * variance) - peak) - floor, 0.0)
+        out[j] = value
+        total += value
+    if total <= 0.0:  # only with one active centre, exactly midway: the nearer centre alone
+        out[min(max(nearest - start, 0), active - 1)] = 1.0
+        return start
+    for j in range(active):
+        out[j] /= total
+    return start
+
+
+@njit(cache=True)
+def window_factors(x: float, grid: GridRecord, d: int, out: np.ndarray) -> int:
+    """Dimension d's normalised factors of the window around x (tapered or Eq. 2.1.20's); its first centre."""
+    if grid.taper:
+        return tapered_dimension_factors(
+            x, grid.lows[d], grid.spacings[d], grid.counts[d], grid.variances[d], grid.active[d], out
+        )
+    return dimension_factors(x, grid.lows[d], grid.spacings[d], grid.counts[d], grid.variances[d], grid.active[d], out)
+
+
+@njit(cache=True)
+def advance(counter: np.ndarray, active: np.ndarray) -> None:
+    """The next window position of a mixed-radix counter over the active centres, last dimension fastest."""
+    d = counter.shape[0] - 1
+    while d >= 0:
+        counter[d] += 1
+        if counter[d] < active[d]:
+            return
+        counter[d] = 0
+        d -= 1
+
+
+@njit(cache=True)
+def active_features(x: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray, scratch: np.ndarray) -> int:
     """Flat indices and values of the active features at x (their outer product); returns how many."""
     dims = x.shape[0]
+    active = grid.active
+    strides = grid.strides
     starts = np.empty(dims, dtype=np.int64)
     for d in range(dims):
-        starts[d] = dimension_factors(x[d], lows[d], spacings[d], counts[d], variances[d], active[d], scratch[d])
+        starts[d] = window_factors(x[d], grid, d, scratch[d])
     total = 1
     for d in range(dims):
         total *= active[d]
@@ -162,13 +253,7 @@ def active_features(
             value *= scratch[d, counter[d]]
         indices[n] = index
         values[n] = value
-        d = dims - 1  # advance the mixed-radix counter, last dimension fastest
-        while d >= 0:
-            counter[d] += 1
-            if counter[d] < active[d]:
-                break
-            counter[d] = 0
-            d -= 1
+        advance(counter, active)
     return total
 
 
@@ -179,3 +264,95 @@ def linear_value(weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n
     for j in range(n):
         total += weights[indices[j]] * values[j]
     return total
+
+
+@njit(cache=True)
+def dimension_slopes(
+    x: float, low: float, spacing: float, count: int, variance: float, active: int, taper: bool,
+    start: int, factors: np.ndarray, out: np.ndarray,
+) -> None:
+    """d f_j / d x of the window's normalised 1-D factors `factors` (from the same x and `start`).
+
+    f_j = g_j / S with S = sum_k g_k, so f_j' = g_j' / S - f_j S' / S = f_j (g_j' / g_j - S' / S);
+    for a Gaussian g_j' / g_j = -(x - c_j) / B. With the taper, g_j = G_j - G(R) has
+    g_j' = G_j' (zero where g_j = 0), S runs over the window, and x held at the grid's edge
+    has slope 0; without it S runs over every centre (Eq. 2.1.20).
+    """
+    last_centre = low + (count - 1) * spacing
+    if taper and (x < low or x > last_centre):
+        for j in range(active):
+            out[j] = 0.0
+        return
+    if taper:
+        radius = 0.5 * active * spacing
+        # everything in units of the window's largest Gaussian, so narrow widths cannot overflow
+        peak = -1e300
+        for j in range(active):
+            peak = max(peak, -((x - (low + (start + j) * spacing)) ** 2) / (2.0 * variance))
+        floor = math.exp(-(radius * radius) / (2.0 * variance) - peak)
+        total = 0.0
+        weighted = 0.0
+        for j in range(active):
+            centre = low + (start + j) * spacing
+            g = math.exp(-((x - centre) ** 2) / (2.0 * variance) - peak)
+            out[j] = -(x - centre) / variance * g if g > floor else 0.0  # g_j', zero past the cut
+            if g > floor:
+                total += g - floor
+                weighted += out[j]
+        for j in range(active):
+            out[j] = (out[j] - factors[j] * weighted) / total if total > 0.0 else 0.0
+        return
+    position = (x - low) / spacing
+    nearest = min(max(int(math.floor(position + 0.5)), 0), count - 1)
+    reach = int(_NORMALISER_REACH * math.sqrt(variance) / spacing) + 1
+    peak = -((x - (low + nearest * spacing)) ** 2) / (2.0 * variance)
+    total = 0.0
+    weighted = 0.0
+    for k in range(max(nearest - reach, 0), min(nearest + reach, count - 1) + 1):
+        centre = low + k * spacing
+        g = math.exp(-((x - centre) ** 2) / (2.0 * variance) - peak)
+        total += g
+        weighted += -(x - centre) / variance * g
+    for j in range(active):
+        centre = low + (start + j) * spacing
+        out[j] = factors[j] * (-(x - centre) / variance - weighted / total)
+
+
+@njit(cache=True)
+def value_gradient(weights: np.ndarray, x: np.ndarray, grid: GridRecord, gradient: np.ndarray, scratch: np.ndarray) -> float:
+    """V(x) = theta' phi(x) and dV/dx (into `gradient`), from the separable factors and their slopes.
+
+    d/dx_d prod_e f_e = f_d' prod_{e != d} f_e, summed over the active features with their weights.
+    `scratch` is (2 * dims, widest): factors in the first dims rows, slopes in the rest.
+    """
+    dims = x.shape[0]
+    active = grid.active
+    starts = np.empty(dims, dtype=np.int64)
+    for d in range(dims):
+        starts[d] = window_factors(x[d], grid, d, scratch[d])
+        dimension_slopes(x[d], grid.lows[d], grid.spacings[d], grid.counts[d], grid.variances[d], active[d],
+                         grid.taper, starts[d], scratch[d], scratch[dims + d])
+        gradient[d] = 0.0
+    total = 1
+    for d in range(dims):
+        total *= active[d]
+    counter = np.zeros(dims, dtype=np.int64)
+    value = 0.0
+    for _ in range(total):
+        index = 0
+        for d in range(dims):
+            index += (starts[d] + counter[d]) * grid.strides[d]
+        weight = weights[index]
+        product = weight
+        for d in range(dims):
+            product *= scratch[d, counter[d]]
+        value += product
+        if weight != 0.0:
+            for d in range(dims):
+                term = weight * scratch[dims + d, counter[d]]
+                for e in range(dims):
+                    if e != d:
+                        term *= scratch[e, counter[e]]
+                gradient[d] += term
+        advance(counter, active)
+    return value

@@ -142,6 +142,7 @@ def save_policy(
         format=np.array(POLICY_FORMAT),
         actor=actor, critic=critic,
         lows=grid.lows, highs=grid.highs, counts=grid.counts, widths=grid.widths, active=grid.active,
+        taper=np.array(grid.taper),
         observed=np.array(observed, dtype=np.str_),
         u_max=np.array(u_max),
         encoder_weights=encoder.weights, encoder_biases=encoder.biases, encoder_shapes=encoder.shapes,
@@ -171,7 +172,8 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray]) -> RbfPolicy:
     counts = arrays["counts"].astype(np.int64)
     if counts.ndim != 1 or not 1 <= len(counts) <= 8 or (counts < 1).any() or np.prod(counts.astype(float)) > 1e9:
         raise ValueError(f"feature counts {arrays['counts'].tolist()} are not a grid segctl makes")
-    grid = RbfGrid(arrays["lows"], arrays["highs"], counts, arrays["widths"], arrays["active"].astype(np.int64))
+    taper = bool(arrays["taper"]) if "taper" in arrays else False  # files before the taper used the nearest centres
+    grid = RbfGrid(arrays["lows"], arrays["highs"], counts, arrays["widths"], arrays["active"].astype(np.int64), taper)
     if arrays["actor"].shape != (grid.size,) or arrays["critic"].shape != (grid.size,):
         raise ValueError(f"weights do not match the feature layout ({grid.size} features)")
     if not (np.isfinite(arrays["actor"]).all() and np.isfinite(arrays["critic"]).all()):

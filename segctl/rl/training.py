@@ -43,7 +43,8 @@ def build_grid(config: TrainAcConfig, code_ranges: list[tuple[float, float]] | N
         widths = auto_widths(lows, highs, features.counts, features.width_overlap)
     else:
         widths = list(features.widths)
-    return RbfGrid.build(lows, highs, features.counts, widths, [features.active] * len(features.counts))
+    return RbfGrid.build(lows, highs, features.counts, widths, [features.active] * len(features.counts),
+                         taper=features.window == "taper")
 
 
 def auto_range(low: float, high: float, margin: float) -> tuple[float, float]:
@@ -84,7 +85,42 @@ def learner_settings(
         steps=steps,
         segway=config.segway.as_array(),
         encoder=encoder,
+        algorithm=learning.algorithm,
+        model_rate=config.model.rate,
+        replay_capacity=config.replay.capacity if config.replay.updates > 0 else 0,
+        replay_updates=config.replay.updates,
+        replay_critic_rate=config.replay.critic_rate,
+        replay_actor_rate=config.replay.actor_rate,
     )
+
+
+def extra_state_shapes(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
+    """Checkpoint arrays beyond actor and critic: MLAC's model, the replay buffer (and their shapes)."""
+    features, dims = config.features.size, len(config.features.counts)
+    shapes: dict[str, tuple[int, ...]] = {}
+    if config.learning.algorithm == "mlac":
+        shapes["model"] = (features, dims + 1, 2)
+    if config.replay.updates > 0:
+        capacity = config.replay.capacity
+        shapes.update({"replay_observations": (capacity, dims), "replay_inputs": (capacity,),
+                       "replay_rewards": (capacity,), "replay_next_observations": (capacity, dims),
+                       "replay_counters": (2,)})
+    return shapes
+
+
+def check_extra_state(state: dict[str, np.ndarray], config: TrainAcConfig) -> None:
+    """ValueError unless the checkpoint holds the arrays this config's learner needs, finite and of the right shape."""
+    for name, shape in extra_state_shapes(config).items():
+        if name not in state:
+            raise ValueError(f"it has no {name!r} array (written by another learning.algorithm or replay setting)")
+        if state[name].shape != shape:
+            raise ValueError(f"its {name!r} has shape {state[name].shape}; this config needs {shape}")
+        if not np.isfinite(state[name]).all():
+            raise ValueError(f"its {name!r} holds non-finite values")
+    if "replay_counters" in state:
+        held, slot = (int(v) for v in state["replay_counters"])
+        if not (0 <= held <= config.replay.capacity and 0 <= slot < max(config.replay.capacity, 1)):
+            raise ValueError(f"its replay counters {held}, {slot} do not fit capacity {config.replay.capacity}")
 
 
 class Trainer:
@@ -130,6 +166,8 @@ class Trainer:
         first_input = self.rng.uniform(-u_max, u_max) if self.config.trial.random_first_input else None
         started = time.perf_counter()
         result = self.learner.trial(self.start_state, exploration, first_input, learn=True)
+        if self.settings.replay_updates and not result.failed_step:
+            self.learner.replay(self.rng.integers(0, self.learner.transitions_held, self.settings.replay_updates))
         seconds = time.perf_counter() - started
         self.learning_seconds += seconds
         self.trials_done += 1
@@ -188,12 +226,23 @@ class Trainer:
             "learning_seconds": self.learning_seconds,
             "evaluation_seconds": self.evaluation_seconds,
         }
-        return {"critic": self.learner.critic, "actor": self.learner.actor, "meta": np.array(json.dumps(meta))}
+        state = {"critic": self.learner.critic, "actor": self.learner.actor, "meta": np.array(json.dumps(meta))}
+        if self.learner.model.size:
+            state["model"] = self.learner.model
+        if self.settings.replay_capacity:
+            state.update({f"replay_{name}": array for name, array in self.learner.buffer._asdict().items()})
+        return state
 
     def restore(self, state: dict[str, np.ndarray]) -> None:
         meta = json.loads(str(state["meta"]))
         self.learner.critic[:] = state["critic"]
         self.learner.actor[:] = state["actor"]
+        check_extra_state(state, self.config)
+        if self.learner.model.size:
+            self.learner.model[:] = state["model"]
+        if self.settings.replay_capacity:
+            for name, array in self.learner.buffer._asdict().items():
+                array[:] = state[f"replay_{name}"]
         self.trials_done = int(meta["trials_done"])
         self.rng.bit_generator.state = meta["rng"]
         self.evaluations = [(int(t), bool(b), float(r)) for t, b, r in meta["evaluations"]]

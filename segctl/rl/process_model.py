@@ -1,0 +1,133 @@
+"""Model-learning actor-critic (MLAC, Grondman et al., IEEE Trans. SMC-B 42(3), 2012): the process model.
+
+The model is learned online from the observed transitions and never calls the simulator.
+It is affine in the input and linear in the critic's RBF features of the observation,
+
+    f^(x, u) = x + sum_i phi_i(x) (a_i + b_i u),       r^_x(x, u) = sum_i phi_i(x) (c_i + d_i u),
+
+predicting the next observation and the state part of the reward, r + P u^2 (the reward is
+computed on the true state, so with an encoder the model learns it in the code's space).
+It is fitted by normalised least mean squares. The actor then follows the gradient of the
+one-step lookahead instead of waiting for lucky exploration:
+
+    dQ/du = dr^/du + gamma dV/dx'(f^(x, u)) df^/du,  dr^/du = sum_i phi_i d_i - 2 P u,
+    vartheta <- vartheta + alpha_a dQ/du phi(x)       at u = pi(x),
+
+masked where the policy is saturated and the gradient pushes it further out.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from segctl.rl.features import GridRecord, linear_value, value_gradient
+from segctl.rl.updates import add_features, saturate
+from segctl.segway.reward import wrapped
+
+
+class ModelWork(NamedTuple):
+    """Scratch space for the model's steps, allocated once per trial."""
+
+    prediction: np.ndarray  # (outputs,)
+    slope: np.ndarray  # (outputs,)
+    target: np.ndarray  # (outputs,)
+    next_observation: np.ndarray  # (dims,)
+    gradient: np.ndarray  # (dims,)
+    scratch: np.ndarray  # (2 * dims, widest)
+
+
+@njit(cache=True)
+def model_work(dims: int, widest: int) -> ModelWork:
+    return ModelWork(np.empty(dims + 1), np.empty(dims + 1), np.empty(dims + 1), np.empty(dims), np.empty(dims),
+                     np.empty((2 * dims, widest)))
+
+
+@njit(cache=True)
+def model_prediction(model: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, out: np.ndarray) -> None:
+    """out_o = sum_i phi_i(x) (a_io + b_io u): the predicted change of each observation and r^_x."""
+    for o in range(out.shape[0]):
+        total = 0.0
+        for j in range(n):
+            total += values[j] * (model[indices[j], o, 0] + model[indices[j], o, 1] * u)
+        out[o] = total
+
+
+@njit(cache=True)
+def model_input_slope(model: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, out: np.ndarray) -> None:
+    """out_o = d/du of the prediction: sum_i phi_i(x) b_io."""
+    for o in range(out.shape[0]):
+        total = 0.0
+        for j in range(n):
+            total += values[j] * model[indices[j], o, 1]
+        out[o] = total
+
+
+@njit(cache=True)
+def model_targets(
+    observation: np.ndarray, next_observation: np.ndarray, reward: float, u: float, input_weight: float,
+    periodic: np.ndarray, out: np.ndarray,
+) -> None:
+    """What the model learns from one transition: x' - x (angles wrapped) and r + P u^2."""
+    dims = observation.shape[0]
+    for d in range(dims):
+        change = next_observation[d] - observation[d]
+        out[d] = wrapped(change) if periodic[d] else change
+    out[dims] = reward + input_weight * u * u
+
+
+@njit(cache=True)
+def model_update(
+    model: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, rate: float, work: ModelWork
+) -> None:
+    """One normalised LMS step towards `work.target`: each output's error spread over phi(x) (1, u)."""
+    model_prediction(model, indices, values, n, u, work.prediction)
+    norm = 0.0
+    for j in range(n):
+        norm += values[j] * values[j]
+    norm *= 1.0 + u * u
+    if norm <= 0.0:
+        return
+    for o in range(work.target.shape[0]):
+        step = rate * (work.target[o] - work.prediction[o]) / norm
+        for j in range(n):
+            model[indices[j], o, 0] += step * values[j]
+            model[indices[j], o, 1] += step * values[j] * u
+
+
+@njit(cache=True)
+def lookahead_gradient(
+    critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord,
+    indices: np.ndarray, values: np.ndarray, n: int, observation: np.ndarray,
+    u_max: float, input_weight: float, discount: float, periodic: np.ndarray, work: ModelWork,
+) -> float:
+    """dQ/du at u = pi(x) through the learned model; 0 where the saturated policy cannot follow it."""
+    raw = linear_value(actor, indices, values, n)
+    u = saturate(raw, u_max)
+    dims = observation.shape[0]
+    model_prediction(model, indices, values, n, u, work.prediction)
+    for d in range(dims):
+        following = observation[d] + work.prediction[d]
+        work.next_observation[d] = wrapped(following) if periodic[d] else following
+    value_gradient(critic, work.next_observation, grid, work.gradient, work.scratch)
+    model_input_slope(model, indices, values, n, work.slope)
+    gradient = work.slope[dims] - 2.0 * input_weight * u
+    for d in range(dims):
+        gradient += discount * work.gradient[d] * work.slope[d]
+    if (raw >= u_max and gradient > 0.0) or (raw <= -u_max and gradient < 0.0):
+        return 0.0
+    return gradient
+
+
+@njit(cache=True)
+def actor_model_update(
+    critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord,
+    indices: np.ndarray, values: np.ndarray, n: int, observation: np.ndarray,
+    u_max: float, input_weight: float, discount: float, rate: float, periodic: np.ndarray, work: ModelWork,
+) -> None:
+    """vartheta <- vartheta + alpha_a dQ/du phi(x): MLAC's actor step."""
+    gradient = lookahead_gradient(critic, actor, model, grid, indices, values, n, observation, u_max, input_weight,
+                                  discount, periodic, work)
+    add_features(actor, indices, values, n, rate * gradient)

@@ -1,0 +1,105 @@
+"""Experience replay for actor-critic (Adam, Busoniu and Babuska, IEEE Trans. SMC-C 42(2), 2012).
+
+Every transition (x, u, r, x') of the learning trials is kept in a ring buffer of the
+config's `replay.capacity`; after each trial, `replay.updates` transitions drawn
+uniformly (by the trainer's seeded generator) are replayed:
+
+    delta = r + gamma V(x') - V(x)                                   (Eq. 2.1.10)
+    theta <- theta + alpha_c,replay delta phi(x)                       (Eq. 2.1.13, lambda = 0)
+    er-ac:  vartheta <- vartheta + alpha_a,replay delta (u - sat(pi(x))) phi(x)   (Eq. 2.1.16)
+    mlac:   the model learns the transition, the actor takes its lookahead step.
+
+The exploration of a replayed input is measured against the policy as it is now, which
+is what makes old transitions informative (Adam et al., Section III). Replays cost
+seconds, no trials: the simulator is never called.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from segctl.rl.features import GridRecord, active_features, linear_value
+from segctl.rl.process_model import (
+    ModelWork,
+    actor_model_update,
+    model_targets,
+    model_update,
+    model_work,
+)
+from segctl.rl.updates import (
+    actor_exploration_update,
+    critic_td0_update,
+    saturate,
+    td_error,
+)
+
+
+class ReplayBuffer(NamedTuple):
+    observations: np.ndarray  # (capacity, dims)
+    inputs: np.ndarray  # (capacity,)
+    rewards: np.ndarray  # (capacity,)
+    next_observations: np.ndarray  # (capacity, dims)
+    counters: np.ndarray  # int64[2]: transitions held, next slot
+
+
+def empty_buffer(capacity: int, dims: int) -> ReplayBuffer:
+    return ReplayBuffer(np.zeros((capacity, dims)), np.zeros(capacity), np.zeros(capacity), np.zeros((capacity, dims)),
+                        np.zeros(2, dtype=np.int64))
+
+
+@njit(cache=True)
+def store_transition(
+    buffer: ReplayBuffer, observation: np.ndarray, u: float, reward: float, next_observation: np.ndarray
+) -> None:
+    """Keep (x, u, r, x'); when full, the oldest transition makes room."""
+    capacity = buffer.inputs.shape[0]
+    if capacity == 0:
+        return
+    slot = buffer.counters[1]
+    buffer.observations[slot] = observation
+    buffer.inputs[slot] = u
+    buffer.rewards[slot] = reward
+    buffer.next_observations[slot] = next_observation
+    buffer.counters[1] = (slot + 1) % capacity
+    buffer.counters[0] = min(buffer.counters[0] + 1, capacity)
+
+
+@njit(cache=True)
+def replay_updates(
+    critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord, buffer: ReplayBuffer,
+    picks: np.ndarray, model_learner: bool, discount: float, critic_rate: float, actor_rate: float,
+    model_rate: float, u_max: float, input_weight: float, periodic: np.ndarray,
+) -> None:
+    """Replay the transitions at `picks`, in that order (see the module docstring)."""
+    dims = buffer.observations.shape[1]
+    max_active = 1
+    widest = 0
+    for d in range(dims):
+        max_active *= grid.active[d]
+        widest = max(widest, grid.active[d])
+    scratch = np.empty((dims, widest))
+    indices = np.empty(max_active, dtype=np.int64)
+    values = np.empty(max_active)
+    next_indices = np.empty(max_active, dtype=np.int64)
+    next_values = np.empty(max_active)
+    work: ModelWork = model_work(dims, widest)
+    for pick in picks:
+        observation = buffer.observations[pick]
+        u = buffer.inputs[pick]
+        n = active_features(observation, grid, indices, values, scratch)
+        n_next = active_features(buffer.next_observations[pick], grid, next_indices, next_values, scratch)
+        delta = td_error(buffer.rewards[pick], discount, linear_value(critic, next_indices, next_values, n_next),
+                         linear_value(critic, indices, values, n))
+        critic_td0_update(critic, indices, values, n, critic_rate * delta)
+        if model_learner:
+            model_targets(observation, buffer.next_observations[pick], buffer.rewards[pick], u, input_weight,
+                          periodic, work.target)
+            model_update(model, indices, values, n, u, model_rate, work)
+            actor_model_update(critic, actor, model, grid, indices, values, n, observation, u_max, input_weight,
+                               discount, actor_rate, periodic, work)
+        else:
+            policy = saturate(linear_value(actor, indices, values, n), u_max)
+            actor_exploration_update(actor, indices, values, n, actor_rate * delta * (u - policy))
