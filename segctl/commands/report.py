@@ -11,10 +11,12 @@ from segctl.config import ReportConfig
 from segctl.files import write_text_atomic
 from segctl.report.figures import (
     Figure,
+    algorithm_curve_figure,
     collect_figures,
     evaluate_figures,
     learning_curve_figure,
     median_curve_figure,
+    run_algorithm,
     same_config_groups,
     summary_statistic,
     train_ac_figures,
@@ -107,10 +109,12 @@ def _comparison(runs: list[Run], folder: Any) -> str:
     if len(learners) < 2:
         return ""
     parts = ["<h2>Comparison of train-ac runs</h2>", _figure_html(learning_curve_figure(learners, folder, "compare"))]
+    if len({run_algorithm(run) for run in learners}) > 1:
+        parts.append(_figure_html(algorithm_curve_figure(learners, folder, "compare")))
     rows = []
     for run in learners:
         summary = run.summary() or {}
-        rows.append({"run": run.id, "status": display_status(run.info(), run.path),
+        rows.append({"run": run.id, "algorithm": run_algorithm(run), "status": display_status(run.info(), run.path),
                      **{k: summary.get(k) for k in ("first_balanced_trial", "final_greedy_return", "ms_per_trial", "trials")}})
     parts.append(_rows_table(rows))
     for n, group in enumerate(same_config_groups(learners)):

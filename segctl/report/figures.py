@@ -103,6 +103,38 @@ def learning_curve_figure(runs: list[Run], folder: Path, prefix: str) -> Figure:
     return name, "Sum of rewards and mean |TD error| per trial; dots are greedy evaluations (thesis Figures 3.4, 3.8, 5.4, 5.7)."
 
 
+ALGORITHM_COLOURS = {"ac": "tab:blue", "er-ac": "tab:orange", "mlac": "tab:green"}
+
+
+def run_algorithm(run: Run) -> str:
+    return str(run.config().get("learning", {}).get("algorithm", "ac"))
+
+
+def algorithm_curve_figure(runs: list[Run], folder: Path, prefix: str) -> Figure:
+    """Greedy return per trial, one line per run, coloured by learning.algorithm: the learners side by side."""
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    labelled: set[str] = set()
+    for run in runs:
+        algorithm = run_algorithm(run)
+        greedy = [(r["trial"], r["greedy_return"]) for r in run.metrics() if "greedy_return" in r]
+        if not greedy:
+            continue
+        trials, returns = zip(*greedy)
+        first = (run.summary() or {}).get("first_balanced_trial")
+        ax.plot(trials, returns, lw=1.2, alpha=0.8, color=ALGORITHM_COLOURS.get(algorithm, "tab:gray"),
+                label=algorithm if algorithm not in labelled else None)
+        if first is not None:
+            ax.axvline(first, color=ALGORITHM_COLOURS.get(algorithm, "tab:gray"), ls=":", lw=0.8)
+        labelled.add(algorithm)
+    ax.set_yscale("symlog")
+    ax.set_xscale("log")
+    ax.set_xlabel("trial (log)")
+    ax.set_ylabel("greedy return")
+    ax.legend(title="learning.algorithm (dotted: first balanced trial)", fontsize=8, title_fontsize=8)
+    name = _save(fig, folder, f"{prefix}-algorithms.png")
+    return name, "Greedy return during learning, one line per run, coloured by learning.algorithm; dotted lines mark each run's first balanced trial."
+
+
 def median_curve_figure(runs: list[Run], folder: Path, prefix: str) -> Figure:
     """Greedy return across seeds sharing a config: median and the spread (min to max)."""
     series = []
