@@ -22,13 +22,14 @@ SMALL = {
 }
 
 
-def dense_algorithm_1(config: TrainAcConfig, settings, exploration: np.ndarray, first_input: float):
+def dense_algorithm_1(config: TrainAcConfig, settings, exploration: np.ndarray, first_input: float,
+                      theta: np.ndarray | None = None, vartheta: np.ndarray | None = None):
     """Algorithm 1 written out with full feature vectors and a full (untruncated) trace."""
     grid = settings.grid
     u_max = config.segway.max_input
     learning = config.learning
-    theta = np.zeros(grid.size)
-    vartheta = np.zeros(grid.size)
+    theta = np.zeros(grid.size) if theta is None else theta.copy()
+    vartheta = np.zeros(grid.size) if vartheta is None else vartheta.copy()
     trace = np.zeros(grid.size)
     idx = observed_indices(config.observed)
 
@@ -74,6 +75,33 @@ def test_kernel_matches_dense_algorithm_1() -> None:
     assert np.abs(theta).max() > 1e-3 and np.abs(vartheta).max() > 1e-5  # the step did learn
     np.testing.assert_allclose(learner.critic, theta, rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(learner.actor, vartheta, rtol=1e-10, atol=1e-13)
+
+
+def test_kernel_matches_dense_algorithm_1_on_the_thesis_grid_over_whole_trials() -> None:
+    """ac-link.toml's 30 x 30 grid, two whole 400-step trials, the trace kept over the whole trial.
+
+    With the taper the window holds every non-zero feature, so the sparse kernel is the dense
+    algorithm exactly; with `window = "nearest"` it is not (the left-out features are not zero).
+    """
+    from conftest import CONFIGS
+
+    from segctl.config import read_toml
+
+    data = read_toml(CONFIGS / "ac-link.toml")
+    data["learning"]["trace_tolerance"] = 1e-300  # no truncation: the literal trace is the whole history
+    config = validate_config(TrainAcConfig, data)
+    settings = learner_settings(config)
+    assert settings.steps == 400 and settings.trace_window >= 400 and settings.grid.size == 900
+    rng = np.random.default_rng(4)
+    learner = ActorCritic(settings)
+    theta, vartheta = np.zeros(900), np.zeros(900)
+    for first_input in (2.0, -1.0):
+        exploration = rng.normal(0, np.sqrt(2.0), settings.steps + 1)
+        learner.trial(np.array(config.trial.start_state), exploration, first_input, learn=True)
+        theta, vartheta = dense_algorithm_1(config, settings, exploration, first_input, theta, vartheta)
+    assert np.abs(vartheta).max() > 1e-2  # it learned something
+    np.testing.assert_allclose(learner.critic, theta, rtol=1e-8, atol=1e-9 * np.abs(theta).max())
+    np.testing.assert_allclose(learner.actor, vartheta, rtol=1e-8, atol=1e-9 * np.abs(vartheta).max())
 
 
 def test_trace_window_follows_tolerance() -> None:
