@@ -6,7 +6,8 @@ SAC and PPO on `segctl/Segway-v0`, the saturated discrete LQR, and the thesis (q
     pip install -e .[bench]                               # Stable-Baselines3, optional
 
 Tasks are the thesis presets ac-link.toml and ac-link-wheel.toml: observed variables,
-reward Q and P, start state, 8 s trials at 0.02 s. Every method's greedy evaluation runs
+reward Q and P, start state, 8 s trials at 0.02 s. segctl's learners run from their own
+presets of each task (SEGCTL_PRESETS: ac-, er-ac- and mlac-), which share all of that. Every method's greedy evaluation runs
 through segctl's one rollout path (`segctl.rl.policy.rollout`), every `eval_every` trials
 (episodes), and "balanced" is train-ac's definition. Writes results.json, results.md and
 learning-curve PNGs (against trials and against wall-clock seconds) to --out.
@@ -40,6 +41,11 @@ from segctl.rl.policy import rollout  # noqa: E402
 from segctl.rl.training import Trainer, learner_settings  # noqa: E402
 
 TASKS = {"link": "ac-link.toml", "link-wheel": "ac-link-wheel.toml"}
+SEGCTL_PRESETS = {  # method -> task -> preset; every preset of a task shares its reward, start and trial
+    "segctl": TASKS,
+    "segctl-er-ac": {"link": "er-ac-link.toml", "link-wheel": "er-ac-link-wheel.toml"},
+    "segctl-mlac": {"link": "mlac-link.toml", "link-wheel": "mlac-link-wheel.toml"},
+}
 THESIS = {  # quoted from the thesis, not rerun: first balanced trial and seconds per trial
     "link": {"trials_to_balance": 80, "ms_per_trial": 703.0},
     "link-wheel": {"trials_to_balance": 400, "ms_per_trial": 4452.0},
@@ -58,8 +64,8 @@ SCALES = {
 }
 
 
-def task_config(task: str, trials: int | None = None) -> TrainAcConfig:
-    data = read_toml(REPO / "configs" / TASKS[task])
+def task_config(task: str, trials: int | None = None, method: str = "segctl") -> TrainAcConfig:
+    data = read_toml(REPO / "configs" / SEGCTL_PRESETS.get(method, TASKS)[task])
     if trials:
         data["trials"] = trials
     return validate_config(TrainAcConfig, data)
@@ -78,8 +84,8 @@ def peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_segctl(task: str, seed: int, trials: int) -> dict[str, Any]:
-    config = task_config(task, trials).model_copy(update={"seed": seed})
+def run_segctl(task: str, seed: int, trials: int, method: str = "segctl") -> dict[str, Any]:
+    config = task_config(task, trials, method).model_copy(update={"seed": seed})
     trainer = Trainer(config, learner_settings(config))
     steps_per_trial = trainer.settings.steps
     evaluations, wall = [], 0.0
@@ -190,8 +196,8 @@ def lqr_return(task: str) -> float:
 
 def job(spec: tuple[str, str, int, int, str | None]) -> tuple[str, str, int, dict[str, Any]]:
     method, task, seed, budget, export_to = spec
-    if method == "segctl":
-        return method, task, seed, run_segctl(task, seed, budget)
+    if method in SEGCTL_PRESETS:
+        return method, task, seed, run_segctl(task, seed, budget, method)
     return method, task, seed, run_sb3(task, seed, method.removeprefix("sb3-"), budget, export_to)
 
 
@@ -295,7 +301,8 @@ def plot(results: list[tuple[str, str, int, dict[str, Any]]], out: Path, tasks: 
                 if not r["evaluations"]:
                     continue
                 trials, _, returns, seconds, _ = zip(*r["evaluations"])
-                colour = {"segctl": "tab:blue", "sb3-sac": "tab:orange", "sb3-ppo": "tab:green"}[method]
+                colour = {"segctl": "tab:blue", "segctl-er-ac": "tab:purple", "segctl-mlac": "tab:red",
+                          "sb3-sac": "tab:orange", "sb3-ppo": "tab:green"}[method]
                 axes[0].plot(trials, returns, color=colour, alpha=0.7, label=method if k == 0 else None)
                 axes[1].plot(seconds, returns, color=colour, alpha=0.7, label=method if k == 0 else None)
         for ax, label in ((axes[0], "trials (episodes)"), (axes[1], "wall-clock seconds")):
@@ -333,7 +340,8 @@ def main() -> None:
     parser.add_argument("--full", action="store_true")
     parser.add_argument("--seeds", type=int)
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--methods", nargs="+", default=["segctl", "sb3-sac", "sb3-ppo"])
+    parser.add_argument("--methods", nargs="+", default=[*SEGCTL_PRESETS, "sb3-sac", "sb3-ppo"],
+                        choices=[*SEGCTL_PRESETS, "sb3-sac", "sb3-ppo"])
     parser.add_argument("--sac-steps", type=int)
     parser.add_argument("--ppo-steps", type=int)
     parser.add_argument("--ac-trials", type=int)
@@ -358,14 +366,14 @@ def main() -> None:
     specs = []
     for task in args.tasks:
         for method in methods:
-            if method == "segctl":
+            if method in SEGCTL_PRESETS:
                 budget = args.ac_trials or settings["ac_trials"][task]
             elif method == "sb3-sac":
                 budget = args.sac_steps or settings["sac_steps"][task]
             else:
                 budget = args.ppo_steps or settings["ppo_steps"][task]
             for seed in range(seeds):
-                export = str(args.export_runs) if args.export_runs and method != "segctl" and seed == 0 else None
+                export = str(args.export_runs) if args.export_runs and method not in SEGCTL_PRESETS and seed == 0 else None
                 specs.append((method, task, seed, budget, export))
     started = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)

@@ -19,7 +19,7 @@ EXPECTED_COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_bala
 
 
 def test_quick_path_on_a_tiny_budget(tmp_path: Path) -> None:
-    methods = ["segctl", "sb3-ppo"] if HAVE_SB3 else ["segctl"]
+    methods = ["segctl", "segctl-mlac", "sb3-ppo"] if HAVE_SB3 else ["segctl", "segctl-mlac"]
     command = [sys.executable, "benchmarks/compare.py", "--quick", "--seeds", "1", "--tasks", "link", "--ac-trials", "10",
                "--ppo-steps", "2048", "--methods", *methods, "--out", str(tmp_path / "out"),
                "--export-runs", str(tmp_path / "runs")]
@@ -30,7 +30,7 @@ def test_quick_path_on_a_tiny_budget(tmp_path: Path) -> None:
     assert [c.strip() for c in header.strip("|").split("|")] == EXPECTED_COLUMNS
     results = json.loads((tmp_path / "out" / "results.json").read_text())
     methods_seen = {row["method"] for row in results["rows"]}
-    assert {"segctl", "lqr (reference)", "thesis (quoted)"} <= methods_seen
+    assert {"segctl", "segctl-mlac", "lqr (reference)", "thesis (quoted)"} <= methods_seen
     assert all((tmp_path / "out" / name).read_bytes()[:4] == b"\x89PNG" for name in results["figures"])
     if not HAVE_SB3:
         pytest.skip("Stable-Baselines3 is not installed (pip install -e .[bench]): the SB3 part was skipped")
