@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/learning.py configs/ac-link.toml --seeds 5
     .venv/bin/python benchmarks/learning.py configs/ac-link-wheel.toml --seeds 5 --jobs 2
     .venv/bin/python benchmarks/learning.py configs/ac-link-wheel.toml --seeds 10 --first-seed 1000 --jobs 2
+    .venv/bin/python benchmarks/learning.py configs/drl.toml --encoder latest --seeds 10 --first-seed 1000
 
 Report learning figures on hold-out seeds (--first-seed 1000: the sweeps tune on 0-4).
 
@@ -30,9 +31,19 @@ from segctl.rl.training import Trainer, learner_settings
 from segctl.stats import describe
 
 
-def train_one(preset: str, overrides: list[str], seed: int) -> dict[str, Any]:
+def train_one(preset: str, overrides: list[str], seed: int, encoder: str | None = None) -> dict[str, Any]:
     config = validate_config(TrainAcConfig, apply_overrides(read_toml(Path(preset)), overrides + [f"seed={seed}"]))
-    trainer = Trainer(config, learner_settings(config))
+    if encoder:  # Algorithm 3: the frozen encoder of a train-sae run in the store ($SEGCTL_RUNS_DIR or ./runs)
+        from segctl.commands.common import usable_run
+        from segctl.commands.train_ac import load_encoder
+        from segctl.rl.training import build_grid
+        from segctl.runs import runs_root
+
+        arrays, ranges = load_encoder(usable_run(runs_root(), encoder, "train-sae"), config)
+        settings = learner_settings(config, arrays, build_grid(config, ranges))
+    else:
+        settings = learner_settings(config)
+    trainer = Trainer(config, settings)
     started = time.perf_counter()
     while trainer.trials_done < config.trials:
         trainer.next_trial()
@@ -55,10 +66,12 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     parser.add_argument("--json", type=Path, help="also write the results here")
+    parser.add_argument("--encoder", help="a train-sae run (id or 'latest') to learn on its code (Algorithm 3)")
     args = parser.parse_args()
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     with ProcessPoolExecutor(args.jobs) as pool:
-        results = list(pool.map(train_one, [args.preset] * len(seeds), [args.overrides] * len(seeds), seeds))
+        results = list(pool.map(train_one, [args.preset] * len(seeds), [args.overrides] * len(seeds), seeds,
+                                 [args.encoder] * len(seeds)))
     reference = lqr_return(args.preset, args.overrides)
     trials = results[0]["trials"]
     firsts = [r["first_balanced_trial"] for r in results]
@@ -80,7 +93,8 @@ def main() -> None:
               f"95 % CI of the IQM {figures['iqm_ci95']}, seeds {seeds[0]}..{seeds[-1]}")
     print(f"  ms per trial: median {statistics.median(r['ms_per_trial'] for r in results):.2f} (jobs={args.jobs})")
     if args.json:
-        args.json.write_text(json.dumps({"preset": args.preset, "overrides": args.overrides, "results": results,
+        args.json.write_text(json.dumps({"preset": args.preset, "overrides": args.overrides, "encoder": args.encoder,
+                                         "results": results,
                                          "lqr_return": reference}, indent=2))
 
 
