@@ -107,8 +107,33 @@ def sae_run(segctl, runs_dir: Path) -> Path:
     return run
 
 
-def test_train_ac_with_encoder_through_the_cli(segctl, runs_dir: Path, sae_run: Path) -> None:
-    segctl("train-ac", "--config", CONFIGS / "drl.toml", "--encoder", sae_run.name, "--set", "trials=3", check=True)
+@pytest.mark.parametrize("algorithm", ["er-ac", "mlac"])
+def test_every_algorithm_learns_on_the_code_with_the_true_reward(encoder, algorithm: str) -> None:
+    """er-ac and mlac through the encoder: rewards of the true state, the model in the code's space, learning."""
+    model, ranges = encoder
+    data = {**DRL, "observed": ["alpha", "alpha_dot"], "reward": {"state_weights": [3.0, 0.3]},
+            "learning": {**DRL["learning"], "algorithm": algorithm, "actor_rate": 0.01},
+            "replay": {"updates": 800, "capacity": 20000, "critic_rate": 0.2, "actor_rate": 0.002 if algorithm == "er-ac" else 0.01}}
+    config = validate_config(TrainAcConfig, data)
+    settings = learner_settings(config, model.encoder_arrays(), build_grid(config, ranges))
+    assert not settings.plant().periodic.any()  # a code has no angle to wrap
+    trainer = Trainer(config, settings)
+    for _ in range(config.trials):
+        trainer.next_trial()
+    greedy = trainer.last_greedy
+    indices, q = np.array([0, 2]), np.diag([3.0, 0.3])
+    direct = [quadratic_reward(greedy.states[k + 1], greedy.inputs[k], indices, q, 0.01) for k in range(400)]
+    np.testing.assert_allclose(greedy.rewards, direct)
+    returns = [r for _, _, r in trainer.evaluations]
+    assert max(returns[-3:]) > returns[0] + 100
+    if algorithm == "mlac":  # the learned model predicts the code's change: not all zero, and finite
+        assert np.isfinite(trainer.learner.model).all() and np.abs(trainer.learner.model).max() > 1e-3
+
+
+@pytest.mark.parametrize("algorithm", ["ac", "mlac"])
+def test_train_ac_with_encoder_through_the_cli(segctl, runs_dir: Path, sae_run: Path, algorithm: str) -> None:
+    segctl("train-ac", "--config", CONFIGS / "drl.toml", "--encoder", sae_run.name, "--set", "trials=3",
+           "--set", f'learning.algorithm="{algorithm}"', check=True)
     (run,) = run_dirs(runs_dir, "train-ac")
     assert json.loads((run / "run.json").read_text())["parents"] == [sae_run.name]
     with np.load(run / "policy.npz", allow_pickle=False) as policy:
