@@ -8,6 +8,8 @@ import pytest
 from conftest import CONFIGS, REPO
 
 from segctl.commands.sweep import checked_base
+from segctl.errors import InputError
+from segctl.runner import Context
 from segctl.config import (
     CollectConfig,
     SaeConfig,
@@ -17,7 +19,8 @@ from segctl.config import (
     validate_config,
 )
 
-MODELS = {"collect": CollectConfig, "sae": SaeConfig, "ac": TrainAcConfig, "drl": TrainAcConfig, "sweep": SweepConfig}
+MODELS = {"collect": CollectConfig, "sae": SaeConfig, "ac": TrainAcConfig, "er": TrainAcConfig, "mlac": TrainAcConfig,
+          "drl": TrainAcConfig, "sweep": SweepConfig}
 
 
 @pytest.mark.parametrize("preset", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.name)
@@ -26,5 +29,11 @@ def test_preset_is_valid(preset: Path, monkeypatch: pytest.MonkeyPatch, tmp_path
     config = validate_config(model, read_toml(preset))
     if isinstance(config, SweepConfig):
         monkeypatch.chdir(REPO)  # bases are named relative to the repository, as the README runs them
-        checked_base(config.model_copy(update={"encoder": None}), tmp_path)  # sweep-drl's encoder is a run
+        context = Context(tmp_path, 1e9)
+        if config.encoder is None:
+            checked_base(config, context)  # the space against the base, and the base as train-ac prepares it
+        else:  # sweep-drl's encoder is a run: only the space against the base
+            with pytest.raises(InputError, match="no completed train-sae run"):
+                checked_base(config, context)
+
 

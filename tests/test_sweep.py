@@ -189,6 +189,22 @@ def test_sigint_stops_the_workers_and_the_sweep_ends_interrupted(tmp_path: Path)
     assert running == []  # their configurations were failed and queued again for a resume
 
 
+def test_a_sweep_whose_every_configuration_fails_stops_with_the_error(tmp_path: Path) -> None:
+    """Every critic rate here diverges: the sweep ends failed after a few, naming the learner's error."""
+    runs = tmp_path / "runs"
+    started = time.time()
+    result = cli(runs, "sweep", "--config", tiny_config(tmp_path, trials=50, configurations=40),
+                 "--set", 'space."learning.critic_rate"={low=100, high=200}', "--workers", "2", timeout=300)
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert "configurations failed and none completed; the last:" in result.stderr
+    assert "non-finite values at trial" in result.stderr
+    (run,) = run_dirs(runs, "sweep")
+    assert json.loads((run / "run.json").read_text())["status"] == "failed"
+    failed = journal_study(run).get_trials(states=(optuna.trial.TrialState.FAIL,))
+    assert 5 <= len(failed) < 40  # it stopped; it did not ask for configurations forever
+    assert time.time() - started < 240
+
+
 def test_a_train_sae_sweep_minimises_the_reconstruction_error(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     assert cli(runs, "collect", "--set", "duration=2").returncode == 0
@@ -242,6 +258,8 @@ SWEEP_BAD_INPUT: list[tuple[list[str], str]] = [
     (["--storage", "postgresql://nobody@127.0.0.1:1/none"], "cannot use the storage postgresql://nobody@127.0.0.1:1/none"),
     (["--storage", "notaurl"], "cannot use the storage"),
     (["--resume", "nothing-here"], "no run matches"),
+    (["--set", 'base="configs/drl.toml"'], "configs/drl.toml with the sweep's `set` is refused by train-ac: "
+     "features.ranges = 'auto' needs --encoder"),
 ]
 
 

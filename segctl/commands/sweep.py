@@ -37,9 +37,11 @@ from segctl.commands.sweep_storage import (
     storage_spec,
 )
 from segctl.commands.sweep_worker import (
+    CONFIGURATIONS_FAIL,
     SEEDS_ATTR,
     WORKER_ATTR,
     WorkerSpec,
+    failing_configurations,
     run_seed,
     toml_value,
     worker_process,
@@ -67,8 +69,14 @@ BASE = "base.json"
 """The base preset as the sweep read it: a resume runs on this, not on the preset file as it is now."""
 
 
-def checked_base(config: SweepConfig, root: Path, base: dict[str, Any] | None = None) -> tuple[dict[str, Any], str | None]:
-    """The base preset (read once, unless given), every space key checked against it, and the encoder run."""
+def checked_base(config: SweepConfig, context: Context, base: dict[str, Any] | None = None) -> tuple[dict[str, Any], str | None]:
+    """The base preset (read once, unless given), every space key checked against it, and the encoder run.
+
+    Finally the base itself is prepared as the command would prepare it (nothing is run or
+    written), so a base the command refuses (say `ranges = "auto"`, which needs an encoder)
+    is one error now, not a failure of every configuration.
+    """
+    root = context.root
     base = read_toml(Path(config.base)) if base is None else base
     model = TrainAcConfig if config.command == "train-ac" else SaeConfig
     validate_config(model, apply_overrides(base, config.set))
@@ -90,7 +98,21 @@ def checked_base(config: SweepConfig, root: Path, base: dict[str, Any] | None = 
         model_run = usable_run(root, config.encoder, "train-sae")
         require_completed(model_run)
         encoder_run = model_run.id
+    check_base_prepares(config, context, base, encoder_run)
     return base, encoder_run
+
+
+def check_base_prepares(config: SweepConfig, context: Context, base: dict[str, Any], encoder_run: str | None) -> None:
+    """InputError unless the command accepts the base with the sweep's `set` (it is prepared, not run)."""
+    from segctl.commands import train_ac, train_sae
+
+    try:
+        if config.command == "train-ac":
+            train_ac.prepare(context, None, list(config.set), None, encoder=encoder_run, preset=base)
+        else:
+            train_sae.prepare(context, config.data, config.validation, None, list(config.set), None, preset=base)
+    except InputError as error:
+        raise InputError(f"{config.base} with the sweep's `set` is refused by {config.command}: {error}") from None
 
 
 def prepare(
@@ -128,7 +150,7 @@ def prepare(
             if recorded.get("url") and storage is None:
                 raise InputError(f"sweep {run.id} lives in {recorded['url']}: give --storage again (passwords are not stored)")
             stored_base = read_json(run.artifact(BASE), BASE) if path_exists(run.artifact(BASE)) else None
-            base, encoder_run = checked_base(config, context.root, stored_base)
+            base, encoder_run = checked_base(config, context, stored_base)
             _check_storage(storage)
         except BaseException:
             lock.release()
@@ -137,7 +159,7 @@ def prepare(
         plan.resume, plan.lock = run, lock
         return plan
     config = load_config(SweepConfig, config_path, overrides, seed)
-    base, encoder_run = checked_base(config, context.root)
+    base, encoder_run = checked_base(config, context)
     _check_storage(storage)
     killed = _killed_sweep(context.root, config)
     if killed is not None:  # rerunning the same command continues it
@@ -230,6 +252,8 @@ def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec
                     if process.is_alive():
                         continue
                     del processes[index]
+                    if process.exitcode == CONFIGURATIONS_FAIL:
+                        raise RunFailed(failing_configurations(study))
                     if process.exitcode != 0:  # killed or failed mid-configuration: its trial goes again
                         requeue_dead_trials(study, dead_worker)
                         replacements += 1

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from segctl.config import Choices, FloatRange, IntRange, SweepConfig, TrainAcConfig
-from segctl.errors import InputError, RunInterrupted, SegctlError
+from segctl.errors import RunInterrupted, SegctlError
 
 WORKER_ATTR = "worker"
 SEEDS_ATTR = "seeds"
@@ -179,25 +179,46 @@ def worker_main(spec: WorkerSpec) -> int:
     study = optuna.load_study(study_name=spec.study, storage=open_storage(spec.storage),
                               sampler=make_sampler(config, spec.index))
     done = 0
+    failures = 0  # in a row, while the study has completed nothing
     while (trial := next_trial(study, config.trials)) is not None:
         overrides = [*config.set, *suggest(trial, config.space)]
         trial.set_user_attr(OVERRIDES_ATTR, overrides)
         try:
             results = [run_seed(spec, overrides, seed) for seed in config.seeds]
-        except InputError as error:  # this point of the space is not a valid config: say so, go on
-            trial.set_user_attr("error", str(error))
-            study.tell(trial, state=TrialState.FAIL)
-            continue
         except RunInterrupted:
             raise  # the worker stops; the supervisor queues its configuration again
-        except SegctlError as error:
-            trial.set_user_attr("error", str(error))  # e.g. a diverging learner: the configuration failed
+        except SegctlError as error:  # not a valid config, or e.g. a diverging learner: this configuration failed
+            trial.set_user_attr("error", str(error))
             study.tell(trial, state=TrialState.FAIL)
+            failures += 1
+            if failures >= FAILURES_BEFORE_STOP and not study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+                raise ConfigurationsFail(str(error))
             continue
         trial.set_user_attr(SEEDS_ATTR, results)
         study.tell(trial, objective_values(results, config.objectives))
         done += 1
+        failures = 0
     return done
+
+
+FAILURES_BEFORE_STOP = 5
+"""A worker whose first configurations all fail, with none completed anywhere, stops the sweep
+(an error every point of the space shares) instead of asking for configurations forever."""
+CONFIGURATIONS_FAIL = 3
+"""The exit code of a worker that stopped for that reason."""
+
+
+class ConfigurationsFail(SegctlError):
+    """The configurations keep failing; the sweep stops."""
+
+
+def failing_configurations(study: Any) -> str:
+    """The sweep's message when its configurations keep failing: how many, and the last error."""
+    from optuna.trial import TrialState
+
+    failed = [t for t in study.get_trials(deepcopy=False, states=(TrialState.FAIL,)) if "error" in t.user_attrs]
+    last = failed[-1].user_attrs["error"] if failed else "unknown"
+    return f"{len(failed)} configurations failed and none completed; the last: {last}"
 
 
 def worker_process(spec: WorkerSpec) -> None:
@@ -206,6 +227,9 @@ def worker_process(spec: WorkerSpec) -> None:
 
     try:
         worker_main(spec)
+    except ConfigurationsFail as error:
+        print(f"sweep worker {os.getpid()}: configurations keep failing: {error}", file=sys.stderr)
+        sys.exit(CONFIGURATIONS_FAIL)
     except (SegctlError, KeyboardInterrupt) as error:
         print(f"sweep worker {os.getpid()}: {error}", file=sys.stderr)
         sys.exit(1)

@@ -87,8 +87,8 @@ def prepare(
         require_completed(model_run)
         arrays, ranges = load_encoder(model_run, config)
         parents, encoder_run = [model_run.id], model_run.id
-    elif config.features.ranges == "auto" or config.features.widths == "auto":
-        raise InputError("features.ranges or widths = 'auto' needs --encoder <train-sae run>")
+    elif config.features.ranges == "auto":  # auto widths follow the given ranges; auto ranges need stored codes
+        raise InputError("features.ranges = 'auto' needs --encoder <train-sae run>")
     _check_grid(config, ranges)
     function = partial(run_train_ac, encoder=arrays, code_ranges=ranges, encoder_run=encoder_run)
     return Plan("train-ac", config, function, parents=parents, needs=_needs(config))
