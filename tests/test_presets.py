@@ -8,8 +8,6 @@ import pytest
 from conftest import CONFIGS, REPO
 
 from segctl.commands.sweep import checked_base
-from segctl.errors import InputError
-from segctl.runner import Context
 from segctl.config import (
     CollectConfig,
     SaeConfig,
@@ -18,6 +16,8 @@ from segctl.config import (
     read_toml,
     validate_config,
 )
+from segctl.errors import InputError
+from segctl.runner import Context
 
 MODELS = {"collect": CollectConfig, "sae": SaeConfig, "ac": TrainAcConfig, "er": TrainAcConfig, "mlac": TrainAcConfig,
           "drl": TrainAcConfig, "sweep": SweepConfig}
