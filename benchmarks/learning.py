@@ -92,6 +92,11 @@ def main() -> None:
         print(f"  {name}: median {figures['median']:.4g}, IQM {figures['iqm']:.4g}, "
               f"95 % CI of the IQM {figures['iqm_ci95']}, seeds {seeds[0]}..{seeds[-1]}")
     print(f"  ms per trial: median {statistics.median(r['ms_per_trial'] for r in results):.2f} (jobs={args.jobs})")
+    if args.encoder:  # name the run the reference meant, so the figures stay attributable
+        from segctl.commands.common import usable_run
+        from segctl.runs import runs_root
+
+        args.encoder = usable_run(runs_root(), args.encoder, "train-sae").id
     if args.json:
         args.json.write_text(json.dumps({"preset": args.preset, "overrides": args.overrides, "encoder": args.encoder,
                                          "results": results,
