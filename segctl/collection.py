@@ -17,7 +17,7 @@ from segctl.segway.control import (
     design_controller,
     simulate_closed_loop,
 )
-from segctl.segway.dynamics import substeps_for
+from segctl.segway.dynamics import INTEGRATORS, integrator_steps
 from segctl.segway.references import reference_with_rate
 
 
@@ -48,7 +48,7 @@ def collect(
     samples = int(round(config.duration / config.sample_time))
     time = np.arange(samples) * config.sample_time
     reference, reference_rate = reference_with_rate(config.reference, time)
-    substeps = substeps_for(config.sample_time, config.max_substep)
+    substeps = integrator_steps(config.sample_time, config.integrator, config.max_substep)
     p = config.segway.as_array()
     c = config.controller
     parts: list[CollectedData] = []
@@ -62,7 +62,7 @@ def collect(
         states, estimates, inputs = simulate_closed_loop(
             initial, np.zeros(4), reference, reference_rate, noise, excitation, controller_on,
             controller.ad, controller.bd, controller.lqr_gain, controller.observer_gain,
-            config.sample_time, substeps, p,
+            config.sample_time, substeps, p, INTEGRATORS.index(config.integrator),
         )
         parts.append(
             CollectedData(time, states, estimates, inputs, reference, np.full(samples, episode, dtype=np.int32))

@@ -17,7 +17,12 @@ from segctl.errors import InputError, shorten
 from segctl.files import check_file
 from segctl.sae.activations import Activation
 from segctl.schema import Seed, StrictModel
-from segctl.segway.parameters import DEFAULT_MAX_SUBSTEP, STATE_NAMES, SegwayParameters
+from segctl.segway.parameters import (
+    DEFAULT_INTEGRATOR,
+    DEFAULT_MAX_SUBSTEP,
+    STATE_NAMES,
+    SegwayParameters,
+)
 from segctl.segway.references import Reference, StepsReference
 
 NonNegative = Annotated[float, Field(ge=0)]
@@ -76,6 +81,9 @@ class CollectConfig(StrictModel):
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     segway: SegwayParameters = Field(default_factory=SegwayParameters)
     max_substep: Annotated[float, Field(ge=1e-7, le=1.0)] = Field(DEFAULT_MAX_SUBSTEP, description="largest RK4 sub-step (s)")
+    integrator: Literal["dop853", "rk4"] = Field(
+        "rk4", description="at 1 ms samples one RK4 step (4 evaluations) is already exact enough; 'dop853' takes 12"
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -375,7 +383,10 @@ class TrainAcConfig(StrictModel):
     trial: TrialConfig = Field(default_factory=TrialConfig)
     balance: BalanceConfig = Field(default_factory=BalanceConfig)
     segway: SegwayParameters = Field(default_factory=SegwayParameters)
-    max_substep: Annotated[float, Field(ge=1e-7, le=1.0)] = DEFAULT_MAX_SUBSTEP
+    max_substep: Annotated[float, Field(ge=1e-7, le=1.0)] = Field(DEFAULT_MAX_SUBSTEP, description="largest RK4 sub-step (s)")
+    integrator: Literal["dop853", "rk4"] = Field(
+        DEFAULT_INTEGRATOR, description="'dop853': two 8th-order steps per 0.02 s (24 evaluations); 'rk4': 18 sub-steps (72)"
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> "TrainAcConfig":

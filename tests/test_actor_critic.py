@@ -11,7 +11,7 @@ from segctl.rl.actor_critic import ActorCritic, trace_window
 from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.policy import RbfPolicy, rollout
 from segctl.rl.training import Trainer, learner_settings
-from segctl.segway.dynamics import rk4_step
+from segctl.segway.dynamics import INTEGRATORS, integrate
 from segctl.segway.reward import observed_indices
 
 SMALL = {
@@ -47,7 +47,8 @@ def dense_algorithm_1(config: TrainAcConfig, settings, exploration: np.ndarray, 
     delta_u = u - sat(vartheta @ phi_prev)
     q = np.diag(config.reward.state_weights)
     for k in range(1, settings.steps + 1):
-        x = rk4_step(x, u, settings.sample_time, settings.substeps, settings.segway)  # apply u_{k-1}
+        x = integrate(x, u, settings.sample_time, settings.substeps, INTEGRATORS.index(settings.integrator),
+                      settings.segway)  # apply u_{k-1}
         observed = x[idx].copy()
         observed[0] = (observed[0] + np.pi) % (2 * np.pi) - np.pi
         reward = -observed @ q @ observed - config.reward.input_weight * u * u  # Eq. 3.1.6

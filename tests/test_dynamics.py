@@ -9,9 +9,13 @@ from scipy.integrate import solve_ivp
 from segctl.segway.control import linearise
 from segctl.segway.dynamics import (
     DEFAULT_MAX_SUBSTEP,
+    INTEGRATORS,
+    dop853_step,
+    integrate,
+    integrate_batch,
+    integrator_steps,
     mechanical_energy,
     rk4_step,
-    rk4_step_batch,
     state_derivative,
     step,
     substeps_for,
@@ -46,19 +50,44 @@ def test_eigenvalues_match_segway_model() -> None:
     assert significant_digits_match(eigenvalues, np.array([-192.56, -5.195, 0.0, 5.481]), digits=4)
 
 
-def test_rk4_step_within_1e4_of_tight_reference() -> None:
+def required_range_cases(count: int = 300, seed: int = 42) -> list[tuple[np.ndarray, float]]:
+    """Random states of the required range (|alpha_dot| <= 8, |beta_dot| <= 20, any input), and its corners."""
+    rng = np.random.default_rng(seed)
+    cases = [(np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-10, 10), rng.uniform(-8, 8), rng.uniform(-20, 20)]),
+              rng.uniform(-7, 7))  # beyond +-5 too: the input saturates
+             for _ in range(count)]
+    for alpha in (-np.pi, -np.pi / 2, 0.0, np.pi / 2):
+        for alpha_dot in (-8.0, 8.0):
+            for beta_dot in (-20.0, 20.0):
+                for u in (-5.0, 5.0):
+                    cases.append((np.array([alpha, 0.0, alpha_dot, beta_dot]), u))
+    return cases
+
+
+def worst_error(step_function) -> float:
     p = SegwayParameters().as_array()
-    rng = np.random.default_rng(42)
-    substeps = substeps_for(0.02, DEFAULT_MAX_SUBSTEP)
     worst = 0.0
-    for _ in range(300):
-        x = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-10, 10), rng.uniform(-8, 8), rng.uniform(-20, 20)])
-        u = rng.uniform(-7, 7)  # beyond +-5 too: the input saturates
+    for x, u in required_range_cases():
         reference = solve_ivp(
             lambda t, y: state_derivative(y, u, p), (0, 0.02), x, method="DOP853", rtol=1e-11, atol=1e-12
         ).y[:, -1]
-        worst = max(worst, float(np.max(np.abs(rk4_step(x, u, 0.02, substeps, p) - reference))))
-    assert worst < 1e-4
+        worst = max(worst, float(np.max(np.abs(step_function(x, u, p) - reference))))
+    return worst
+
+
+def test_rk4_step_within_1e4_of_tight_reference() -> None:
+    substeps = substeps_for(0.02, DEFAULT_MAX_SUBSTEP)
+    assert substeps == 18
+    assert worst_error(lambda x, u, p: rk4_step(x, u, 0.02, substeps, p)) < 1e-4
+
+
+def test_dop853_step_within_1e4_of_tight_reference_with_a_third_of_the_evaluations() -> None:
+    """Two fixed 8th-order steps (2 x 12 derivative evaluations) against RK4's 18 x 4 = 72."""
+    steps = integrator_steps(0.02, "dop853")
+    assert steps == 2 and 12 * steps <= 72 / 2
+    worst = worst_error(lambda x, u, p: dop853_step(x, u, 0.02, steps, p))
+    assert 1e-7 < worst < 1e-4  # measured 2.8e-5; one step alone is 0.11 off at the corners
+    assert worst_error(lambda x, u, p: dop853_step(x, u, 0.02, 1, p)) > 1e-2
 
 
 def test_energy_is_conserved_without_losses_and_input() -> None:
@@ -82,16 +111,19 @@ def test_losses_dissipate_energy() -> None:
     assert mechanical_energy(x, params) < start - 1e-3
 
 
-def test_batch_matches_single_steps() -> None:
+@pytest.mark.parametrize("integrator", ["rk4", "dop853"])
+def test_batch_matches_single_steps(integrator: str) -> None:
     p = SegwayParameters().as_array()
     rng = np.random.default_rng(0)
     states = rng.normal(size=(16, 4))
     inputs = rng.uniform(-5, 5, 16)
-    batch = rk4_step_batch(states, inputs, 0.02, 16, p)
-    single = np.array([rk4_step(s, u, 0.02, 16, p) for s, u in zip(states, inputs)])
+    code = INTEGRATORS.index(integrator)
+    n = integrator_steps(0.02, integrator)
+    batch = integrate_batch(states, inputs, 0.02, n, code, p)
+    single = np.array([integrate(s, u, 0.02, n, code, p) for s, u in zip(states, inputs)])
     np.testing.assert_array_equal(batch, single)
-    n = substeps_for(0.02)
-    np.testing.assert_array_equal(step(states, 1.5, 0.02, SegwayParameters())[3], rk4_step(states[3], 1.5, 0.02, n, p))
+    np.testing.assert_array_equal(step(states, 1.5, 0.02, SegwayParameters(), integrator=integrator)[3],
+                                  integrate(states[3], 1.5, 0.02, n, code, p))
 
 
 def test_input_saturates_at_u_max() -> None:

@@ -9,7 +9,7 @@ from segctl.config import TrainAcConfig, validate_config
 from segctl.errors import InputError
 from segctl.rl.actor_critic import ActorCritic
 from segctl.rl.training import Trainer, learner_settings
-from segctl.segway.dynamics import rk4_step
+from segctl.segway.dynamics import INTEGRATORS, integrate
 from segctl.segway.reward import observed_indices
 
 SMALL = {
@@ -100,7 +100,8 @@ class Literal:
         delta_u = u - self.sat(self.vartheta @ self.phi(observation))
         transitions = []
         for k in range(1, self.settings.steps + 1):
-            x = rk4_step(x, u, self.settings.sample_time, self.settings.substeps, self.settings.segway)
+            x = integrate(x, u, self.settings.sample_time, self.settings.substeps,
+                          INTEGRATORS.index(self.settings.integrator), self.settings.segway)
             following = self.observe(x)
             reward = self.reward(x, u)
             policy = self.sat(self.vartheta @ self.phi(following))

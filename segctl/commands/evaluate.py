@@ -81,6 +81,7 @@ def env_for(trained: TrainAcConfig) -> SegwayEnv:
         max_steps=int(round(trained.trial.duration / trained.trial.sample_time)),
         parameters=trained.segway,
         max_substep=trained.max_substep,
+        integrator=trained.integrator,
     )
 
 

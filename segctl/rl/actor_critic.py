@@ -48,7 +48,7 @@ from segctl.rl.updates import (
     td_error,
 )
 from segctl.segway.angles import wrap_angle
-from segctl.segway.dynamics import rk4_step
+from segctl.segway.dynamics import INTEGRATORS, integrate
 from segctl.segway.reward import observe, quadratic_reward, wrapped
 
 ALGORITHMS = ("ac", "er-ac", "mlac")
@@ -74,6 +74,7 @@ class PlantRecord(NamedTuple):
     state_weights: np.ndarray  # Q
     input_weight: float  # P
     periodic: np.ndarray  # bool per learner dimension: an angle, whose differences wrap
+    integrator: int  # index in segway.dynamics.INTEGRATORS
 
 
 class LearnerRecord(NamedTuple):
@@ -125,6 +126,7 @@ class LearnerSettings:
     replay_updates: int = 0
     replay_critic_rate: float = 0.0
     replay_actor_rate: float = 0.0
+    integrator: str = "rk4"
 
     def plant(self) -> PlantRecord:
         if self.encoder.enabled:  # a code has no angles
@@ -132,7 +134,7 @@ class LearnerSettings:
         else:
             periodic = np.asarray(self.observed_indices) == 0
         return PlantRecord(self.segway, self.sample_time, self.substeps, self.steps, self.observed_indices,
-                           self.state_weights, self.input_weight, periodic)
+                           self.state_weights, self.input_weight, periodic, INTEGRATORS.index(self.integrator))
 
     def learner(self) -> LearnerRecord:
         return LearnerRecord(ALGORITHMS.index(self.algorithm), self.discount, self.trace_decay, self.critic_rate,
@@ -209,7 +211,7 @@ def run_trial(
 
     for k in range(1, plant.steps + 1):
         out.inputs[k - 1] = u
-        x = rk4_step(x, u, plant.sample_time, plant.substeps, plant.segway)
+        x = integrate(x, u, plant.sample_time, plant.substeps, plant.integrator, plant.segway)
         out.states[k] = x
         reward = quadratic_reward(x, u, plant.observed, plant.state_weights, plant.input_weight)
         out.rewards[k - 1] = reward

@@ -24,7 +24,7 @@ from segctl.rl.actor_critic import (
 )
 from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
-from segctl.segway.dynamics import substeps_for
+from segctl.segway.dynamics import integrator_steps
 from segctl.segway.reward import observed_indices, weight_matrix
 
 
@@ -81,7 +81,8 @@ def learner_settings(
         actor_rate=learning.actor_rate,
         trace_window=trace_window(learning.trace_decay, learning.discount, learning.trace_tolerance),
         sample_time=config.trial.sample_time,
-        substeps=substeps_for(config.trial.sample_time, config.max_substep),
+        substeps=integrator_steps(config.trial.sample_time, config.integrator, config.max_substep),
+        integrator=config.integrator,
         steps=steps,
         segway=config.segway.as_array(),
         encoder=encoder,

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
-from segctl.segway.dynamics import rk4_step, state_derivative
+from segctl.segway.dynamics import integrate, state_derivative
 from segctl.segway.parameters import SegwayParameters
 
 MEASURED_STATES = (0, 1)
@@ -114,6 +114,7 @@ def simulate_closed_loop(
     dt: float,
     substeps: int,
     p: np.ndarray,
+    integrator: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run the observer-based tracking LQR on the nonlinear segway for len(reference) samples.
 
@@ -147,6 +148,6 @@ def simulate_closed_loop(
         states[k] = x
         estimates[k] = estimate
         inputs[k] = u
-        x = rk4_step(x, u, dt, substeps, p)
+        x = integrate(x, u, dt, substeps, integrator, p)
         prior = ad @ estimate + bd * u
     return states, estimates, inputs

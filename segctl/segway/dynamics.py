@@ -1,4 +1,4 @@
-"""Equations of motion of the link + wheel segway and a fixed-step integrator.
+"""Equations of motion of the link + wheel segway and two fixed-step integrators.
 
 State x = [alpha, beta, alpha_dot, beta_dot] (thesis Eq. 3.1.5); input u is clipped to
 [-u_max, u_max] and scaled to the motor voltage V = N_s / u_max * u (segway-model.md).
@@ -12,8 +12,23 @@ import math
 
 import numpy as np
 from numba import njit
+from scipy.integrate._ivp import dop853_coefficients
 
-from segctl.segway.parameters import DEFAULT_MAX_SUBSTEP, SegwayParameters
+from segctl.segway.parameters import (
+    DEFAULT_INTEGRATOR,
+    DEFAULT_MAX_SUBSTEP,
+    SegwayParameters,
+)
+
+INTEGRATORS = ("dop853", "rk4")
+DOP853_MAX_STEP = 0.01
+"""Two 8th-order steps per 0.02 s keep one sample within 3e-5 of a tight DOP853 reference over the
+required range (|alpha_dot| <= 8, |beta_dot| <= 20, any input): 24 derivative evaluations where RK4
+needs 18 sub-steps, 72 evaluations, for 6.6e-5."""
+
+# Dormand and Prince's 8th-order tableau, as scipy's DOP853 uses it (its first 12 stages)
+_DOP_A = np.ascontiguousarray(dop853_coefficients.A[:12, :12])
+_DOP_B = np.ascontiguousarray(dop853_coefficients.B)
 
 # Indices into the parameter array (see PARAMETER_ORDER).
 _IB, _MB, _IW, _MW, _G, _L, _R, _BG, _BJ, _KT, _KE, _RM, _NG, _NS, _UMAX = range(15)
@@ -85,13 +100,55 @@ def rk4_step(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarra
 
 
 @njit(cache=True)
-def rk4_step_batch(
-    states: np.ndarray, inputs: np.ndarray, dt: float, substeps: int, p: np.ndarray
+def dop853_step(state: np.ndarray, u: float, dt: float, steps: int, p: np.ndarray) -> np.ndarray:
+    """Advance one sample time dt with `steps` fixed 8th-order Dormand-Prince steps (12 stages each), input held."""
+    h = dt / steps
+    x = state.copy()
+    stages = np.empty((12, 4))
+    stage_state = np.empty(4)
+    for _ in range(steps):
+        for i in range(12):
+            for j in range(4):
+                total = x[j]
+                for k in range(i):
+                    total += h * _DOP_A[i, k] * stages[k, j]
+                stage_state[j] = total
+            alpha_dd, beta_dd = accelerations(stage_state[0], stage_state[2], stage_state[3], u, p)
+            stages[i, 0] = stage_state[2]
+            stages[i, 1] = stage_state[3]
+            stages[i, 2] = alpha_dd
+            stages[i, 3] = beta_dd
+        for j in range(4):
+            total = 0.0
+            for i in range(12):
+                total += _DOP_B[i] * stages[i, j]
+            x[j] += h * total
+    return x
+
+
+@njit(cache=True)
+def integrate(state: np.ndarray, u: float, dt: float, steps: int, integrator: int, p: np.ndarray) -> np.ndarray:
+    """x_{k+1} = F(x_k, u_k): one sample with the integrator INTEGRATORS[integrator] and its step count."""
+    if integrator == 1:
+        return rk4_step(state, u, dt, steps, p)
+    return dop853_step(state, u, dt, steps, p)
+
+
+def integrator_steps(dt: float, integrator: str, max_substep: float = DEFAULT_MAX_SUBSTEP) -> int:
+    """Steps per sample: RK4's sub-steps of at most `max_substep`, or DOP853's of at most DOP853_MAX_STEP."""
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator {integrator!r} is not one of {INTEGRATORS}")
+    return substeps_for(dt, max_substep) if integrator == "rk4" else max(1, math.ceil(dt / DOP853_MAX_STEP - 1e-9))
+
+
+@njit(cache=True)
+def integrate_batch(
+    states: np.ndarray, inputs: np.ndarray, dt: float, steps: int, integrator: int, p: np.ndarray
 ) -> np.ndarray:
-    """`rk4_step` for a batch: states (N, 4), inputs (N,) -> next states (N, 4)."""
+    """`integrate` for a batch: states (N, 4), inputs (N,) -> next states (N, 4)."""
     out = np.empty_like(states)
     for i in range(states.shape[0]):
-        out[i] = rk4_step(states[i], inputs[i], dt, substeps, p)
+        out[i] = integrate(states[i], inputs[i], dt, steps, integrator, p)
     return out
 
 
@@ -106,15 +163,17 @@ def step(
     dt: float,
     params: SegwayParameters,
     max_substep: float = DEFAULT_MAX_SUBSTEP,
+    integrator: str = DEFAULT_INTEGRATOR,
 ) -> np.ndarray:
     """One sample of the segway, from plain Python: x_{k+1} = F(x_k, u_k)."""
     x = np.asarray(state, dtype=np.float64)
     p = params.as_array()
-    n = substeps_for(dt, max_substep)
+    n = integrator_steps(dt, integrator, max_substep)
+    code = INTEGRATORS.index(integrator)
     if x.ndim == 2:
         u_arr = np.broadcast_to(np.asarray(u, dtype=np.float64), (x.shape[0],)).copy()
-        return rk4_step_batch(x, u_arr, dt, n, p)
-    return rk4_step(x, float(u), dt, n, p)
+        return integrate_batch(x, u_arr, dt, n, code, p)
+    return integrate(x, float(u), dt, n, code, p)
 
 
 def mechanical_energy(state: np.ndarray, params: SegwayParameters) -> np.ndarray:

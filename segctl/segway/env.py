@@ -17,8 +17,12 @@ alpha wrapped. Defaults: link + wheel velocity, Q = diag(3, 0.1, 0.1), P = 0.01 
 One step is 0.02 s; truncated after 400 steps (8 s); never terminated: there is no floor,
 a fallen link swings down and hangs at |alpha| = pi.
 
+## Dynamics
+`integrator`: "rk4" (18 sub-steps per 0.02 s, the default) or "dop853" (two fixed 8th-order
+steps, a third of the derivative evaluations); both within 1e-4 of a tight DOP853 reference.
+
 ## Version history
-- v0: first version.
+- v0: first version; the `integrator` argument added later, its default unchanged.
 """
 
 from __future__ import annotations
@@ -28,7 +32,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from segctl.segway.dynamics import DEFAULT_MAX_SUBSTEP, rk4_step, substeps_for
+from segctl.segway.dynamics import (
+    DEFAULT_INTEGRATOR,
+    DEFAULT_MAX_SUBSTEP,
+    INTEGRATORS,
+    integrate,
+    integrator_steps,
+)
 from segctl.segway.parameters import SegwayParameters
 from segctl.segway.reward import (
     observed_indices,
@@ -56,6 +66,7 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         start_state: tuple[float, ...] | list[float] = THESIS_START_STATE,
         parameters: SegwayParameters | dict[str, float] | None = None,
         max_substep: float = DEFAULT_MAX_SUBSTEP,
+        integrator: str = DEFAULT_INTEGRATOR,
     ) -> None:
         self.observed = tuple(observed)
         self.indices = observed_indices(self.observed)
@@ -72,7 +83,8 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         self.parameters = parameters or SegwayParameters()
         self._p = self.parameters.as_array()
         self.u_max = self.parameters.max_input
-        self._substeps = substeps_for(self.sample_time, max_substep)
+        self._substeps = integrator_steps(self.sample_time, integrator, max_substep)
+        self._integrator = INTEGRATORS.index(integrator)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         high = np.array([np.pi, np.inf, np.inf, np.inf])
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float64)
@@ -98,7 +110,7 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         u = self.u_max * float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
-        self.state = rk4_step(self.state, u, self.sample_time, self._substeps, self._p)
+        self.state = integrate(self.state, u, self.sample_time, self._substeps, self._integrator, self._p)
         self.steps += 1
         reward = quadratic_reward(self.state, u, self.indices, self.q, self.input_weight)
         truncated = self.steps >= self.max_steps

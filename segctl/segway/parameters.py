@@ -18,6 +18,8 @@ STATE_UNITS: tuple[str, ...] = ("rad", "rad", "rad/s", "rad/s")
 
 DEFAULT_MAX_SUBSTEP = 0.02 / 18
 """Largest RK4 sub-step (s). 18 per 0.02 s: 16 reach 1.03e-4 at the corners of the required range (alpha_dot -7.4, beta_dot 18.4, saturated input), above the 1e-4 bound of segway-model.md; 18 give 6e-5."""
+DEFAULT_INTEGRATOR = "rk4"
+"""The learners' and the environment's integrator (segway/dynamics.py: INTEGRATORS)."""
 
 PARAMETER_ORDER: tuple[str, ...] = (
     "link_inertia",
