@@ -323,6 +323,11 @@ class LearningConfig(StrictModel):
     trace_tolerance: Annotated[float, Field(gt=0, lt=1)] = Field(
         1e-4, description="trace entries with (lambda gamma)^age below this are dropped"
     )
+    trace_update: Literal["pending", "direct"] = Field(
+        "pending",
+        description="how Eq. 2.1.13 reaches theta: 'pending' keeps each trace entry's coefficient and adds it "
+        "once it leaves the window (cheaper, same numbers); 'direct' adds every entry every step",
+    )
     algorithm: Literal["ac", "er-ac", "mlac"] = Field(
         "ac",
         description="'ac': Algorithm 1; 'er-ac': with experience replay (Adam et al. 2012, [replay]); "

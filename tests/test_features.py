@@ -135,7 +135,7 @@ def test_value_gradient_matches_finite_differences(taper: bool) -> None:
     scratch = np.empty((6, 5))
     for x in rng.uniform([-3.0, -24, -24], [3.0, 24, 24], size=(50, 3)):
         gradient = np.empty(3)
-        value = value_gradient(weights, x, grid.record(), gradient, scratch)
+        value = value_gradient(weights, x, grid.record(), gradient, scratch, np.empty(3, dtype=np.int64))
         assert value == pytest.approx(grid.values_sparse(weights, x), abs=1e-12)
         for d in range(3):
             h = 1e-6 * grid.spacings[d]

@@ -248,3 +248,27 @@ def test_checkpoint_of_another_algorithm_is_refused() -> None:
 def test_inconsistent_learner_settings_are_refused(data: dict, message: str) -> None:
     with pytest.raises(InputError, match=message):
         validate_config(TrainAcConfig, data)
+
+
+@pytest.mark.parametrize(("preset", "algorithm"), [
+    ("ac-link.toml", "ac"), ("ac-link-wheel.toml", "ac"), ("ac-full.toml", "ac"), ("mlac-link-wheel.toml", "mlac"),
+])
+def test_pending_trace_updates_equal_direct_ones(preset: str, algorithm: str) -> None:
+    """The preset's own trace window (20 to 37 entries, evicted many times in a 400-step trial), 3 trials."""
+    from conftest import CONFIGS
+
+    from segctl.config import read_toml
+
+    weights = {}
+    for update in ("direct", "pending"):
+        data = read_toml(CONFIGS / preset)
+        data["learning"].update(trace_update=update, algorithm=algorithm)
+        data.pop("replay", None)
+        config = validate_config(TrainAcConfig, {**data, "trials": 3})
+        trainer, _ = run(config, 3)
+        assert trainer.settings.trace_window < trainer.settings.steps
+        weights[update] = (trainer.learner.critic.copy(), trainer.learner.actor.copy())
+    (critic_d, actor_d), (critic_p, actor_p) = weights["direct"], weights["pending"]
+    assert np.abs(critic_d).max() > 1.0
+    np.testing.assert_allclose(critic_p, critic_d, rtol=1e-9, atol=1e-9 * np.abs(critic_d).max())
+    np.testing.assert_allclose(actor_p, actor_d, rtol=1e-9, atol=1e-9 * np.abs(actor_d).max())

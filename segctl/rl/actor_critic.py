@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 from segctl.rl.encoder_kernel import EncoderArrays, EncoderRecord, encode_state
-from segctl.rl.features import GridRecord, RbfGrid, active_features, linear_value
+from segctl.rl.features import GridRecord, RbfGrid, linear_value, separable_features
 from segctl.rl.process_model import (
     actor_model_update,
     model_targets,
@@ -39,10 +39,13 @@ from segctl.rl.replay import (
     store_transition,
 )
 from segctl.rl.updates import (
+    accumulate_pending,
     actor_exploration_update,
     critic_trace_update,
+    critic_value,
     empty_trace,
     explore,
+    flush_trace,
     push_trace,
     saturate,
     td_error,
@@ -87,6 +90,7 @@ class LearnerRecord(NamedTuple):
     actor_rate: float
     window: int
     model_rate: float
+    pending_trace: bool  # learning.trace_update = "pending" (see rl/updates.py)
 
 
 class Weights(NamedTuple):
@@ -127,6 +131,7 @@ class LearnerSettings:
     replay_critic_rate: float = 0.0
     replay_actor_rate: float = 0.0
     integrator: str = "rk4"
+    trace_update: str = "pending"
 
     def plant(self) -> PlantRecord:
         if self.encoder.enabled:  # a code has no angles
@@ -138,7 +143,7 @@ class LearnerSettings:
 
     def learner(self) -> LearnerRecord:
         return LearnerRecord(ALGORITHMS.index(self.algorithm), self.discount, self.trace_decay, self.critic_rate,
-                             self.actor_rate, self.trace_window, self.model_rate)
+                             self.actor_rate, self.trace_window, self.model_rate, self.trace_update == "pending")
 
     @property
     def model_shape(self) -> tuple[int, int, int]:
@@ -189,22 +194,26 @@ def run_trial(
     for d in range(dims):
         max_active *= grid.active[d]
         widest = max(widest, grid.active[d])
-    scratch = np.empty((dims, widest))
-    trace = empty_trace(rates.window, max_active)
+    trace = empty_trace(rates.window, max_active, dims, widest)
     work = model_work(dims, widest)
     decay = rates.trace_decay * rates.discount
+    pending = rates.pending_trace
     critic, actor = weights.critic, weights.actor
     previous_observation = np.empty(dims)
     observation = np.empty(dims)
     prev_indices = np.empty(max_active, dtype=np.int64)
     prev_values = np.empty(max_active)
+    prev_factors = np.empty((dims, widest))
+    prev_starts = np.empty(dims, dtype=np.int64)
     indices = np.empty(max_active, dtype=np.int64)
     values = np.empty(max_active)
+    factors = np.empty((dims, widest))
+    starts = np.empty(dims, dtype=np.int64)
 
     x = x0.copy()
     out.states[0] = x
     learner_observation(x, plant.observed, encoder, previous_observation)
-    n_prev = active_features(previous_observation, grid, prev_indices, prev_values, scratch)
+    n_prev = separable_features(previous_observation, grid, prev_indices, prev_values, prev_factors, prev_starts)
     policy = saturate(linear_value(actor, prev_indices, prev_values, n_prev), u_max)
     u = saturate(first_input, u_max) if random_first else policy
     applied_exploration = u - policy  # Delta u_0: the random first input is exploration too
@@ -216,23 +225,29 @@ def run_trial(
         reward = quadratic_reward(x, u, plant.observed, plant.state_weights, plant.input_weight)
         out.rewards[k - 1] = reward
         learner_observation(x, plant.observed, encoder, observation)
-        n = active_features(observation, grid, indices, values, scratch)
-        delta = td_error(reward, rates.discount, linear_value(critic, indices, values, n),
-                         linear_value(critic, prev_indices, prev_values, n_prev))
+        n = separable_features(observation, grid, indices, values, factors, starts)
+        delta = td_error(reward, rates.discount,
+                         critic_value(critic, indices, values, n, trace, starts, factors, grid.active, pending),
+                         critic_value(critic, prev_indices, prev_values, n_prev, trace, prev_starts, prev_factors,
+                                      grid.active, pending))
         raw_policy = linear_value(actor, indices, values, n)  # pi(x_k, vartheta_{k-1}), before the update
         out.td_errors[k - 1] = delta
         if not (math.isfinite(delta) and math.isfinite(raw_policy)):
+            flush_trace(critic, trace)
             return k
         if learn:
-            push_trace(trace, prev_indices, prev_values, n_prev)
-            critic_trace_update(critic, trace, rates.critic_rate * delta, decay)
+            push_trace(trace, prev_indices, prev_values, n_prev, prev_starts, prev_factors, critic)
+            if pending:
+                accumulate_pending(trace, rates.critic_rate * delta, decay)
+            else:
+                critic_trace_update(critic, trace, rates.critic_rate * delta, decay)
             if rates.algorithm == MLAC:
                 model_targets(previous_observation, observation, reward, u, plant.input_weight, plant.periodic,
                               work.target)
                 model_update(weights.model, prev_indices, prev_values, n_prev, u, rates.model_rate, work)
                 actor_model_update(critic, actor, weights.model, grid, prev_indices, prev_values, n_prev,
                                    previous_observation, u_max, plant.input_weight, rates.discount,
-                                   rates.actor_rate, plant.periodic, work)
+                                   rates.actor_rate, plant.periodic, work, trace, pending)
             else:
                 actor_exploration_update(actor, prev_indices, prev_values, n_prev,
                                          rates.actor_rate * delta * applied_exploration)
@@ -240,8 +255,11 @@ def run_trial(
         u, applied_exploration = explore(saturate(raw_policy, u_max), exploration[k], u_max)
         prev_indices, indices = indices, prev_indices
         prev_values, values = values, prev_values
+        prev_factors, factors = factors, prev_factors
+        prev_starts, starts = starts, prev_starts
         previous_observation, observation = observation, previous_observation
         n_prev = n
+    flush_trace(critic, trace)
     return 0
 
 

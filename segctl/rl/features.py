@@ -235,10 +235,19 @@ def advance(counter: np.ndarray, active: np.ndarray) -> None:
 @njit(cache=True)
 def active_features(x: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray, scratch: np.ndarray) -> int:
     """Flat indices and values of the active features at x (their outer product); returns how many."""
+    return separable_features(x, grid, indices, values, scratch, np.empty(x.shape[0], dtype=np.int64))
+
+
+@njit(cache=True)
+def separable_features(
+    x: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray, factors: np.ndarray, starts: np.ndarray
+) -> int:
+    """`active_features`, keeping the separable form too: each dimension's window `starts[d]` and
+    normalised `factors[d]`, whose outer product the flat (indices, values) are."""
     dims = x.shape[0]
     active = grid.active
     strides = grid.strides
-    starts = np.empty(dims, dtype=np.int64)
+    scratch = factors
     for d in range(dims):
         starts[d] = window_factors(x[d], grid, d, scratch[d])
     total = 1
@@ -319,15 +328,18 @@ def dimension_slopes(
 
 
 @njit(cache=True)
-def value_gradient(weights: np.ndarray, x: np.ndarray, grid: GridRecord, gradient: np.ndarray, scratch: np.ndarray) -> float:
+def value_gradient(
+    weights: np.ndarray, x: np.ndarray, grid: GridRecord, gradient: np.ndarray, scratch: np.ndarray,
+    starts: np.ndarray,
+) -> float:
     """V(x) = theta' phi(x) and dV/dx (into `gradient`), from the separable factors and their slopes.
 
     d/dx_d prod_e f_e = f_d' prod_{e != d} f_e, summed over the active features with their weights.
-    `scratch` is (2 * dims, widest): factors in the first dims rows, slopes in the rest.
+    `scratch` is (2 * dims, widest): factors in the first dims rows, slopes in the rest; `starts`
+    receives each dimension's window start.
     """
     dims = x.shape[0]
     active = grid.active
-    starts = np.empty(dims, dtype=np.int64)
     for d in range(dims):
         starts[d] = window_factors(x[d], grid, d, scratch[d])
         dimension_slopes(x[d], grid.lows[d], grid.spacings[d], grid.counts[d], grid.variances[d], active[d],

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from segctl.rl.features import GridRecord, linear_value, value_gradient
-from segctl.rl.updates import add_features, saturate
+from segctl.rl.updates import Trace, add_features, pending_gradient, saturate
 from segctl.segway.reward import wrapped
 
 
@@ -37,12 +37,13 @@ class ModelWork(NamedTuple):
     next_observation: np.ndarray  # (dims,)
     gradient: np.ndarray  # (dims,)
     scratch: np.ndarray  # (2 * dims, widest)
+    starts: np.ndarray  # (dims,) int64
 
 
 @njit(cache=True)
 def model_work(dims: int, widest: int) -> ModelWork:
     return ModelWork(np.empty(dims + 1), np.empty(dims + 1), np.empty(dims + 1), np.empty(dims), np.empty(dims),
-                     np.empty((2 * dims, widest)))
+                     np.empty((2 * dims, widest)), np.empty(dims, dtype=np.int64))
 
 
 @njit(cache=True)
@@ -102,8 +103,11 @@ def lookahead_gradient(
     critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord,
     indices: np.ndarray, values: np.ndarray, n: int, observation: np.ndarray,
     u_max: float, input_weight: float, discount: float, periodic: np.ndarray, work: ModelWork,
+    trace: Trace, pending: bool,
 ) -> float:
-    """dQ/du at u = pi(x) through the learned model; 0 where the saturated policy cannot follow it."""
+    """dQ/du at u = pi(x) through the learned model; 0 where the saturated policy cannot follow it.
+
+    With pending trace updates, dV/dx' includes the trace's pending part of theta."""
     raw = linear_value(actor, indices, values, n)
     u = saturate(raw, u_max)
     dims = observation.shape[0]
@@ -111,7 +115,9 @@ def lookahead_gradient(
     for d in range(dims):
         following = observation[d] + work.prediction[d]
         work.next_observation[d] = wrapped(following) if periodic[d] else following
-    value_gradient(critic, work.next_observation, grid, work.gradient, work.scratch)
+    value_gradient(critic, work.next_observation, grid, work.gradient, work.scratch, work.starts)
+    if pending:
+        pending_gradient(trace, work.starts, work.scratch[:dims], work.scratch[dims:], grid.active, work.gradient)
     model_input_slope(model, indices, values, n, work.slope)
     gradient = work.slope[dims] - 2.0 * input_weight * u
     for d in range(dims):
@@ -126,8 +132,9 @@ def actor_model_update(
     critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord,
     indices: np.ndarray, values: np.ndarray, n: int, observation: np.ndarray,
     u_max: float, input_weight: float, discount: float, rate: float, periodic: np.ndarray, work: ModelWork,
+    trace: Trace, pending: bool,
 ) -> None:
     """vartheta <- vartheta + alpha_a dQ/du phi(x): MLAC's actor step."""
     gradient = lookahead_gradient(critic, actor, model, grid, indices, values, n, observation, u_max, input_weight,
-                                  discount, periodic, work)
+                                  discount, periodic, work, trace, pending)
     add_features(actor, indices, values, n, rate * gradient)

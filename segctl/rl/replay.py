@@ -32,6 +32,7 @@ from segctl.rl.process_model import (
 from segctl.rl.updates import (
     actor_exploration_update,
     critic_td0_update,
+    empty_trace,
     saturate,
     td_error,
 )
@@ -86,6 +87,7 @@ def replay_updates(
     next_indices = np.empty(max_active, dtype=np.int64)
     next_values = np.empty(max_active)
     work: ModelWork = model_work(dims, widest)
+    no_trace = empty_trace(1, 1, dims, widest)  # replay runs between trials: theta holds everything
     for pick in picks:
         observation = buffer.observations[pick]
         u = buffer.inputs[pick]
@@ -99,7 +101,7 @@ def replay_updates(
                           periodic, work.target)
             model_update(model, indices, values, n, u, model_rate, work)
             actor_model_update(critic, actor, model, grid, indices, values, n, observation, u_max, input_weight,
-                               discount, actor_rate, periodic, work)
+                               discount, actor_rate, periodic, work, no_trace, False)
         else:
             policy = saturate(linear_value(actor, indices, values, n), u_max)
             actor_exploration_update(actor, indices, values, n, actor_rate * delta * (u - policy))

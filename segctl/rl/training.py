@@ -83,6 +83,7 @@ def learner_settings(
         sample_time=config.trial.sample_time,
         substeps=integrator_steps(config.trial.sample_time, config.integrator, config.max_substep),
         integrator=config.integrator,
+        trace_update=learning.trace_update,
         steps=steps,
         segway=config.segway.as_array(),
         encoder=encoder,

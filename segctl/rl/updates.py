@@ -9,6 +9,19 @@
 The trace is truncated: it keeps the last `window` feature vectors, the ones whose weight
 (lambda gamma)^age is at least the config's `trace_tolerance`, and applies the decay when
 it reads them, so e_k is never stored as a dense vector.
+
+Two exact ways to apply Eq. 2.1.13 (`learning.trace_update`):
+- "direct": every step adds alpha_c delta_k (lambda gamma)^age phi_j to theta for every entry:
+  window x active weights a step (37 x 625 for the full state);
+- "pending" (default): each entry j keeps its coefficient c_j = sum alpha_c delta_k (lambda gamma)^age
+  and is added to theta once, when it leaves the window (or the trial ends). Meanwhile
+  theta_k = theta_applied + sum_j c_j phi_j, so
+
+      V(x) = theta_applied' phi(x) + sum_j c_j phi_j' phi(x),
+      phi_j' phi(x) = prod_d f_{j,d}' f_d(x)          (the features are separable, Eq. 2.1.20),
+
+  one dot product of two `active`-vectors per dimension and entry instead of a weight update
+  per feature: window + active operations a step, plus window x dims x active per value.
 """
 
 from __future__ import annotations
@@ -18,6 +31,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from segctl.rl.features import linear_value
+
 
 class Trace(NamedTuple):
     """The truncated eligibility trace: a ring of the last `window` sparse feature vectors."""
@@ -26,14 +41,59 @@ class Trace(NamedTuple):
     values: np.ndarray  # (window, max_active)
     sizes: np.ndarray  # (window,) int64: features stored in each slot
     cursor: np.ndarray  # int64[2]: newest slot, slots filled
+    starts: np.ndarray  # (window, dims) int64: each entry's window start per dimension
+    factors: np.ndarray  # (window, dims, widest): its separable factors
+    pending: np.ndarray  # (window,): c_j, not yet in theta ("pending" updates)
 
 
 @njit(cache=True)
-def empty_trace(window: int, max_active: int) -> Trace:
+def empty_trace(window: int, max_active: int, dims: int, widest: int) -> Trace:
     return Trace(
         np.empty((window, max_active), dtype=np.int64), np.empty((window, max_active)),
         np.zeros(window, dtype=np.int64), np.zeros(2, dtype=np.int64),
+        np.zeros((window, dims), dtype=np.int64), np.zeros((window, dims, widest)), np.zeros(window),
     )
+
+
+@njit(cache=True)
+def critic_value(
+    critic: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, trace: Trace, starts: np.ndarray,
+    factors: np.ndarray, active: np.ndarray, pending: bool,
+) -> float:
+    """V(x) = theta_k' phi(x) (Eq. 2.1.18), with theta_k's pending part when the updates are pending."""
+    value = linear_value(critic, indices, values, n)
+    if pending:
+        value += pending_value(trace, starts, factors, active)
+    return value
+
+
+@njit(cache=True)
+def pending_gradient(
+    trace: Trace, starts: np.ndarray, factors: np.ndarray, slopes: np.ndarray, active: np.ndarray,
+    gradient: np.ndarray,
+) -> None:
+    """Add d/dx sum_j c_j prod_d f_{j,d}' f_d(x) = sum_j c_j (f_{j,d}' f_d'(x)) prod_{e != d} (f_{j,e}' f_e(x))."""
+    window = trace.sizes.shape[0]
+    dims = starts.shape[0]
+    dots = np.empty(dims)
+    slope_dots = np.empty(dims)
+    for age in range(trace.cursor[1]):
+        slot = (trace.cursor[0] - age) % window
+        if trace.pending[slot] == 0.0:
+            continue
+        for d in range(dims):
+            offset = starts[d] - trace.starts[slot, d]
+            dots[d] = 0.0
+            slope_dots[d] = 0.0
+            for a in range(max(0, offset), min(active[d], active[d] + offset)):
+                dots[d] += trace.factors[slot, d, a] * factors[d, a - offset]
+                slope_dots[d] += trace.factors[slot, d, a] * slopes[d, a - offset]
+        for d in range(dims):
+            term = trace.pending[slot] * slope_dots[d]
+            for e in range(dims):
+                if e != d:
+                    term *= dots[e]
+            gradient[d] += term
 
 
 @njit(cache=True)
@@ -43,16 +103,81 @@ def td_error(reward: float, discount: float, value: float, previous_value: float
 
 
 @njit(cache=True)
-def push_trace(trace: Trace, indices: np.ndarray, values: np.ndarray, n: int) -> None:
-    """e_k = lambda gamma e_{k-1} + phi(x_{k-1}) (Eq. 2.1.12): phi(x_{k-1}) becomes the newest entry."""
+def push_trace(
+    trace: Trace, indices: np.ndarray, values: np.ndarray, n: int, starts: np.ndarray, factors: np.ndarray,
+    critic: np.ndarray,
+) -> None:
+    """e_k = lambda gamma e_{k-1} + phi(x_{k-1}) (Eq. 2.1.12): phi(x_{k-1}) becomes the newest entry.
+
+    The entry it replaces has left the window: its pending coefficient goes into theta now.
+    """
     window = trace.sizes.shape[0]
     head = (trace.cursor[0] + 1) % window
+    if trace.cursor[1] == window:
+        apply_entry(critic, trace, head)
     trace.cursor[0] = head
     trace.cursor[1] = min(trace.cursor[1] + 1, window)
     trace.sizes[head] = n
     for j in range(n):
         trace.indices[head, j] = indices[j]
         trace.values[head, j] = values[j]
+    for d in range(starts.shape[0]):
+        trace.starts[head, d] = starts[d]
+        for a in range(factors.shape[1]):
+            trace.factors[head, d, a] = factors[d, a]
+    trace.pending[head] = 0.0
+
+
+@njit(cache=True)
+def apply_entry(critic: np.ndarray, trace: Trace, slot: int) -> None:
+    """theta += c_j phi_j for one entry, which then holds nothing pending."""
+    add_features(critic, trace.indices[slot], trace.values[slot], trace.sizes[slot], trace.pending[slot])
+    trace.pending[slot] = 0.0
+
+
+@njit(cache=True)
+def flush_trace(critic: np.ndarray, trace: Trace) -> None:
+    """Every pending coefficient into theta (at the end of a trial): theta is then complete."""
+    window = trace.sizes.shape[0]
+    for age in range(trace.cursor[1]):
+        apply_entry(critic, trace, (trace.cursor[0] - age) % window)
+
+
+@njit(cache=True)
+def accumulate_pending(trace: Trace, step: float, decay: float) -> None:
+    """Eq. 2.1.13 without touching theta: c_j += alpha_c delta_k (lambda gamma)^age_j."""
+    window = trace.sizes.shape[0]
+    weight = step
+    for age in range(trace.cursor[1]):
+        trace.pending[(trace.cursor[0] - age) % window] += weight
+        weight *= decay
+
+
+@njit(cache=True)
+def separable_dot(trace: Trace, slot: int, starts: np.ndarray, factors: np.ndarray, active: np.ndarray) -> float:
+    """phi_j' phi(x) = prod_d f_{j,d}' f_d(x), each factor a dot product over the two windows' overlap."""
+    product = 1.0
+    for d in range(starts.shape[0]):
+        offset = starts[d] - trace.starts[slot, d]  # x's window starts this many centres later
+        total = 0.0
+        for a in range(max(0, offset), min(active[d], active[d] + offset)):
+            total += trace.factors[slot, d, a] * factors[d, a - offset]
+        if total == 0.0:
+            return 0.0
+        product *= total
+    return product
+
+
+@njit(cache=True)
+def pending_value(trace: Trace, starts: np.ndarray, factors: np.ndarray, active: np.ndarray) -> float:
+    """sum_j c_j phi_j' phi(x): what the pending coefficients add to V(x)."""
+    window = trace.sizes.shape[0]
+    total = 0.0
+    for age in range(trace.cursor[1]):
+        slot = (trace.cursor[0] - age) % window
+        if trace.pending[slot] != 0.0:
+            total += trace.pending[slot] * separable_dot(trace, slot, starts, factors, active)
+    return total
 
 
 @njit(cache=True)
