@@ -348,6 +348,10 @@ class ModelConfig(StrictModel):
     """MLAC's process model: affine in u, linear in the critic's features, fitted by normalised LMS."""
 
     rate: Annotated[float, Field(gt=0, lt=2)] = Field(0.5, description="normalised LMS step (stable below 2)")
+    critic_rate: NonNegative = Field(
+        0.0, description="with replay: a TD(0) critic step on each replayed state's model transition under the "
+        "current policy (0: off)",
+    )
 
 
 class TrialConfig(StrictModel):
@@ -402,6 +406,9 @@ class TrainAcConfig(StrictModel):
             raise ValueError("replay.updates > 0 needs learning.algorithm = 'er-ac' or 'mlac'; 'ac' replays nothing")
         if self.replay.updates > 0 and self.replay.capacity == 0:
             raise ValueError("replay.updates > 0 needs replay.capacity > 0")
+        if self.model.critic_rate > 0 and (algorithm != "mlac" or self.replay.updates == 0):
+            raise ValueError("model.critic_rate > 0 needs learning.algorithm = 'mlac' and replay.updates > 0: "
+                             "its updates run on replayed states")
         check_time_grid(self.trial.duration, self.trial.sample_time, self.max_substep, MAX_STEPS_PER_TRIAL, "trial.duration")
         unknown = [name for name in self.observed if name not in STATE_NAMES]
         if unknown:

@@ -128,6 +128,15 @@ class Literal:
             self.theta = self.theta + replay.critic_rate * delta * phi
             if algorithm == "mlac":
                 self.model_step(observation, u, following, reward)
+                if self.config.model.critic_rate > 0:  # TD(0) on the model's transition under the policy
+                    policy = self.sat(self.vartheta @ phi)
+                    dims = len(observation)
+                    predicted = np.array([phi @ (self.model[:, o, 0] + self.model[:, o, 1] * policy) for o in range(dims + 1)])
+                    imagined = observation + predicted[:dims]
+                    imagined[0] = wrap(imagined[0])
+                    imagined_reward = predicted[dims] - self.input_weight * policy * policy
+                    delta = imagined_reward + self.gamma * self.value(imagined) - self.value(observation)
+                    self.theta = self.theta + self.config.model.critic_rate * delta * phi
                 self.vartheta = self.vartheta + replay.actor_rate * self.lookahead_gradient(observation) * phi
             else:
                 self.vartheta = self.vartheta + replay.actor_rate * delta * (u - self.sat(self.vartheta @ phi)) * phi
@@ -158,10 +167,11 @@ def test_learning_trial_matches_the_literal_learner(algorithm: str) -> None:
         assert changed > 1e-4  # the lookahead step moved the actor
 
 
-@pytest.mark.parametrize("algorithm", ["er-ac", "mlac"])
-def test_replay_matches_the_literal_learner(algorithm: str) -> None:
+@pytest.mark.parametrize(("algorithm", "model_critic_rate"), [("er-ac", 0.0), ("mlac", 0.0), ("mlac", 0.4)])
+def test_replay_matches_the_literal_learner(algorithm: str, model_critic_rate: float) -> None:
     data = {**SMALL, "learning": {**SMALL["learning"], "algorithm": algorithm},
-            "replay": {"capacity": 3, "updates": 7, "critic_rate": 0.3, "actor_rate": 0.02}}
+            "replay": {"capacity": 3, "updates": 7, "critic_rate": 0.3, "actor_rate": 0.02},
+            "model": {"critic_rate": model_critic_rate}}
     config = validate_config(TrainAcConfig, data)
     learner = random_learner(config, 7)
     literal = Literal(config, learner.settings, learner.critic, learner.actor, learner.model)
@@ -244,6 +254,7 @@ def test_checkpoint_of_another_algorithm_is_refused() -> None:
     ({"learning": {"algorithm": "mlac"}, "replay": {"updates": 10, "capacity": 0}}, "needs replay.capacity > 0"),
     ({"learning": {"algorithm": "sac"}}, "learning.algorithm"),
     ({"model": {"rate": 2.5}}, "model.rate"),
+    ({"learning": {"algorithm": "mlac"}, "model": {"critic_rate": 0.3}}, "its updates run on replayed states"),
 ])
 def test_inconsistent_learner_settings_are_refused(data: dict, message: str) -> None:
     with pytest.raises(InputError, match=message):

@@ -132,6 +132,7 @@ class LearnerSettings:
     replay_actor_rate: float = 0.0
     integrator: str = "rk4"
     trace_update: str = "pending"
+    model_critic_rate: float = 0.0
 
     def plant(self) -> PlantRecord:
         if self.encoder.enabled:  # a code has no angles
@@ -303,7 +304,7 @@ class ActorCritic:
         grid, plant, _, rates = self._records
         replay_updates(self.critic, self.actor, self.model, grid, self.buffer, np.asarray(picks, dtype=np.int64),
                        s.algorithm == "mlac", s.discount, s.replay_critic_rate, s.replay_actor_rate, s.model_rate,
-                       float(s.segway[14]), s.input_weight, plant.periodic)
+                       float(s.segway[14]), s.input_weight, plant.periodic, s.model_critic_rate)
 
     @property
     def transitions_held(self) -> int:

@@ -99,6 +99,18 @@ def model_update(
 
 
 @njit(cache=True)
+def predict_next(
+    model: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, observation: np.ndarray,
+    periodic: np.ndarray, work: ModelWork,
+) -> None:
+    """work.next_observation = f^(x, u) (angles wrapped); work.prediction[-1] = r^_x(x, u)."""
+    model_prediction(model, indices, values, n, u, work.prediction)
+    for d in range(observation.shape[0]):
+        following = observation[d] + work.prediction[d]
+        work.next_observation[d] = wrapped(following) if periodic[d] else following
+
+
+@njit(cache=True)
 def lookahead_gradient(
     critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord,
     indices: np.ndarray, values: np.ndarray, n: int, observation: np.ndarray,
@@ -111,10 +123,7 @@ def lookahead_gradient(
     raw = linear_value(actor, indices, values, n)
     u = saturate(raw, u_max)
     dims = observation.shape[0]
-    model_prediction(model, indices, values, n, u, work.prediction)
-    for d in range(dims):
-        following = observation[d] + work.prediction[d]
-        work.next_observation[d] = wrapped(following) if periodic[d] else following
+    predict_next(model, indices, values, n, u, observation, periodic, work)
     value_gradient(critic, work.next_observation, grid, work.gradient, work.scratch, work.starts)
     if pending:
         pending_gradient(trace, work.starts, work.scratch[:dims], work.scratch[dims:], grid.active, work.gradient)
@@ -125,6 +134,27 @@ def lookahead_gradient(
     if (raw >= u_max and gradient > 0.0) or (raw <= -u_max and gradient < 0.0):
         return 0.0
     return gradient
+
+
+@njit(cache=True)
+def critic_model_update(
+    critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord,
+    indices: np.ndarray, values: np.ndarray, n: int, observation: np.ndarray,
+    u_max: float, input_weight: float, discount: float, rate: float, periodic: np.ndarray, work: ModelWork,
+) -> None:
+    """A TD(0) update of the critic on the model's transition under the current policy (Dyna-style):
+
+    u = sat(pi(x)), x' = f^(x, u), r = r^_x(x, u) - P u^2, delta = r + gamma V(x') - V(x),
+    theta <- theta + alpha delta phi(x). The critic then learns the value of the policy itself,
+    not of the exploring behaviour, at no cost in trials.
+    """
+    u = saturate(linear_value(actor, indices, values, n), u_max)
+    dims = observation.shape[0]
+    predict_next(model, indices, values, n, u, observation, periodic, work)
+    following_value = value_gradient(critic, work.next_observation, grid, work.gradient, work.scratch, work.starts)
+    reward = work.prediction[dims] - input_weight * u * u
+    delta = reward + discount * following_value - linear_value(critic, indices, values, n)
+    add_features(critic, indices, values, n, rate * delta)
 
 
 @njit(cache=True)

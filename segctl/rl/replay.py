@@ -7,7 +7,9 @@ uniformly (by the trainer's seeded generator) are replayed:
     delta = r + gamma V(x') - V(x)                                   (Eq. 2.1.10)
     theta <- theta + alpha_c,replay delta phi(x)                       (Eq. 2.1.13, lambda = 0)
     er-ac:  vartheta <- vartheta + alpha_a,replay delta (u - sat(pi(x))) phi(x)   (Eq. 2.1.16)
-    mlac:   the model learns the transition, the actor takes its lookahead step.
+    mlac:   the model learns the transition, the actor takes its lookahead step, and (with
+            model.critic_rate > 0) the critic a TD(0) step on the model's transition under the
+            current policy (Dyna-style: the value of the policy, not of the exploration).
 
 The exploration of a replayed input is measured against the policy as it is now, which
 is what makes old transitions informative (Adam et al., Section III). Replays cost
@@ -25,6 +27,7 @@ from segctl.rl.features import GridRecord, active_features, linear_value
 from segctl.rl.process_model import (
     ModelWork,
     actor_model_update,
+    critic_model_update,
     model_targets,
     model_update,
     model_work,
@@ -72,7 +75,7 @@ def store_transition(
 def replay_updates(
     critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord, buffer: ReplayBuffer,
     picks: np.ndarray, model_learner: bool, discount: float, critic_rate: float, actor_rate: float,
-    model_rate: float, u_max: float, input_weight: float, periodic: np.ndarray,
+    model_rate: float, u_max: float, input_weight: float, periodic: np.ndarray, model_critic_rate: float,
 ) -> None:
     """Replay the transitions at `picks`, in that order (see the module docstring)."""
     dims = buffer.observations.shape[1]
@@ -100,6 +103,9 @@ def replay_updates(
             model_targets(observation, buffer.next_observations[pick], buffer.rewards[pick], u, input_weight,
                           periodic, work.target)
             model_update(model, indices, values, n, u, model_rate, work)
+            if model_critic_rate > 0.0:
+                critic_model_update(critic, actor, model, grid, indices, values, n, observation, u_max, input_weight,
+                                    discount, model_critic_rate, periodic, work)
             actor_model_update(critic, actor, model, grid, indices, values, n, observation, u_max, input_weight,
                                discount, actor_rate, periodic, work, no_trace, False)
         else:

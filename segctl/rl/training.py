@@ -89,6 +89,7 @@ def learner_settings(
         encoder=encoder,
         algorithm=learning.algorithm,
         model_rate=config.model.rate,
+        model_critic_rate=config.model.critic_rate,
         replay_capacity=config.replay.capacity if config.replay.updates > 0 else 0,
         replay_updates=config.replay.updates,
         replay_critic_rate=config.replay.critic_rate,
