@@ -138,15 +138,53 @@ def train_ac(
     encoder: Annotated[
         Optional[str], typer.Option("--encoder", help="Observe through this train-sae run's encoder (Algorithm 3).")
     ] = None,
+    seeds: Annotated[
+        Optional[str], typer.Option("--seeds", help="Several seeds at once, each its own run: 0-9, 1,4,7 or a mix.")
+    ] = None,
+    jobs: Annotated[Optional[int], typer.Option("--jobs", help="Processes for --seeds (default: every core).")] = None,
 ) -> None:
     """Learn to balance with the actor-critic of Algorithm 1 (Algorithm 3 with --encoder)."""
 
     def body() -> None:
         from segctl.commands import train_ac
+        from segctl.errors import InputError
 
-        _print_summary(*_launch(train_ac.prepare, config, set_, seed, resume=resume, encoder=encoder))
+        if seeds is None:
+            if jobs is not None:
+                raise InputError("--jobs goes with --seeds")
+            _print_summary(*_launch(train_ac.prepare, config, set_, seed, resume=resume, encoder=encoder))
+            return
+        if seed is not None or resume is not None:
+            raise InputError("--seeds runs new runs: drop --seed and --resume")
+        _train_seeds(config, set_, seeds, encoder, jobs)
 
     _guarded(body)
+
+
+def _train_seeds(config: Path | None, overrides: list[str] | None, seeds: str, encoder: str | None,
+                 jobs: int | None) -> None:
+    from rich.console import Console
+
+    from segctl.commands.train_ac_seeds import parse_seeds, run_seeds
+    from segctl.errors import RunFailed
+    from segctl.progress import progress_bar
+
+    chosen = parse_seeds(seeds)
+    console = Console()
+    with progress_bar("train-ac seeds", len(chosen)) as advance:
+        def done(seed: int, run_id: str, summary: dict | None, error: str | None) -> None:
+            advance(status=f"seed {seed}: " + (f"first balanced {summary['first_balanced_trial']}" if summary else "failed"))
+
+        results = run_seeds(_context(), config, overrides, chosen, encoder, jobs, done)
+    failed = [(seed, error) for seed, _, _, error in results if error]
+    for seed, run_id, summary, error in results:
+        if summary is not None:
+            console.print(f"seed {seed}: [bold]{run_id}[/]  first_balanced_trial {summary['first_balanced_trial']}"
+                          f"  final_greedy_return {summary['final_greedy_return']:.6g}")
+        else:
+            console.print(f"seed {seed}: [red]{error}[/]")
+    if failed:
+        raise RunFailed(f"{len(failed)} of {len(results)} seeds failed (seed {failed[0][0]}: {failed[0][1]})")
 
 
 DataOption = Annotated[Optional[str], typer.Option("--data", help="A collect run (or a data.h5 path).")]

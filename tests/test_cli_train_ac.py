@@ -184,3 +184,31 @@ def test_every_algorithm_trains_extends_evaluates_and_reports(segctl, runs_dir: 
     segctl("report", straight.name, plain.name, check=True)
     page = next(runs_dir.glob("report/*/index.html")).read_text()
     assert "compare-algorithms.png" in page and preset.removesuffix("-link.toml") in page
+
+
+def test_several_seeds_in_one_command_are_the_single_seed_runs(segctl, runs_dir: Path) -> None:
+    """--seeds 0-2 on two processes: three ordinary runs, each bit for bit `--seed N`'s (seconds aside)."""
+    arguments = ["--config", CONFIGS / "mlac-link.toml", "--set", "trials=12", "--set", "eval_every=4"]
+    result = segctl("train-ac", *arguments, "--seeds", "0-2", "--jobs", "2", check=True)
+    batch = {json.loads((run / "run.json").read_text())["seed"]: run for run in run_dirs(runs_dir, "train-ac")}
+    assert sorted(batch) == [0, 1, 2] and all(f"seed {s}: " in result.stdout for s in batch)
+    segctl("train-ac", *arguments, "--seed", "2", check=True)
+    single = next(p for p in run_dirs(runs_dir, "train-ac") if p not in batch.values())
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]
+    assert strip(records(batch[2])) == strip(records(single))
+    a, b = (np.load(p / "policy.npz", allow_pickle=False) for p in (batch[2], single))
+    np.testing.assert_array_equal(a["actor"], b["actor"])
+    assert strip(records(batch[0])) != strip(records(batch[2]))
+
+
+@pytest.mark.parametrize(("arguments", "message"), [
+    (["--seeds", "3-1"], "the range 3-1 is empty"),
+    (["--seeds", "a-b"], "give seeds as 0-9"),
+    (["--seeds", "0-1", "--seed", "2"], "drop --seed and --resume"),
+    (["--seeds", "0-1", "--jobs", "0"], "--jobs must be 1 to 256"),
+    (["--jobs", "2"], "--jobs goes with --seeds"),
+    (["--seeds", "0-1", "--set", "learning.discount=2"], "learning.discount"),
+])
+def test_bad_seeds_exit_2_with_nothing_written(segctl, runs_dir: Path, arguments: list[str], message: str) -> None:
+    assert_input_error(segctl("train-ac", *QUICK, *arguments), message)
+    assert run_dirs(runs_dir, "train-ac") == []

@@ -1,0 +1,103 @@
+"""`segctl train-ac --seeds 0-9`: several seeds of one config on all cores, each its own run.
+
+Every seed is prepared here first (so a bad config or encoder is one error, exit 2, before
+anything runs), then run by a pool of worker processes through the same `train_ac.prepare`
+and `runner.execute` as the single-seed command: each seed is an ordinary train-ac run,
+bit for bit the run `segctl train-ac --seed N` makes. Workers share numba's on-disk cache,
+so only the first compiles. Ctrl-C reaches the workers with the command (one process
+group): their runs end `interrupted` and can be resumed one by one.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from segctl.errors import InputError, RunInterrupted, SegctlError
+from segctl.memory import check_memory
+from segctl.runner import Context
+
+MAX_SEEDS = 10_000
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0-9', '3,5,8' or a mix ('0-3,10') -> the seeds, in order, each once."""
+    seeds: list[int] = []
+    for part in text.replace(" ", "").split(","):
+        if not part:
+            continue
+        low, dash, high = part.partition("-")
+        try:
+            first, last = (int(low), int(high)) if dash else (int(part), int(part))
+        except ValueError:
+            raise InputError(f"--seeds {text!r}: give seeds as 0-9, 1,4,7 or a mix of both") from None
+        if first > last:
+            raise InputError(f"--seeds {text!r}: the range {part} is empty")
+        if last - first + len(seeds) >= MAX_SEEDS:
+            raise InputError(f"--seeds {text!r}: at most {MAX_SEEDS} seeds")
+        seeds.extend(seed for seed in range(first, last + 1) if seed not in seeds)
+    if not seeds:
+        raise InputError("--seeds needs at least one seed")
+    return seeds
+
+
+@dataclass(frozen=True)
+class SeedJob:
+    root: str
+    memory_budget: float
+    config_path: str | None
+    overrides: list[str]
+    seed: int
+    encoder: str | None
+
+
+def _run_seed(job: SeedJob) -> tuple[int, str, dict[str, Any] | None, str | None]:
+    """One seed in a worker: (seed, run id or '', summary or None, error or None)."""
+    from segctl.commands import train_ac
+    from segctl.progress import show_progress
+    from segctl.runner import execute
+
+    show_progress(False)
+    context = Context(Path(job.root), job.memory_budget)
+    try:
+        plan = train_ac.prepare(context, Path(job.config_path) if job.config_path else None, job.overrides, job.seed,
+                                encoder=job.encoder)
+        run, summary = execute(plan, context)
+        return job.seed, run.id, summary, None
+    except (SegctlError, KeyboardInterrupt) as error:
+        return job.seed, "", None, str(error) or type(error).__name__
+
+
+def run_seeds(
+    context: Context, config_path: Path | None, overrides: list[str] | None, seeds: list[int],
+    encoder: str | None, jobs: int | None, on_done: Any = None,
+) -> list[tuple[int, str, dict[str, Any] | None, str | None]]:
+    """Run `seeds` of one config on `jobs` processes (default: every core); one result per seed, in seed order."""
+    from segctl.commands import train_ac
+
+    jobs = (os.cpu_count() or 1) if jobs is None else jobs
+    if not 1 <= jobs <= 256:
+        raise InputError(f"--jobs must be 1 to 256, got {jobs}")
+    plans = [train_ac.prepare(context, config_path, overrides, seed, encoder=encoder) for seed in seeds]
+    workers = min(jobs, len(seeds))
+    check_memory([need for plan in plans[:workers] for need in plan.needs], context.memory_budget)
+    specs = [SeedJob(str(context.root), context.memory_budget, str(config_path) if config_path else None,
+                     list(overrides or []), seed, encoder) for seed in seeds]
+    results = {}
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures = [pool.submit(_run_seed, spec) for spec in specs]
+        for future in as_completed(futures):
+            seed, run_id, summary, error = future.result()
+            results[seed] = (seed, run_id, summary, error)
+            if on_done is not None:
+                on_done(seed, run_id, summary, error)
+    except KeyboardInterrupt:
+        pool.shutdown(wait=True, cancel_futures=True)  # the workers got the same Ctrl-C and end their runs
+        raise RunInterrupted("interrupted: the seeds that were running end `interrupted` (resume each with --resume)")
+    pool.shutdown(wait=True)
+    return [results[seed] for seed in seeds]
