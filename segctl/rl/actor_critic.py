@@ -25,7 +25,13 @@ import numpy as np
 from numba import njit
 
 from segctl.rl.encoder_kernel import EncoderArrays, EncoderRecord, encode_state
-from segctl.rl.features import GridRecord, RbfGrid, linear_value, separable_features
+from segctl.rl.features import (
+    GridRecord,
+    RbfGrid,
+    linear_value,
+    separable_features,
+    window_sizes,
+)
 from segctl.rl.process_model import (
     actor_model_update,
     model_targets,
@@ -190,11 +196,7 @@ def run_trial(
     """
     u_max = plant.segway[14]
     dims = grid.lows.shape[0]
-    max_active = 1
-    widest = 0
-    for d in range(dims):
-        max_active *= grid.active[d]
-        widest = max(widest, grid.active[d])
+    max_active, widest = window_sizes(grid)
     trace = empty_trace(rates.window, max_active, dims, widest)
     work = model_work(dims, widest)
     decay = rates.trace_decay * rates.discount

@@ -221,6 +221,17 @@ def window_factors(x: float, grid: GridRecord, d: int, out: np.ndarray) -> int:
 
 
 @njit(cache=True)
+def window_sizes(grid: GridRecord) -> tuple[int, int]:
+    """(features in a window, widest dimension of it): prod_d active_d and max_d active_d."""
+    max_active = 1
+    widest = 0
+    for d in range(grid.active.shape[0]):
+        max_active *= grid.active[d]
+        widest = max(widest, grid.active[d])
+    return max_active, widest
+
+
+@njit(cache=True)
 def advance(counter: np.ndarray, active: np.ndarray) -> None:
     """The next window position of a mixed-radix counter over the active centres, last dimension fastest."""
     d = counter.shape[0] - 1

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from segctl.rl.features import GridRecord, active_features, linear_value
+from segctl.rl.features import GridRecord, active_features, linear_value, window_sizes
 from segctl.rl.process_model import (
     ModelWork,
     actor_model_update,
@@ -79,11 +79,7 @@ def replay_updates(
 ) -> None:
     """Replay the transitions at `picks`, in that order (see the module docstring)."""
     dims = buffer.observations.shape[1]
-    max_active = 1
-    widest = 0
-    for d in range(dims):
-        max_active *= grid.active[d]
-        widest = max(widest, grid.active[d])
+    max_active, widest = window_sizes(grid)
     scratch = np.empty((dims, widest))
     indices = np.empty(max_active, dtype=np.int64)
     values = np.empty(max_active)
