@@ -121,15 +121,16 @@ def algorithm_curve_figure(runs: list[Run], folder: Path, prefix: str) -> Figure
             continue
         trials, returns = zip(*greedy)
         first = (run.summary() or {}).get("first_balanced_trial")
-        ax.plot(trials, returns, lw=1.2, alpha=0.8, color=ALGORITHM_COLOURS.get(algorithm, "tab:gray"),
+        costs = [max(-r, 1e-3) for r in returns]  # returns are negative: their magnitude reads on a log axis
+        ax.plot(trials, costs, lw=1.2, alpha=0.8, color=ALGORITHM_COLOURS.get(algorithm, "tab:gray"),
                 label=algorithm if algorithm not in labelled else None)
         if first is not None:
             ax.axvline(first, color=ALGORITHM_COLOURS.get(algorithm, "tab:gray"), ls=":", lw=0.8)
         labelled.add(algorithm)
-    ax.set_yscale("symlog")
+    ax.set_yscale("log")
     ax.set_xscale("log")
     ax.set_xlabel("trial (log)")
-    ax.set_ylabel("greedy return")
+    ax.set_ylabel("- greedy return (cost, log; lower is better)")
     ax.legend(title="learning.algorithm (dotted: first balanced trial)", fontsize=8, title_fontsize=8)
     name = _save(fig, folder, f"{prefix}-algorithms.png")
     return name, "Greedy return during learning, one line per run, coloured by learning.algorithm; dotted lines mark each run's first balanced trial."
