@@ -460,6 +460,10 @@ class SaeConfig(StrictModel):
     )
     activation: Activation = "tanh"
     normalisation: Literal["standard", "none"] = "standard"
+    linear_path: bool = Field(
+        False, description="a linear encoder/decoder beside the network, started at PCA with the network's part "
+        "gated off: training starts where PCA ends (needs normalisation = 'standard')",
+    )
     variable_weights: list[NonNegative] = Field(
         default_factory=lambda: [1.0, 1.0, 1.0, 1.0], min_length=4, max_length=4,
         description="reconstruction weight of alpha, beta, alpha_dot, beta_dot",
@@ -489,6 +493,8 @@ class SaeConfig(StrictModel):
             raise ValueError(
                 f"pretrain.iterations needs {len(self.layers) - 1} entries (one per encoder layer), has {len(self.pretrain.iterations)}"
             )
+        if self.linear_path and self.normalisation != "standard":
+            raise ValueError("linear_path starts at PCA of standardised inputs: it needs normalisation = 'standard'")
         return self
 
 

@@ -108,3 +108,25 @@ def test_malicious_model_file_runs_no_code(tmp_path: Path) -> None:
     (tmp_path / "model.pt").write_bytes(b"\x00garbage")
     with pytest.raises(InputError, match="corrupt"):
         load_model(tmp_path)
+
+
+def test_linear_path_starts_as_pca3_and_exports_to_the_learners_encoder(tmp_path: Path) -> None:
+    """linear_path: before any training the model is PCA-3 exactly; trained, the compiled encoder equals torch's."""
+    rng = np.random.default_rng(3)
+    mixing = rng.normal(size=(4, 4))
+    states = np.tanh(rng.normal(size=(3000, 4))) @ mixing + np.array([0.1, 2.0, -0.3, 5.0])
+    untrained = validate_config(SaeConfig, {"layers": [4, 16, 3], "linear_path": True,
+                                            "pretrain": {"iterations": [0, 0]}, "finetune": {"iterations": 0}})
+    model = train_sae(states, untrained)
+    np.testing.assert_allclose(model.reconstruct(states), Pca.fit(states).reconstruct(states), rtol=1e-5, atol=1e-5)
+    trained = validate_config(SaeConfig, {"layers": [4, 16, 3], "linear_path": True, "dtype": "float64",
+                                          "pretrain": {"iterations": [1, 1]}, "finetune": {"iterations": 5}})
+    model = train_sae(states, trained)
+    assert np.abs(model.encoder_gate.detach().numpy()).max() > 1e-3  # the network's part was switched on
+    np.testing.assert_allclose(model.encoder_arrays().encode(states[:50]), model.encode(states[:50]), rtol=1e-9, atol=1e-9)
+    save_model(model, tmp_path)
+    loaded, description = load_model(tmp_path)
+    assert description["linear_path"] is True
+    np.testing.assert_array_equal(loaded.encode(states[:20]), model.encode(states[:20]))
+    with pytest.raises(InputError, match="normalisation = 'standard'"):
+        validate_config(SaeConfig, {"linear_path": True, "normalisation": "none"})

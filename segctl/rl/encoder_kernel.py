@@ -9,7 +9,7 @@ is the chosen columns of the state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -27,11 +27,13 @@ class EncoderRecord(NamedTuple):
     activation: int
     input_mean: np.ndarray
     input_scale: np.ndarray
+    skip: np.ndarray
 
 
 @dataclass(frozen=True)
 class EncoderArrays:
-    """Layers y = act(W x + b), the last one linear; inputs standardised by (x - mean) / scale."""
+    """Layers y = act(W x + b), the last one linear; inputs standardised by (x - mean) / scale;
+    optionally a linear path, code += skip @ standardised input."""
 
     weights: np.ndarray  # all W matrices, row-major, concatenated
     biases: np.ndarray  # all b vectors, concatenated
@@ -39,6 +41,7 @@ class EncoderArrays:
     activation: int
     input_mean: np.ndarray
     input_scale: np.ndarray
+    skip: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (code, input) linear path, or empty
 
     @classmethod
     def none(cls) -> "EncoderArrays":
@@ -46,7 +49,8 @@ class EncoderArrays:
 
     @classmethod
     def from_layers(
-        cls, layers: list[tuple[np.ndarray, np.ndarray]], activation: str, mean: np.ndarray, scale: np.ndarray
+        cls, layers: list[tuple[np.ndarray, np.ndarray]], activation: str, mean: np.ndarray, scale: np.ndarray,
+        skip: np.ndarray | None = None,
     ) -> "EncoderArrays":
         return cls(
             np.concatenate([np.ascontiguousarray(w, dtype=np.float64).ravel() for w, _ in layers]),
@@ -55,6 +59,7 @@ class EncoderArrays:
             activation_code(activation),
             np.asarray(mean, dtype=np.float64),
             np.asarray(scale, dtype=np.float64),
+            np.zeros((0, 0)) if skip is None else np.ascontiguousarray(skip, dtype=np.float64),
         )
 
     @property
@@ -66,7 +71,8 @@ class EncoderArrays:
         return int(self.shapes[-1, 0]) if self.enabled else 0
 
     def record(self) -> EncoderRecord:
-        return EncoderRecord(self.weights, self.biases, self.shapes, self.activation, self.input_mean, self.input_scale)
+        return EncoderRecord(self.weights, self.biases, self.shapes, self.activation, self.input_mean, self.input_scale,
+                             self.skip)
 
     def encode(self, states: np.ndarray) -> np.ndarray:
         """Codes of a batch of full states (N, 4) -> (N, code_size), as the learner computes them."""
@@ -101,8 +107,10 @@ def encode_state(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> 
     current = np.empty(width)
     following = np.empty(width)
     n_in = state.shape[0]
+    standardised = np.empty(n_in)
     for j in range(n_in):
-        current[j] = (state[j] - input_mean[j]) / input_scale[j]
+        standardised[j] = (state[j] - input_mean[j]) / input_scale[j]
+        current[j] = standardised[j]
     w_offset = 0
     b_offset = 0
     layers = shapes.shape[0]
@@ -119,5 +127,9 @@ def encode_state(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> 
         w_offset += n_out * n_in
         b_offset += n_out
         current, following = following, current
+    skip = encoder.skip
     for j in range(out.shape[0]):
         out[j] = current[j]
+        if skip.shape[0] > 0:
+            for c in range(n_in):
+                out[j] += skip[j, c] * standardised[c]

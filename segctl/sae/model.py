@@ -36,12 +36,18 @@ def activation_module(name: str) -> nn.Module:
 class StackedAutoencoder(nn.Module):
     """Encoder layers[0] -> ... -> layers[-1] (the code), decoder mirrored back to layers[0]."""
 
-    def __init__(self, layers: list[int], activation: str = "sigmoid"):
+    def __init__(self, layers: list[int], activation: str = "sigmoid", linear_path: bool = False):
         super().__init__()
         if len(layers) < 2:
             raise ValueError("an auto-encoder needs at least an input and a code size")
         self.layers = list(layers)
         self.activation_name = activation
+        self.linear_path = linear_path
+        if linear_path:  # code = P z + g_e * net(z), reconstruction = P' code + g_d * net'(code)
+            self.encoder_skip = nn.Linear(layers[0], layers[-1], bias=False)
+            self.decoder_skip = nn.Linear(layers[-1], layers[0], bias=False)
+            self.encoder_gate = nn.Parameter(torch.zeros(layers[-1]))
+            self.decoder_gate = nn.Parameter(torch.zeros(layers[0]))
         self.encoder_linear = nn.ModuleList(nn.Linear(a, b) for a, b in zip(layers[:-1], layers[1:]))
         reversed_sizes = layers[::-1]
         self.decoder_linear = nn.ModuleList(nn.Linear(a, b) for a, b in zip(reversed_sizes[:-1], reversed_sizes[1:]))
@@ -72,10 +78,24 @@ class StackedAutoencoder(nn.Module):
         return x
 
     def encode_normalised(self, z: torch.Tensor) -> torch.Tensor:
-        return self._through(self.encoder_linear, z)
+        code = self._through(self.encoder_linear, z)
+        return self.encoder_skip(z) + self.encoder_gate * code if self.linear_path else code
 
     def decode_normalised(self, code: torch.Tensor) -> torch.Tensor:
-        return self._through(self.decoder_linear, code)
+        output = self._through(self.decoder_linear, code)
+        return self.decoder_skip(code) + self.decoder_gate * output if self.linear_path else output
+
+    @torch.no_grad()
+    def start_at_pca(self, components: np.ndarray) -> None:
+        """The linear path at PCA's k components (rows, on the normalised inputs), the network's part off:
+        until training moves the gates, the model is PCA-k exactly."""
+        if not self.linear_path:
+            raise ValueError("start_at_pca needs linear_path = True")
+        weights = torch.as_tensor(np.asarray(components), dtype=self.encoder_skip.weight.dtype)
+        self.encoder_skip.weight.copy_(weights)
+        self.decoder_skip.weight.copy_(weights.T)
+        self.encoder_gate.zero_()
+        self.decoder_gate.zero_()
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         """Reconstruction in normalised units."""
@@ -97,8 +117,14 @@ class StackedAutoencoder(nn.Module):
             (layer.weight.detach().double().cpu().numpy(), layer.bias.detach().double().cpu().numpy())
             for layer in self.encoder_linear
         ]
+        skip = None
+        if self.linear_path:  # the gate scales the last (linear) layer's rows: fold it into them
+            gate = self.encoder_gate.detach().double().cpu().numpy()
+            weights, biases = layers[-1]
+            layers[-1] = (weights * gate[:, None], biases * gate)
+            skip = self.encoder_skip.weight.detach().double().cpu().numpy()
         return EncoderArrays.from_layers(
-            layers, self.activation_name, self.input_mean.cpu().numpy(), self.input_scale.cpu().numpy()
+            layers, self.activation_name, self.input_mean.cpu().numpy(), self.input_scale.cpu().numpy(), skip
         )
 
     def description(self) -> dict[str, Any]:
@@ -106,6 +132,7 @@ class StackedAutoencoder(nn.Module):
             "format": MODEL_FORMAT,
             "layers": self.layers,
             "activation": self.activation_name,
+            "linear_path": self.linear_path,
             "input_mean": self.input_mean.tolist(),
             "input_scale": self.input_scale.tolist(),
             "dtype": str(self.encoder_linear[0].weight.dtype).removeprefix("torch."),
@@ -140,15 +167,18 @@ def load_model(directory: Path) -> tuple[StackedAutoencoder, dict[str, Any]]:
         raise InputError(f"{description_file}: layers {str(layers)[:80]} are not 2 to 32 sizes of 1 to {MAX_LAYER_UNITS} units")
     if activation not in ACTIVATION_NAMES:
         raise InputError(f"{description_file}: unknown activation {str(activation)[:40]!r}")
+    linear_path = description.get("linear_path", False)
+    if not isinstance(linear_path, bool):
+        raise InputError(f"{description_file}: linear_path must be true or false")
     state = load_torch(weights_file, "model weights")
-    expected = _state_shapes(layers)
+    expected = _state_shapes(layers, linear_path)
     found = {k: tuple(v.shape) for k, v in state.items()} if isinstance(state, dict) and all(
         isinstance(v, torch.Tensor) for v in state.values()) else None
     if found != expected:
         raise InputError(f"{weights_file} does not match the architecture in {description_file.name} (layers {layers})")
     if not all(torch.isfinite(v).all() for v in state.values()):
         raise InputError(f"{weights_file} holds non-finite weights")
-    model = StackedAutoencoder(layers, activation)
+    model = StackedAutoencoder(layers, activation, linear_path)
     if description.get("dtype") == "float64":
         model = model.double()
     model.load_state_dict(state)
@@ -156,7 +186,7 @@ def load_model(directory: Path) -> tuple[StackedAutoencoder, dict[str, Any]]:
     return model, description
 
 
-def _state_shapes(layers: list[int]) -> dict[str, tuple[int, ...]]:
+def _state_shapes(layers: list[int], linear_path: bool = False) -> dict[str, tuple[int, ...]]:
     """The state_dict shapes of a StackedAutoencoder with these layers."""
     shapes: dict[str, tuple[int, ...]] = {}
     for part, sizes in (("encoder_linear", layers), ("decoder_linear", layers[::-1])):
@@ -164,4 +194,7 @@ def _state_shapes(layers: list[int]) -> dict[str, tuple[int, ...]]:
             shapes[f"{part}.{i}.weight"] = (b, a)
             shapes[f"{part}.{i}.bias"] = (b,)
     shapes["input_mean"] = shapes["input_scale"] = (layers[0],)
+    if linear_path:
+        shapes.update({"encoder_skip.weight": (layers[-1], layers[0]), "decoder_skip.weight": (layers[0], layers[-1]),
+                       "encoder_gate": (layers[-1],), "decoder_gate": (layers[0],)})
     return shapes

@@ -159,9 +159,11 @@ def train_sae(
     generator = torch.Generator().manual_seed(config.seed)
     device = choose_device(config.device)
     dtype = torch.float64 if config.dtype == "float64" else torch.float32
-    model = StackedAutoencoder(config.layers, config.activation).to(dtype)
+    model = StackedAutoencoder(config.layers, config.activation, config.linear_path).to(dtype)
     mean, scale = fit_normalisation(states, config.normalisation)
     model.set_normalisation(mean, scale)
+    if config.linear_path:  # PCA of the same standardised inputs the network sees
+        model.start_at_pca(np.linalg.svd((states - mean) / scale, full_matrices=False)[2][: config.layers[-1]])
     model = model.to(device)
     inputs = model.normalise(torch.as_tensor(states, device=device))
     variable_weights = torch.as_tensor(config.variable_weights, dtype=dtype, device=device)
