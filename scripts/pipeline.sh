@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The main job: the whole segctl pipeline at a quick scale (a few minutes on 2 cores).
-#   collect -> train-sae -> train-ac (with and without the encoder) -> evaluate -> report
+#   collect -> train-sae -> train-ac (with and without the encoder; ac and mlac) -> evaluate -> report
 # Runs go to $SEGCTL_RUNS_DIR (default ./runs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,9 +26,12 @@ segctl train-ac --config configs/ac-link-wheel.toml;  link_wheel=$(last train-ac
 segctl evaluate "$link_wheel"
 segctl train-ac --config configs/drl.toml --encoder "$encoder";  drl=$(last train-ac)
 segctl evaluate "$drl"
+echo "   ... and the model-learning actor-critic with replay on link + wheel (balances in about 50 trials)"
+segctl train-ac --config configs/mlac-link-wheel.toml --set trials=100;  mlac=$(last train-ac)
+segctl evaluate "$mlac"
 
 echo "== 4. the report: every run above on one page"
 segctl runs list --limit 20
 page=$(segctl report "$train_data" "$chirp_data" "$wide_data" "$(ls -1 "$SEGCTL_RUNS_DIR/train-sae" | tail -n 2 | head -n 1)" "$encoder" \
-  "$link" "$link_wheel" "$drl" $(ls -1 "$SEGCTL_RUNS_DIR/evaluate" | tail -n 4))
+  "$link" "$link_wheel" "$drl" "$mlac" $(ls -1 "$SEGCTL_RUNS_DIR/evaluate" | tail -n 5))
 echo "report: $page"
