@@ -274,7 +274,6 @@ def test_pending_trace_updates_equal_direct_ones(preset: str, algorithm: str) ->
     for update in ("direct", "pending"):
         data = read_toml(CONFIGS / preset)
         data["learning"].update(trace_update=update, algorithm=algorithm)
-        data.pop("replay", None)
         config = validate_config(TrainAcConfig, {**data, "trials": 3})
         trainer, _ = run(config, 3)
         assert trainer.settings.trace_window < trainer.settings.steps
