@@ -199,6 +199,10 @@ def test_several_seeds_in_one_command_are_the_single_seed_runs(segctl, runs_dir:
     a, b = (np.load(p / "policy.npz", allow_pickle=False) for p in (batch[2], single))
     np.testing.assert_array_equal(a["actor"], b["actor"])
     assert strip(records(batch[0])) != strip(records(batch[2]))
+    # a batch run extends like any other, from its own config and seed: only `trials` is given
+    segctl("train-ac", "--resume", batch[1].name, "--set", "trials=16", check=True)
+    assert [r["trial"] for r in records(batch[1])] == list(range(1, 17))
+    assert json.loads((batch[1] / "run.json").read_text())["seed"] == 1
 
 
 @pytest.mark.parametrize(("arguments", "message"), [

@@ -102,7 +102,9 @@ def _prepare_resume(context: Context, reference: str, config_path: Path | None, 
         stored = validate_config(TrainAcConfig, run.config())
         config = stored
         if config_path is not None or overrides or seed is not None:
-            requested = load_config(TrainAcConfig, config_path, overrides, seed)
+            # without --config the overrides apply to the run's own config; without --seed, its seed
+            requested = load_config(TrainAcConfig, config_path, overrides, stored.seed if seed is None else seed,
+                                    preset=None if config_path is not None else run.config())
             if requested.model_copy(update={"trials": stored.trials}).model_dump(mode="json") != stored.model_dump(mode="json"):
                 raise InputError(f"--resume {run.id}: the config differs from the run's; a resume takes the run's own "
                                  "config and may only raise `trials`")
