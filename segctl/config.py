@@ -469,6 +469,10 @@ class SaeConfig(StrictModel):
         description="reconstruction weight of alpha, beta, alpha_dot, beta_dot",
     )
     weight_decay: NonNegative = Field(0.0, description="lambda of Eq. 2.2.30")
+    cost: Literal["mean", "eq-2.2.30"] = Field(
+        "mean", description="reconstruction term: mean over all elements, or Eq. 2.2.30's (1/m) sum 1/2 ||x^ - x||^2 "
+        "(d/2 = 2 times larger for the 4-D state, so lambda weighs half as much)",
+    )
     input_noise: NonNegative = Field(
         0.0, description="denoising: std of Gaussian noise added to the normalised inputs while training"
     )

@@ -130,3 +130,26 @@ def test_linear_path_starts_as_pca3_and_exports_to_the_learners_encoder(tmp_path
     np.testing.assert_array_equal(loaded.encode(states[:20]), model.encode(states[:20]))
     with pytest.raises(InputError, match="normalisation = 'standard'"):
         validate_config(SaeConfig, {"linear_path": True, "normalisation": "none"})
+
+
+def test_cost_matches_eq_2_2_30_on_a_hand_computed_case() -> None:
+    """Two samples of the 4-D state; errors (1, 0, 0, 0) and (0, 2, 0, 0); weights W = [[1, 2], [3, 0]], lambda 0.1.
+
+    Eq. 2.2.30: (1/m) sum_i 1/2 ||e_i||^2 = (1/2)(1/2 * 1 + 1/2 * 4) = 1.25, plus lambda/2 sum W^2 =
+    0.05 * 14 = 0.7. The element mean is 5/8 = 0.625 (the same cost divided by d/2 = 2).
+    """
+    from segctl.sae.train import reconstruction_cost, weight_decay_cost
+
+    output = torch.tensor([[1.0, 0.0, 0.0, 0.0], [0.0, 2.0, 0.0, 0.0]], dtype=torch.float64)
+    target = torch.zeros_like(output)
+    assert float(reconstruction_cost(output, target, None, "eq-2.2.30")) == pytest.approx(1.25, abs=1e-15)
+    assert float(reconstruction_cost(output, target, None, "mean")) == pytest.approx(0.625, abs=1e-15)
+    weights = [torch.tensor([[1.0, 2.0], [3.0, 0.0]], dtype=torch.float64)]
+    assert float(weight_decay_cost(weights, 0.1)) == pytest.approx(0.7, abs=1e-15)
+    states = correlated_states(400)
+    for cost in ("mean", "eq-2.2.30"):  # a network trains under either
+        config = validate_config(SaeConfig, {"layers": [4, 3], "activation": "identity", "cost": cost, "dtype": "float64",
+                                             "pretrain": {"iterations": [0]}, "finetune": {"iterations": 2}})
+        losses: list[float] = []
+        train_sae(states, config, on_iteration=lambda record: losses.append(record["loss"]))
+        assert losses[-1] < losses[0]

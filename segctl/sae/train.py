@@ -43,11 +43,19 @@ def fit_normalisation(states: np.ndarray, kind: str) -> tuple[np.ndarray, np.nda
     return states.mean(axis=0), np.maximum(states.std(axis=0), 1e-12)
 
 
-def reconstruction_cost(output: torch.Tensor, target: torch.Tensor, variable_weights: torch.Tensor | None) -> torch.Tensor:
-    """The first term of Eq. 2.2.30: mean (optionally per-variable weighted) squared error."""
+def reconstruction_cost(
+    output: torch.Tensor, target: torch.Tensor, variable_weights: torch.Tensor | None, form: str = "mean"
+) -> torch.Tensor:
+    """The first term of Eq. 2.2.30, (optionally per-variable weighted) squared errors.
+
+    "eq-2.2.30": (1/m) sum_i 1/2 ||x^_i - x_i||^2, the thesis's scaling; "mean": the mean over all
+    m x d elements, which is the same cost divided by d/2 (so it changes lambda's effect by d/2).
+    """
     squared = (output - target) ** 2
     if variable_weights is not None:
         squared = squared * variable_weights
+    if form == "eq-2.2.30":
+        return 0.5 * squared.sum(dim=1).mean()
     return squared.mean()
 
 
@@ -106,7 +114,7 @@ def train_phase(
             noisy = part
             if noise_std > 0:  # denoising: reconstruct the clean input from a corrupted one
                 noisy = part + noise_std * torch.randn(part.shape, generator=generator, dtype=part.dtype).to(part.device)
-            cost = reconstruction_cost(forward(noisy), part, variable_weights) * share
+            cost = reconstruction_cost(forward(noisy), part, variable_weights, config.cost) * share
             cost.backward()
             total = total + cost.detach()
         if config.weight_decay > 0:
