@@ -5,7 +5,8 @@ Algorithm 1's pseudo-code; its steps are the named functions of rl/updates.py:
 
     x_k = F(x_{k-1}, u_{k-1}),  r_k = r(x_k, u_{k-1})                  (simulator, Eq. 3.1.6)
     delta_k = td_error(...)                                             (Eq. 2.1.10)
-    trace and critic: push_trace, critic_trace_update                   (Eq. 2.1.12, 2.1.13)
+    trace and critic: push_trace, then accumulate_pending (default) or  (Eq. 2.1.12, 2.1.13)
+                      critic_trace_update (learning.trace_update)
     actor: "ac", "er-ac": actor_exploration_update                      (Eq. 2.1.16)
            "mlac": model_update, actor_model_update                     (rl/process_model.py)
     u_k = explore(pi(x_k), Delta u_k)                                   (Eq. 2.1.15)

@@ -258,19 +258,16 @@ def separable_features(
     dims = x.shape[0]
     active = grid.active
     strides = grid.strides
-    scratch = factors
     for d in range(dims):
-        starts[d] = window_factors(x[d], grid, d, scratch[d])
-    total = 1
-    for d in range(dims):
-        total *= active[d]
+        starts[d] = window_factors(x[d], grid, d, factors[d])
+    total, _ = window_sizes(grid)
     counter = np.zeros(dims, dtype=np.int64)
     for n in range(total):
         index = 0
         value = 1.0
         for d in range(dims):
             index += (starts[d] + counter[d]) * strides[d]
-            value *= scratch[d, counter[d]]
+            value *= factors[d, counter[d]]
         indices[n] = index
         values[n] = value
         advance(counter, active)
@@ -356,9 +353,7 @@ def value_gradient(
         dimension_slopes(x[d], grid.lows[d], grid.spacings[d], grid.counts[d], grid.variances[d], active[d],
                          grid.taper, starts[d], scratch[d], scratch[dims + d])
         gradient[d] = 0.0
-    total = 1
-    for d in range(dims):
-        total *= active[d]
+    total, _ = window_sizes(grid)
     counter = np.zeros(dims, dtype=np.int64)
     value = 0.0
     for _ in range(total):
