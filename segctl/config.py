@@ -484,6 +484,10 @@ class SaeConfig(StrictModel):
     )
     dtype: Literal["float32", "float64"] = "float32"
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    gradient: Literal["auto", "manual", "autograd"] = Field(
+        "auto", description="how the gradient is taken: 'manual' (written-out backpropagation, fewer passes over the "
+        "activations), 'autograd' (torch's), 'auto' (manual unless linear_path, which needs autograd)",
+    )
     checkpoint_every: Count = Field(10, description="iterations between checkpoints")
     max_samples: Annotated[int, Field(ge=2, le=1_000_000_000)] | None = Field(None, description="use at most this many samples (evenly spaced)")
 
@@ -499,6 +503,8 @@ class SaeConfig(StrictModel):
             )
         if self.linear_path and self.normalisation != "standard":
             raise ValueError("linear_path starts at PCA of standardised inputs: it needs normalisation = 'standard'")
+        if self.linear_path and self.gradient == "manual":
+            raise ValueError("gradient = 'manual' covers plain chains of layers; linear_path needs 'auto' or 'autograd'")
         return self
 
 

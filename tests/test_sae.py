@@ -138,7 +138,7 @@ def test_cost_matches_eq_2_2_30_on_a_hand_computed_case() -> None:
     Eq. 2.2.30: (1/m) sum_i 1/2 ||e_i||^2 = (1/2)(1/2 * 1 + 1/2 * 4) = 1.25, plus lambda/2 sum W^2 =
     0.05 * 14 = 0.7. The element mean is 5/8 = 0.625 (the same cost divided by d/2 = 2).
     """
-    from segctl.sae.train import reconstruction_cost, weight_decay_cost
+    from segctl.sae.cost import reconstruction_cost, weight_decay_cost
 
     output = torch.tensor([[1.0, 0.0, 0.0, 0.0], [0.0, 2.0, 0.0, 0.0]], dtype=torch.float64)
     target = torch.zeros_like(output)

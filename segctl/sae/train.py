@@ -23,6 +23,8 @@ import torch
 from torch import nn
 
 from segctl.config import SaeConfig, SaePhase
+from segctl.sae.backprop import Chain, chain_cost_and_gradient
+from segctl.sae.cost import reconstruction_cost, weight_decay_cost
 from segctl.sae.model import StackedAutoencoder, activation_module
 
 OnIteration = Callable[[dict[str, Any]], None]
@@ -41,27 +43,6 @@ def fit_normalisation(states: np.ndarray, kind: str) -> tuple[np.ndarray, np.nda
     if kind == "none":
         return np.zeros(states.shape[1]), np.ones(states.shape[1])
     return states.mean(axis=0), np.maximum(states.std(axis=0), 1e-12)
-
-
-def reconstruction_cost(
-    output: torch.Tensor, target: torch.Tensor, variable_weights: torch.Tensor | None, form: str = "mean"
-) -> torch.Tensor:
-    """The first term of Eq. 2.2.30, (optionally per-variable weighted) squared errors.
-
-    "eq-2.2.30": (1/m) sum_i 1/2 ||x^_i - x_i||^2, the thesis's scaling; "mean": the mean over all
-    m x d elements, which is the same cost divided by d/2 (so it changes lambda's effect by d/2).
-    """
-    squared = (output - target) ** 2
-    if variable_weights is not None:
-        squared = squared * variable_weights
-    if form == "eq-2.2.30":
-        return 0.5 * squared.sum(dim=1).mean()
-    return squared.mean()
-
-
-def weight_decay_cost(weights: list[torch.Tensor], weight_decay: float) -> torch.Tensor:
-    """The second term of Eq. 2.2.30: lambda/2 * sum of squared weights (biases excluded)."""
-    return 0.5 * weight_decay * sum((w**2).sum() for w in weights)
 
 
 def _optimiser(phase: SaePhase, parameters: list[nn.Parameter]) -> torch.optim.Optimizer:
@@ -90,10 +71,12 @@ def train_phase(
     first_iteration: int = 0,
     optimiser_state: dict[str, Any] | None = None,
     on_checkpoint: Callable[[int, torch.optim.Optimizer], None] | None = None,
+    chain: Chain | None = None,
 ) -> list[float]:
     """Train `parameters` to reconstruct `inputs` for `iterations` passes over the data.
 
-    Starts after `first_iteration` completed ones (with `optimiser_state`) when resuming;
+    With `chain` (the same network as `forward`, as dense layers) the gradient is taken by
+    the written-out backpropagation of backprop.py instead of autograd. Starts after `first_iteration` completed ones (with `optimiser_state`) when resuming;
     calls `on_checkpoint(iteration, optimiser)` every `checkpoint_every` iterations.
     """
     optimiser = _optimiser(phase, parameters)
@@ -114,6 +97,9 @@ def train_phase(
             noisy = part
             if noise_std > 0:  # denoising: reconstruct the clean input from a corrupted one
                 noisy = part + noise_std * torch.randn(part.shape, generator=generator, dtype=part.dtype).to(part.device)
+            if chain is not None:
+                total = total + chain_cost_and_gradient(chain, noisy, part, variable_weights, config.cost, share)
+                continue
             cost = reconstruction_cost(forward(noisy), part, variable_weights, config.cost) * share
             cost.backward()
             total = total + cost.detach()
@@ -177,6 +163,7 @@ def train_sae(
     variable_weights = torch.as_tensor(config.variable_weights, dtype=dtype, device=device)
     encoders, decoders = model.encoder_linear, model.decoder_linear
     depth = len(encoders)
+    manual = config.gradient == "manual" or (config.gradient == "auto" and not config.linear_path)
     start_phase, start_iteration = 0, 0
     decoder_biases: list[torch.Tensor | None] = []
     if resume is not None:
@@ -233,12 +220,15 @@ def train_sae(
                     h: nn.Module = hidden, o: nn.Module = output) -> torch.Tensor:
             return o(d(h(e(x))))
 
+        hidden_name = config.activation if level < depth - 1 else "identity"
+        output_name = config.activation if level > 0 else "identity"
         train_phase(
             shallow, [*encoder.parameters(), *decoder.parameters()], [encoder.weight, decoder.weight],
             layer_inputs, config.pretrain.iterations[level], config.pretrain, config,
             variable_weights if level == 0 else None, f"pretrain-{level + 1}", generator, counted,
             config.input_noise if level == 0 else 0.0, first, optimiser_state,
             lambda i, opt, lv=level, d=decoder: checkpoint(lv, i, opt, d, records),
+            [(encoder, hidden_name), (decoder, output_name)] if manual else None,
         )
         decoder_biases.append(decoder.bias.detach().clone())
         layer_inputs = _next_codes(encoder, level, depth, model, layer_inputs)
@@ -258,12 +248,14 @@ def train_sae(
 
     # 3. fine-tune the whole network (lines 12-17)
     weights = [layer.weight for layer in [*encoders, *decoders]]
+    layer_names = [config.activation] * (depth - 1) + ["identity"]  # hidden layers, then the linear code / output
     train_phase(
         model.forward, list(model.parameters()), weights, inputs, config.finetune.iterations,
         config.finetune, config, variable_weights, "finetune", generator, counted, config.input_noise,
         start_iteration if resuming_finetune else 0,
         resume["optimiser"] if resuming_finetune and resume is not None else None,
         lambda i, opt: checkpoint(depth, i, opt, None, records),
+        [*zip(encoders, layer_names), *zip(decoders, layer_names)] if manual else None,
     )
     model.eval()
     return model.cpu()
