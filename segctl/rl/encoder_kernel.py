@@ -130,6 +130,6 @@ def encode_state(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> 
     skip = encoder.skip
     for j in range(out.shape[0]):
         out[j] = current[j]
-        if skip.shape[0] > 0:
-            for c in range(n_in):
+        if skip.shape[0] > 0:  # over the input's variables (n_in now holds the last layer's width)
+            for c in range(standardised.shape[0]):
                 out[j] += skip[j, c] * standardised[c]
