@@ -9,7 +9,7 @@ from torch import nn
 
 from segctl.config import SaeConfig, validate_config
 from segctl.errors import InputError
-from segctl.sae.backprop import chain_cost_and_gradient
+from segctl.sae.backprop import Workspace, chain_cost_and_gradient
 from segctl.sae.cost import reconstruction_cost
 from segctl.sae.model import activation_module
 from segctl.sae.train import train_sae
@@ -41,7 +41,7 @@ def test_chain_gradient_equals_autograd(activation: str, form: str) -> None:
     for layer in layers:
         layer.zero_grad(set_to_none=True)
 
-    cost = chain_cost_and_gradient(list(zip(layers, names)), inputs, targets, weights, form, 0.25)
+    cost = chain_cost_and_gradient(list(zip(layers, names)), inputs, targets, weights, form, 0.25, Workspace())
     found = [p.grad for layer in layers for p in layer.parameters()]
     assert float(cost) == pytest.approx(float(expected_cost), rel=1e-12)
     assert float(cost) > 0

@@ -13,7 +13,15 @@ def reconstruction_cost(
     "eq-2.2.30": (1/m) sum_i 1/2 ||x^_i - x_i||^2, the thesis's scaling; "mean": the mean over all
     m x d elements, which is the same cost divided by d/2 (so it changes lambda's effect by d/2).
     """
-    squared = (output - target) ** 2
+    return cost_of_error(output - target, variable_weights, form)
+
+
+def cost_of_error(
+    error: torch.Tensor, variable_weights: torch.Tensor | None, form: str = "mean", scratch: torch.Tensor | None = None
+) -> torch.Tensor:
+    """`reconstruction_cost` from the error x^ - x (the written-out gradient needs the error anyway);
+    `scratch`, an array of the error's shape, holds the squares instead of a fresh one."""
+    squared = error**2 if scratch is None else torch.pow(error, 2, out=scratch)
     if variable_weights is not None:
         squared = squared * variable_weights
     if form == "eq-2.2.30":

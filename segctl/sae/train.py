@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from segctl.config import SaeConfig, SaePhase
-from segctl.sae.backprop import Chain, chain_cost_and_gradient
+from segctl.sae.backprop import Chain, Workspace, chain_cost_and_gradient
 from segctl.sae.cost import reconstruction_cost, weight_decay_cost
 from segctl.sae.model import StackedAutoencoder, activation_module
 
@@ -86,6 +86,7 @@ def train_phase(
     batch = n if config.batch_size == "full" else min(config.batch_size, n)
     chunk = config.chunk_size or batch
     losses = []
+    workspace = Workspace()
 
     def full_cost(batch_inputs: torch.Tensor) -> torch.Tensor:
         """Gradient of the batch cost, accumulated chunk by chunk; returns the cost."""
@@ -98,7 +99,7 @@ def train_phase(
             if noise_std > 0:  # denoising: reconstruct the clean input from a corrupted one
                 noisy = part + noise_std * torch.randn(part.shape, generator=generator, dtype=part.dtype).to(part.device)
             if chain is not None:
-                total = total + chain_cost_and_gradient(chain, noisy, part, variable_weights, config.cost, share)
+                total = total + chain_cost_and_gradient(chain, noisy, part, variable_weights, config.cost, share, workspace)
                 continue
             cost = reconstruction_cost(forward(noisy), part, variable_weights, config.cost) * share
             cost.backward()
