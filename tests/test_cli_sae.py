@@ -29,6 +29,10 @@ def test_train_sae_and_evaluate(segctl, runs_dir: Path, collected: tuple[str, st
     for key in ("train_mse", "validation_mse", "pca3_train_mse", "pca3_validation_mse", "seconds"):
         assert np.isfinite(summary[key]), key
     assert set(summary["per_variable"]) == {"alpha", "beta", "alpha_dot", "beta_dot"}
+    ratio = summary["validation_mse"] / summary["pca3_validation_mse"]
+    verdict = "PCA-3's validation error: the code learned" if ratio > 1 else "below PCA-3's validation error"
+    assert verdict in summary["validation_against_pca3"]
+    assert f"{max(ratio, 1 / ratio):.3g}x" in summary["validation_against_pca3"]
     assert {"rms", "r2"} <= summary["per_variable"]["alpha"].keys()
     assert len(summary["code_ranges"]) == 3 and {"min", "max", "p01", "p99"} <= summary["code_ranges"][0].keys()
     phases = {json.loads(line)["phase"] for line in (run / "metrics.jsonl").read_text().splitlines()}
@@ -102,3 +106,10 @@ def test_corrupt_model_file_gives_a_clear_error(segctl, runs_dir: Path, collecte
     (run / "model.pt").write_bytes(b"PK\x03\x04 corrupt")
     result = segctl("evaluate", run.name, "--data", collected[1])
     assert_input_error(result, "corrupt or not a plain state_dict")
+
+
+def test_validation_verdict_against_pca3() -> None:
+    from segctl.commands.train_sae import against_pca3
+
+    assert against_pca3(0.105, 0.0191).startswith("5.5x PCA-3's validation error: the code learned from these data does not")
+    assert against_pca3(0.000226, 0.00155) == "6.86x below PCA-3's validation error"

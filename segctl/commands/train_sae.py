@@ -44,6 +44,14 @@ def figures_for(model: StackedAutoencoder, pca: Pca, states: np.ndarray, standar
     }
 
 
+def against_pca3(mse: float, pca3_mse: float) -> str:
+    """One line for the user: does the code carry over to the validation data better than a linear one?"""
+    if mse <= pca3_mse:
+        return f"{pca3_mse / max(mse, 1e-300):.3g}x below PCA-3's validation error"
+    return (f"{mse / max(pca3_mse, 1e-300):.3g}x PCA-3's validation error: the code learned from these data does not "
+            "carry over to the validation data (README, 'The stacked auto-encoder')")
+
+
 CHECKPOINT = "checkpoint.pt"
 INPUTS = "inputs.json"
 
@@ -168,6 +176,7 @@ def run_train_sae(
     summary["per_variable"] = summary.pop("train_per_variable")
     if validation_states is not None:
         summary.update(figures_for(model, pca, validation_states, standardiser, "validation"))
+        summary["validation_against_pca3"] = against_pca3(summary["validation_mse"], summary["pca3_validation_mse"])
         write_npy_atomic(run.artifact("validation_codes.npy"), model.encode(validation_states))
     else:
         summary["validation_mse"] = None
