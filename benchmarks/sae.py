@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/sae.py            # sae.toml on collect-wide and on collect data
     .venv/bin/python benchmarks/sae.py --thesis   # also sae-thesis.toml (minutes)
+    .venv/bin/python benchmarks/sae.py --thesis --baseline   # and the whole preset on autograd's gradient (15 min)
 
 Each preset runs through the real CLI in a temporary store; peak memory is the child's
 maximum resident set size.
@@ -19,15 +20,19 @@ from pathlib import Path
 from common import REPO, newest, segctl  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
-def train(runs: Path, preset: str, data: str, validation: str) -> dict:
+def train(runs: Path, preset: str, data: str, validation: str, overrides: tuple[str, ...] = ()) -> dict:
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     started = time.perf_counter()
-    segctl(runs, "train-sae", "--data", data, "--validation", validation, "--config", str(REPO / "configs" / preset))
+    settings = [argument for override in overrides for argument in ("--set", override)]
+    segctl(runs, "train-sae", "--data", data, "--validation", validation, "--config", str(REPO / "configs" / preset), *settings)
     wall = time.perf_counter() - started
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    summary = json.loads((newest(runs, "train-sae") / "summary.json").read_text())
+    run = newest(runs, "train-sae")
+    summary = json.loads((run / "summary.json").read_text())
+    last = json.loads((run / "metrics.jsonl").read_text().splitlines()[-1])
     return {
-        "preset": preset, "wall_seconds": wall, "training_seconds": summary["seconds"],
+        "preset": preset, "overrides": list(overrides), "final_loss": last["loss"],
+        "wall_seconds": wall, "training_seconds": summary["seconds"],
         "peak_rss_mb": max(peak, before) / 1024,
         "train_mse": summary["train_mse"], "pca3_train_mse": summary["pca3_train_mse"],
         "validation_mse": summary["validation_mse"], "pca3_validation_mse": summary["pca3_validation_mse"],
@@ -38,6 +43,7 @@ def train(runs: Path, preset: str, data: str, validation: str) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--thesis", action="store_true")
+    parser.add_argument("--baseline", action="store_true", help="with --thesis: the whole preset with gradient = 'autograd' too")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     results = []
@@ -49,9 +55,24 @@ def main() -> None:
         results.append({"data": "collect-wide", **train(runs, "sae.toml", wide, chirp)})
         results.append({"data": "collect", **train(runs, "sae.toml", train_data, chirp)})
         if args.thesis:
+            # the written-out gradient against autograd's on a short run, then the whole preset
+            short = ("pretrain.iterations=[3,3]", "finetune.iterations=3")
+            eager = train(runs, "sae-thesis.toml", train_data, chirp, (*short, "gradient='autograd'"))
+            manual = train(runs, "sae-thesis.toml", train_data, chirp, (*short, "gradient='manual'"))
+            results += [{"data": "collect", **eager}, {"data": "collect", **manual}]
+            equality = abs(manual["final_loss"] - eager["final_loss"]) / abs(eager["final_loss"])
+            print(f"sae-thesis, 3/3/3 iterations: final loss {manual['final_loss']:.7g} (manual) against "
+                  f"{eager['final_loss']:.7g} (autograd), relative difference {equality:.1e}; "
+                  f"{manual['training_seconds']:.1f} s against {eager['training_seconds']:.1f} s")
             results.append({"data": "collect", **train(runs, "sae-thesis.toml", train_data, chirp)})
+            if args.baseline:
+                results.append({"data": "collect", **train(runs, "sae-thesis.toml", train_data, chirp, ("gradient='autograd'",))})
+                whole, eager_whole = results[-2], results[-1]
+                print(f"sae-thesis whole: {whole['training_seconds']:.1f} s against {eager_whole['training_seconds']:.1f} s on autograd "
+                      f"({eager_whole['training_seconds'] / whole['training_seconds']:.2f}x); final loss {whole['final_loss']:.7g} "
+                      f"against {eager_whole['final_loss']:.7g}")
     for r in results:
-        print(f"{r['preset']:16s} on {r['data']:12s}: {r['training_seconds']:6.1f} s training ({r['wall_seconds']:.1f} s command), "
+        print(f"{r['preset']:16s} {' '.join(r['overrides'])} on {r['data']:12s}: {r['training_seconds']:6.1f} s training ({r['wall_seconds']:.1f} s command), "
               f"peak {r['peak_rss_mb']:.0f} MB; train mse {r['train_mse']:.3g} (PCA-3 {r['pca3_train_mse']:.3g}), "
               f"chirp mse {r['validation_mse']:.3g} (PCA-3 {r['pca3_validation_mse']:.3g}), alpha R2 {r['alpha_r2_train']:.4f}")
     if args.json:
