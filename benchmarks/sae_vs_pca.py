@@ -77,6 +77,34 @@ def kept_alpha_beta_code(train: np.ndarray, standardiser: Standardiser) -> Any:
     return reconstruct
 
 
+def low_frequency_code(train: np.ndarray, standardiser: Standardiser) -> Any:
+    """Not learned: the closed loop's low-frequency subspace from the model. With u = -K (x - [0, r, 0, r_dot]),
+    x(s) = (sI - A_cl)^-1 b (K_beta + K_beta_dot s) r(s) = (M0 + M1 s + M2 s^2 + ...) r(s), so a slowly moving
+    reference keeps the state near span(M0, M1, M2); the code is the projection onto it (standardised units)."""
+    from segctl.config import CollectConfig
+    from segctl.segway.control import discrete_lqr, discretise, linearise
+    from segctl.segway.parameters import SegwayParameters
+
+    collect = validate_config(CollectConfig, read_toml(REPO / "configs" / "collect.toml"))
+    controller = collect.controller
+    a, b = linearise(SegwayParameters())
+    ad, bd = discretise(a, b, collect.sample_time)
+    gain = np.ravel(discrete_lqr(ad, bd, np.diag(controller.state_weights), controller.input_weight))
+    inverse = np.linalg.inv(a - np.outer(b, gain))
+    powers = [np.linalg.matrix_power(inverse, k) for k in (1, 2, 3)]
+    m0 = -powers[0] @ b * gain[1]
+    m1 = -powers[1] @ b * gain[1] - powers[0] @ b * gain[3]
+    m2 = -powers[2] @ b * gain[1] - powers[1] @ b * gain[3]
+    basis = np.linalg.qr(np.column_stack([m0, m1, m2]) / standardiser.scale[:, None])[0]
+
+    def reconstruct(states: np.ndarray) -> np.ndarray:
+        origin = -standardiser.mean / standardiser.scale  # the subspace passes through the rest state
+        z = standardiser(states) - origin
+        return (z @ basis @ basis.T + origin) * standardiser.scale + standardiser.mean
+
+    return reconstruct
+
+
 def main() -> None:
     import torch
 
@@ -96,7 +124,9 @@ def main() -> None:
     rows = [{"attempt": "PCA-3 (fitted on the training data)", **scores(train, chirp, Pca.fit(train).reconstruct, standardiser),
              "seconds": 0.0},
             {"attempt": "linear code keeping alpha and beta", **scores(train, chirp, kept_alpha_beta_code(train, standardiser),
-                                                                       standardiser), "seconds": 0.0}]
+                                                                       standardiser), "seconds": 0.0},
+            {"attempt": "closed loop's low-frequency subspace (from the model, not learned)",
+             **scores(train, chirp, low_frequency_code(train, standardiser), standardiser), "seconds": 0.0}]
     z, zc = standardiser(train), standardiser(chirp)
     chirp_axes = np.linalg.svd(zc, full_matrices=False)[2]
     bounds = {
