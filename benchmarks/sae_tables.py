@@ -155,26 +155,40 @@ def load_partial(path: Path) -> dict[str, dict[str, Any]]:
     return done
 
 
-def table(done: dict[str, dict[str, Any]], variant: str = "thesis") -> str:
+def data_scale(work: Path) -> tuple[float, float]:
+    """In the toolbox's form: the error of outputting the training data's mean (its total variance) and of
+    the best linear 4-3-4 (raw PCA-3, the smallest eigenvalue of the covariance)."""
+    import numpy as np
+
+    from segctl.data import training_states
+
+    train = training_states(data_files(work)[0])
+    return float(train.var(axis=0).sum()), float(np.linalg.eigvalsh(np.cov(train.T, bias=True))[0])
+
+
+def table(done: dict[str, dict[str, Any]], variant: str, variance: float, linear_optimum: float) -> str:
     lines = [f"Variant {variant!r}:", "",
         ("| structure | table | pre-training / fine-tuning iterations | thesis final error | segctl, toolbox's form | "
-         "segctl, Eq. 2.2.30 | segctl / thesis | train MSE (std.) | chirp MSE (std.) | seconds |"),
-        "|---|---|---|---|---|---|---|---|---|---|",
+         "segctl, Eq. 2.2.30 | segctl / thesis | segctl / data variance | train MSE (std.) | chirp MSE (std.) | seconds |"),
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, tables, layers, pretrain, finetune, thesis_error in ROWS:
         r = done.get(key(label, variant))
         iterations = f"{'/'.join(map(str, pretrain))} / {finetune}"
         if r is None:
-            lines.append(f"| {structure(layers)} | {tables} | {iterations} | {thesis_error:g} | not run yet | | | | | |")
+            lines.append(f"| {structure(layers)} | {tables} | {iterations} | {thesis_error:g} | not run yet | | | | | | |")
             continue
         lines.append(
             f"| {r['structure']} | {tables} | {iterations} | {thesis_error:g} | {4 * r['final_loss_mean']:.4g} | "
-            f"{2 * r['final_loss_mean']:.4g} | {4 * r['final_loss_mean'] / thesis_error:.1f} | {r['train_mse_standardised']:.4g} | "
+            f"{2 * r['final_loss_mean']:.4g} | {4 * r['final_loss_mean'] / thesis_error:.1f} | "
+            f"{4 * r['final_loss_mean'] / variance:.3f} | {r['train_mse_standardised']:.4g} | "
             f"{r['chirp_mse_standardised']:.4g} | {r['seconds']:.0f} |")
     any_row = next((r for r in done.values() if r.get("variant", "thesis") == variant), None)
     if any_row:
         lines.append(f"\nPCA-3 on the same data: train MSE (std.) {any_row['pca3_train_mse_standardised']:.4g}, "
-                     f"chirp {any_row['pca3_chirp_mse_standardised']:.4g}.")
+                     f"chirp {any_row['pca3_chirp_mse_standardised']:.4g}. In the toolbox's form, the data's variance "
+                     f"(the error of outputting the mean) is {variance:.4g} and the best linear 4-3-4 (raw PCA-3) "
+                     f"reaches {linear_optimum:.3g}.")
     return "\n".join(lines)
 
 
@@ -202,7 +216,8 @@ def main() -> None:
                 handle.write(json.dumps(result) + "\n")
             done[result["row"]] = result
             print(f"{row[0]}: final {result['final_loss_toolbox']:.4g} (thesis {row[5]:g}), {result['seconds']:.0f} s", flush=True)
-    text = "\n\n".join(table(done, variant) for variant in VARIANTS
+    variance, linear_optimum = data_scale(args.work)
+    text = "\n\n".join(table(done, variant, variance, linear_optimum) for variant in VARIANTS
                          if variant == "thesis" or any(r.get("variant") == variant for r in done.values()))
     (OUT / "results.md").write_text(text + "\n")
     print(text)
