@@ -1,5 +1,5 @@
-"""Backpropagation written out for a chain of dense layers (Eq. 2.2.31 to 2.2.33), without
-autograd's graph.
+"""Backpropagation written out for a chain of dense layers: the gradients of Eq. 2.2.31 and
+2.2.32 (the forward pass is Eq. 2.2.26 and 2.2.27), without autograd's graph.
 
 Autograd keeps every intermediate of the forward pass and walks a graph of small kernels
 back; for the thesis's 4-10000-3-10000-4 network that is about twice the passes over the
