@@ -83,6 +83,24 @@ def data_files(work: Path) -> tuple[Path, Path]:
     return found["collect"], found["collect-chirp"]
 
 
+def checkpoint_path(work: Path, row_key: str) -> Path:
+    return work / "checkpoints" / (row_key.replace(" ", "_").replace("/", "-") + ".pt")
+
+
+def progress(work: Path, row_key: str, total: int) -> str:
+    """Where an unfinished row stands, from its checkpoint: 'not run yet' when it has none."""
+    file = checkpoint_path(work, row_key)
+    if not file.exists():
+        return "not run yet"
+    from segctl.files import load_torch
+
+    state = load_torch(file, "checkpoint")
+    losses = state.get("last_losses", {})
+    phase = "finetune" if "finetune" in losses else max(losses, default="")
+    last = f"; last {phase} loss, toolbox's form, {4 * losses[phase]:.4g}" if phase else ""
+    return f"unfinished: {int(state['records'])} of {total} iterations{last}"
+
+
 def run_row(row: tuple[str, str, list[int], list[int], int, float], work: Path, threads: int,
             variant: str = "thesis") -> dict[str, Any]:
     import torch
@@ -99,7 +117,7 @@ def run_row(row: tuple[str, str, list[int], list[int], int, float], work: Path, 
     train, chirp = training_states(train_path), training_states(chirp_path)
     overrides = [f"layers={layers}", f"pretrain.iterations={pretrain}", f"finetune.iterations={finetune}", *VARIANTS[variant]]
     config = load_config(SaeConfig, REPO / "configs" / "sae-thesis.toml", overrides, None, None)
-    checkpoint_file = work / "checkpoints" / (key(label, variant).replace(" ", "_").replace("/", "-") + ".pt")
+    checkpoint_file = checkpoint_path(work, key(label, variant))
     checkpoint_file.parent.mkdir(parents=True, exist_ok=True)
     resume = load_torch(checkpoint_file, "checkpoint") if checkpoint_file.exists() else None
     losses: dict[str, float] = dict(resume.get("last_losses", {})) if resume else {}
@@ -166,7 +184,7 @@ def data_scale(work: Path) -> tuple[float, float]:
     return float(train.var(axis=0).sum()), float(np.linalg.eigvalsh(np.cov(train.T, bias=True))[0])
 
 
-def table(done: dict[str, dict[str, Any]], variant: str, variance: float, linear_optimum: float) -> str:
+def table(done: dict[str, dict[str, Any]], variant: str, variance: float, linear_optimum: float, work: Path) -> str:
     lines = [f"Variant {variant!r}:", "",
         ("| structure | table | pre-training / fine-tuning iterations | thesis final error | segctl, toolbox's form | "
          "segctl, Eq. 2.2.30 | segctl / thesis | segctl / data variance | train MSE (std.) | chirp MSE (std.) | seconds |"),
@@ -176,7 +194,8 @@ def table(done: dict[str, dict[str, Any]], variant: str, variance: float, linear
         r = done.get(key(label, variant))
         iterations = f"{'/'.join(map(str, pretrain))} / {finetune}"
         if r is None:
-            lines.append(f"| {structure(layers)} | {tables} | {iterations} | {thesis_error:g} | not run yet | | | | | | |")
+            status = progress(work, key(label, variant), sum(pretrain) + finetune)
+            lines.append(f"| {structure(layers)} | {tables} | {iterations} | {thesis_error:g} | {status} | | | | | | |")
             continue
         lines.append(
             f"| {r['structure']} | {tables} | {iterations} | {thesis_error:g} | {4 * r['final_loss_mean']:.4g} | "
@@ -217,7 +236,7 @@ def main() -> None:
             done[result["row"]] = result
             print(f"{row[0]}: final {result['final_loss_toolbox']:.4g} (thesis {row[5]:g}), {result['seconds']:.0f} s", flush=True)
     variance, linear_optimum = data_scale(args.work)
-    text = "\n\n".join(table(done, variant, variance, linear_optimum) for variant in VARIANTS
+    text = "\n\n".join(table(done, variant, variance, linear_optimum, args.work) for variant in VARIANTS
                          if variant == "thesis" or any(r.get("variant") == variant for r in done.values()))
     (OUT / "results.md").write_text(text + "\n")
     print(text)
