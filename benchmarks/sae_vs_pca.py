@@ -77,7 +77,7 @@ def kept_alpha_beta_code(train: np.ndarray, standardiser: Standardiser) -> Any:
     return reconstruct
 
 
-def low_frequency_code(train: np.ndarray, standardiser: Standardiser) -> Any:
+def low_frequency_code(standardiser: Standardiser) -> Any:
     """Not learned: the closed loop's low-frequency subspace from the model. With u = -K (x - [0, r, 0, r_dot]),
     x(s) = (sI - A_cl)^-1 b (K_beta + K_beta_dot s) r(s) = (M0 + M1 s + M2 s^2 + ...) r(s), so a slowly moving
     reference keeps the state near span(M0, M1, M2); the code is the projection onto it (standardised units)."""
@@ -126,7 +126,7 @@ def main() -> None:
             {"attempt": "linear code keeping alpha and beta", **scores(train, chirp, kept_alpha_beta_code(train, standardiser),
                                                                        standardiser), "seconds": 0.0},
             {"attempt": "closed loop's low-frequency subspace (from the model, not learned)",
-             **scores(train, chirp, low_frequency_code(train, standardiser), standardiser), "seconds": 0.0}]
+             **scores(train, chirp, low_frequency_code(standardiser), standardiser), "seconds": 0.0}]
     z, zc = standardiser(train), standardiser(chirp)
     chirp_axes = np.linalg.svd(zc, full_matrices=False)[2]
     bounds = {

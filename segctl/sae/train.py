@@ -76,8 +76,8 @@ def train_phase(
     """Train `parameters` to reconstruct `inputs` for `iterations` passes over the data.
 
     With `chain` (the same network as `forward`, as dense layers) the gradient is taken by
-    the written-out backpropagation of backprop.py instead of autograd. Starts after `first_iteration` completed ones (with `optimiser_state`) when resuming;
-    calls `on_checkpoint(iteration, optimiser)` every `checkpoint_every` iterations.
+    the written-out backpropagation of backprop.py instead of autograd. Starts after
+    `first_iteration` completed ones (with `optimiser_state`) when resuming; calls `on_checkpoint(iteration, optimiser)` every `checkpoint_every` iterations.
     """
     optimiser = _optimiser(phase, parameters)
     if optimiser_state:
@@ -209,8 +209,9 @@ def train_sae(
         if resuming_here and start_iteration == 0:  # saved before this layer's decoder was drawn
             torch.set_rng_state(resume["torch_rng"])
         decoder = nn.Linear(encoder.out_features, encoder.in_features).to(device=device, dtype=dtype)
-        hidden = activation_module(config.activation) if level < depth - 1 else nn.Identity()
-        output = activation_module(config.activation) if level > 0 else nn.Identity()
+        hidden_name = config.activation if level < depth - 1 else "identity"  # the code layer is linear
+        output_name = config.activation if level > 0 else "identity"  # so is the reconstruction of the input
+        hidden, output = activation_module(hidden_name), activation_module(output_name)
         first, optimiser_state = 0, None
         if resuming_here and start_iteration > 0:  # saved mid-layer: restore the decoder and optimiser
             torch.set_rng_state(resume["torch_rng"])
@@ -221,8 +222,6 @@ def train_sae(
                     h: nn.Module = hidden, o: nn.Module = output) -> torch.Tensor:
             return o(d(h(e(x))))
 
-        hidden_name = config.activation if level < depth - 1 else "identity"
-        output_name = config.activation if level > 0 else "identity"
         train_phase(
             shallow, [*encoder.parameters(), *decoder.parameters()], [encoder.weight, decoder.weight],
             layer_inputs, config.pretrain.iterations[level], config.pretrain, config,
