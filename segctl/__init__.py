@@ -13,7 +13,11 @@ import sys
 from types import ModuleType
 from typing import Any
 
+from segctl.threads import fix_library_threads
+
 __version__ = "0.1.0"
+
+fix_library_threads()  # before torch or numpy load in any segctl process
 
 ENV_ID = "segctl/Segway-v0"
 

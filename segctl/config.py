@@ -589,6 +589,12 @@ class SweepConfig(StrictModel):
     sampler: Literal["auto", "tpe", "nsga2", "grid", "random"] = Field(
         "auto", description="auto: TPE for one objective, NSGA-II for several")
     front_size: Annotated[int, Field(ge=1, le=50)] = Field(5, description="Pareto configurations checked on hold-out seeds")
+    heartbeat_seconds: Annotated[int, Field(ge=1, le=3600)] = Field(
+        20, description="a database storage: how often a running configuration says it is alive")
+    stale_seconds: Annotated[int, Field(ge=2, le=86_400)] = Field(
+        90, description="a configuration silent this long is failed and queued again (its machine is taken as dead)")
+    storage_patience_seconds: Annotated[float, Field(ge=0, le=86_400)] = Field(
+        120.0, description="how long an unreachable storage is retried (with backoff) before the sweep fails")
 
     @model_validator(mode="before")
     @classmethod
@@ -622,6 +628,13 @@ class SweepConfig(StrictModel):
             raise ValueError("the objective validation_mse needs `validation` (a collect run)")
         if self.command == "train-ac" and (self.data or self.validation):
             raise ValueError("`data` and `validation` are for train-sae sweeps")
+        seeded = [key for key in self.space if key == "seed"] + [o for o in self.set if o.split("=")[0].strip() == "seed"]
+        if seeded:
+            raise ValueError("`seed` cannot be searched or set in a sweep: each configuration runs on the tuning "
+                             "`seeds` and the front on `holdout_seeds`; set those instead")
+        if self.stale_seconds <= self.heartbeat_seconds:
+            raise ValueError(f"stale_seconds ({self.stale_seconds}) must exceed heartbeat_seconds "
+                             f"({self.heartbeat_seconds}), or live configurations would be taken as dead")
         if self.sampler == "grid" and any(isinstance(d, FloatRange) for d in self.space.values()):
             raise ValueError("the grid sampler needs choices or int ranges, not float ranges")
         return self

@@ -35,6 +35,26 @@ def describe_os_error(error: OSError) -> str:
     return f"{reason}: {short_path(error.filename)}" if error.filename else reason
 
 
+def replace_durably(source: Path, target: Path) -> None:
+    """Rename `source` onto `target` and fsync the folder, so a power loss keeps the new name."""
+    os.replace(source, target)
+    sync_directory(target.parent)
+
+
+def sync_directory(folder: Path) -> None:
+    """fsync a folder's entry list (where the platform allows it)."""
+    try:
+        descriptor = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:  # some file systems refuse fsync on a folder; the rename itself stands
+        pass
+    finally:
+        os.close(descriptor)
+
+
 @contextmanager
 def atomic_writer(path: Path) -> Iterator[IO[bytes]]:
     """A binary handle on a temp file beside `path`, renamed onto `path` when the block ends cleanly."""
@@ -44,7 +64,7 @@ def atomic_writer(path: Path) -> Iterator[IO[bytes]]:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
-        os.replace(tmp, path)
+        replace_durably(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -31,6 +31,7 @@ from segctl.files import (
     json_line,
     path_exists,
     read_json,
+    replace_durably,
     short_path,
     sync_file,
     write_json_atomic,
@@ -186,7 +187,7 @@ class RunLock:
         self._fd: int | None = None
         self._announced = False
 
-    def acquire(self, run_id: str) -> "RunLock":
+    def acquire(self, run_id: str) -> RunLock:
         """Take the lock or refuse (InputError naming the holder); writes nothing yet."""
         fd = os.open(self.directory / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -288,7 +289,7 @@ def claim_run(
         lock.acquire(path.name).announce()
         write_json_atomic(staging / "config.json", config)
         write_json_atomic(staging / "run.json", info)
-        os.replace(staging, path)
+        replace_durably(staging, path)
     except OSError as error:  # a full disk or a read-only store: leave nothing half-made
         lock.release()
         shutil.rmtree(staging, ignore_errors=True)

@@ -138,7 +138,7 @@ def test_a_worker_killed_mid_configuration_is_replaced_and_nothing_counts_twice(
     assert sweep.returncode == 0, stderr
     (run,) = run_dirs(runs, "sweep")
     study = journal_study(run)
-    assert len(complete(study)) == 6  # every configuration once: the killed one ran again
+    assert_each_configuration_once(study, 6)  # the killed one ran again; the replacement drew new ones
     failed = study.get_trials(states=(optuna.trial.TrialState.FAIL,))
     assert len(failed) >= 1
     retried = [t for t in complete(study) if "retry_of" in t.user_attrs]
@@ -161,12 +161,37 @@ def test_a_killed_sweep_continues_when_the_same_command_runs_again(tmp_path: Pat
     (run,) = run_dirs(runs, "sweep")
     done_before = len(complete(journal_study(run)))
     assert done_before < 5
+    # as a full disk leaves it: a write torn in the middle, another process's write glued after it
+    lines = (run / "journal.log").read_bytes().split(b"\n")[:-1]
+    lines[3] = lines[2][:25] + lines[3]
+    (run / "journal.log").write_bytes(b"\n".join(lines) + b"\n")
     result = cli(runs, "sweep", "--config", config, "--set", "holdout_seeds=[]")
     assert result.returncode == 0, result.stderr
     assert run_dirs(runs, "sweep") == [run]  # the same sweep run, continued
     assert json.loads((run / "base.json").read_text()) == read_toml(REPO / "configs" / "ac-link.toml")  # resumes run on it
-    assert len(complete(journal_study(run))) == 5
+    assert_each_configuration_once(journal_study(run), 5)
+    assert list(run.glob("journal.log.torn-*"))
     assert json.loads((run / "run.json").read_text())["status"] == "completed"
+
+
+def test_workers_end_with_their_sweep(tmp_path: Path) -> None:
+    """SIGKILL of the sweep alone: its workers notice and stop, ending their runs interrupted."""
+    runs = tmp_path / "runs"
+    sweep = start_sweep(runs, "--config", tiny_config(tmp_path, trials=400, configurations=50), "--workers", "2")
+    deadline = time.time() + 120
+    while time.time() < deadline and len(children(sweep.pid)) < 2:
+        time.sleep(0.1)
+    workers = children(sweep.pid)
+    while time.time() < deadline and not list(runs.glob("train-ac/*/run.json")):
+        time.sleep(0.1)
+    os.kill(sweep.pid, signal.SIGKILL)
+    sweep.communicate()
+    deadline = time.time() + 30
+    while time.time() < deadline and any(Path(f"/proc/{pid}").exists() for pid in workers):
+        time.sleep(0.2)
+    assert not any(Path(f"/proc/{pid}").exists() for pid in workers)
+    statuses = [json.loads((p / "run.json").read_text())["status"] for p in run_dirs(runs, "train-ac")]
+    assert "interrupted" in statuses and "running" not in statuses
 
 
 def test_sigint_stops_the_workers_and_the_sweep_ends_interrupted(tmp_path: Path) -> None:
@@ -260,6 +285,11 @@ SWEEP_BAD_INPUT: list[tuple[list[str], str]] = [
     (["--resume", "nothing-here"], "no run matches"),
     (["--set", 'base="configs/drl.toml"'], "configs/drl.toml with the sweep's `set` is refused by train-ac: "
      "features.ranges = 'auto' needs --encoder"),
+    (["--set", 'space.seed={kind="int", low=0, high=5}'], "`seed` cannot be searched or set in a sweep"),
+    (["--set", 'set=["trials=40", "seed=5"]'], "`seed` cannot be searched or set in a sweep"),
+    (["--set", 'base="configs/sweep-link.toml"'], "base configs/sweep-link.toml is itself a sweep config"),
+    (["--set", 'base="configs/ac-link.toml"', "--set", 'set=["trials=-1"]'],
+     "base configs/ac-link.toml (with the sweep's `set`): invalid config"),
 ]
 
 
@@ -281,9 +311,35 @@ def postgres_bin() -> Path | None:
     return Path(found[-1]).parent if found else None
 
 
-@pytest.fixture(scope="module")
-def postgres_url() -> Iterator[str]:
+class Postgres:
     """A real PostgreSQL server on 127.0.0.1, in a temporary data directory, run as the postgres user."""
+
+    def __init__(self, binaries: Path, data: Path, port: int):
+        self.binaries, self.data, self.port = binaries, data, port
+        self.url = f"postgresql://postgres@127.0.0.1:{port}/postgres"
+
+    def as_postgres(self, *command: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["runuser", "-u", "postgres", "--", *command], capture_output=True, text=True, timeout=120)
+
+    def start(self) -> None:
+        started = self.as_postgres(str(self.binaries / "pg_ctl"), "-D", str(self.data / "db"), "-l",
+                                   str(self.data / "log"), "-w", "-o", f"-h 127.0.0.1 -p {self.port} -k {self.data}",
+                                   "start")
+        assert started.returncode == 0, started.stderr + (self.data / "log").read_text()
+
+    def stop(self) -> None:
+        self.as_postgres(str(self.binaries / "pg_ctl"), "-D", str(self.data / "db"), "-m", "immediate", "stop")
+
+    def database(self, name: str) -> str:
+        """A new, empty database; its URL."""
+        made = self.as_postgres(str(self.binaries / "createdb"), "-h", "127.0.0.1", "-p", str(self.port), "-U",
+                                "postgres", name)
+        assert made.returncode == 0, made.stderr
+        return f"postgresql://postgres@127.0.0.1:{self.port}/{name}"
+
+
+@pytest.fixture(scope="module")
+def postgres() -> Iterator[Postgres]:
     binaries = postgres_bin()
     if binaries is None or os.geteuid() != 0 or shutil.which("runuser") is None:
         reason = "needs Debian's postgresql and root (to run the server as the postgres user)"
@@ -293,45 +349,135 @@ def postgres_url() -> Iterator[str]:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-
-    def as_postgres(*command: str) -> subprocess.CompletedProcess:
-        return subprocess.run(["runuser", "-u", "postgres", "--", *command], capture_output=True, text=True, timeout=120)
-
-    made = as_postgres(str(binaries / "initdb"), "-D", str(data / "db"), "-U", "postgres", "--auth=trust")
+    server = Postgres(binaries, data, port)
+    made = server.as_postgres(str(binaries / "initdb"), "-D", str(data / "db"), "-U", "postgres", "--auth=trust")
     assert made.returncode == 0, made.stderr
-    started = as_postgres(str(binaries / "pg_ctl"), "-D", str(data / "db"), "-l", str(data / "log"), "-w",
-                          "-o", f"-h 127.0.0.1 -p {port} -k {data}", "start")
-    assert started.returncode == 0, started.stderr + (data / "log").read_text()
+    server.start()
     try:
-        yield f"postgresql://postgres@127.0.0.1:{port}/postgres"
+        yield server
     finally:
-        as_postgres(str(binaries / "pg_ctl"), "-D", str(data / "db"), "-m", "immediate", "stop")
+        server.stop()
         shutil.rmtree(data, ignore_errors=True)
 
 
-def test_tiny_sweep_on_postgresql_joined_by_a_second_machine(tmp_path: Path, postgres_url: str) -> None:
-    config = tiny_config(tmp_path, trials=100, configurations=6)
-    first, second = tmp_path / "machine-a", tmp_path / "machine-b"
-    sweep = subprocess.Popen([sys.executable, "-m", "segctl.cli", "sweep", "--config", config, "--storage", postgres_url,
-                              "--set", "holdout_seeds=[1000, 1001]"], cwd=REPO, env=environment(first),
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    storage = optuna.storages.RDBStorage(postgres_url)
+def start_sweep(store: Path, *args: object) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "segctl.cli", "sweep", *map(str, args)], cwd=REPO,
+                            env=environment(store), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def wait_for_study(url: str) -> str:
+    storage = optuna.storages.RDBStorage(url)
     deadline = time.time() + 120
     while time.time() < deadline and not optuna.get_all_study_summaries(storage):
         time.sleep(0.2)
     (study_summary,) = optuna.get_all_study_summaries(storage)
-    joined = cli(second, "sweep", "--join", study_summary.study_name, "--storage", postgres_url)
+    return study_summary.study_name
+
+
+def assert_each_configuration_once(study: optuna.Study, configurations: int) -> None:
+    """`configurations` complete, each with its own parameters; a retry only of a failed one."""
+    done = complete(study)
+    assert len(done) == configurations
+    assert len({tuple(sorted(t.params.items())) for t in done}) == configurations
+    failed = {t.number for t in study.get_trials(states=(optuna.trial.TrialState.FAIL,))}
+    for trial in done:
+        retry_of = trial.user_attrs.get("retry_of", trial.system_attrs.get("failed_trial"))
+        assert retry_of is None or retry_of in failed
+
+
+def test_tiny_sweep_on_postgresql_joined_by_a_second_machine(tmp_path: Path, postgres: Postgres) -> None:
+    url = postgres.database("joined")
+    config = tiny_config(tmp_path, trials=100, configurations=6)
+    first, second = tmp_path / "machine-a", tmp_path / "machine-b"
+    sweep = start_sweep(first, "--config", config, "--storage", url, "--set", "holdout_seeds=[1000, 1001]")
+    name = wait_for_study(url)
+    joined = cli(second, "sweep", "--join", name, "--storage", url)
     _, stderr = sweep.communicate(timeout=600)
     assert sweep.returncode == 0, stderr
     assert joined.returncode == 0, joined.stderr
-    study = optuna.load_study(study_name=study_summary.study_name, storage=storage)
-    assert len(complete(study)) == 6
+    assert "Heartbeat of storage is supposed to be used with Study.optimize" not in stderr + joined.stderr
+    study = optuna.load_study(study_name=name, storage=optuna.storages.RDBStorage(url))
+    assert_each_configuration_once(study, 6)
     (sweep_run,) = run_dirs(first, "sweep")
-    assert sweep_run.name == study_summary.study_name
+    assert sweep_run.name == name
     summary = json.loads((sweep_run / "summary.json").read_text())
     assert summary["configurations"] == 6 and summary["front"][0]["holdout"]["seeds"] == [1000, 1001]
     assert "postgresql://postgres@127.0.0.1" in summary["storage"]
+    (join_run,) = run_dirs(second, "sweep")
+    accounted = json.loads((join_run / "summary.json").read_text())
     helpers = run_dirs(second, "train-ac")  # the second machine ran configurations of the same study
-    assert all(json.loads((p / "run.json").read_text())["parents"] == [sweep_run.name] for p in helpers)
-    missing = cli(second, "sweep", "--join", "no-such-study", "--storage", postgres_url)
+    assert sorted(accounted["runs"]) == sorted(p.name for p in helpers)
+    assert accounted["configurations"] == len(accounted["trials"]) == len(helpers) // 2  # two tuning seeds each
+    assert all(json.loads((p / "run.json").read_text())["parents"] == [join_run.name] for p in helpers)
+    missing = cli(second, "sweep", "--join", "no-such-study", "--storage", url)
     assert_input_error(missing, "no study 'no-such-study'")
+
+
+def test_a_whole_machine_killed_mid_configuration_is_retried_elsewhere(tmp_path: Path, postgres: Postgres) -> None:
+    """SIGKILL of a joined machine (its sweep and its worker): its silent configuration is failed
+    by heartbeat and run again by the other machine, and every configuration completes once."""
+    url = postgres.database("killed")
+    config = tiny_config(tmp_path, trials=150, configurations=5)
+    first, second = tmp_path / "machine-a", tmp_path / "machine-b"
+    sweep = start_sweep(first, "--config", config, "--storage", url, "--set", "holdout_seeds=[]",
+                        "--set", "heartbeat_seconds=1", "--set", "stale_seconds=4")
+    name = wait_for_study(url)
+    join = start_sweep(second, "--join", name, "--storage", url)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(second.glob("train-ac/*/run.json")):
+        time.sleep(0.1)
+    os.killpg(join.pid, signal.SIGKILL)  # the whole second machine, mid-configuration
+    join.communicate()
+    _, stderr = sweep.communicate(timeout=600)
+    assert sweep.returncode == 0, stderr
+    study = optuna.load_study(study_name=name, storage=optuna.storages.RDBStorage(url))
+    assert_each_configuration_once(study, 5)
+    assert study.get_trials(states=(optuna.trial.TrialState.RUNNING,)) == []
+    assert study.get_trials(states=(optuna.trial.TrialState.FAIL,))  # the dead machine's, failed as stale
+
+
+def test_a_storage_outage_is_waited_out(tmp_path: Path, postgres: Postgres) -> None:
+    """PostgreSQL down for 6 s mid-sweep (longer than any poll): the sweep completes every configuration."""
+    url = postgres.database("outage")
+    config = tiny_config(tmp_path, trials=100, configurations=4)
+    runs = tmp_path / "runs"
+    sweep = start_sweep(runs, "--config", config, "--storage", url, "--set", "holdout_seeds=[]", "--workers", "2")
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(runs.glob("train-ac/*/summary.json")):
+        time.sleep(0.1)
+    postgres.stop()
+    time.sleep(6)
+    postgres.start()
+    _, stderr = sweep.communicate(timeout=600)
+    assert sweep.returncode == 0, stderr
+    assert "Traceback" not in stderr
+    study = optuna.load_study(study_name=run_dirs(runs, "sweep")[0].name, storage=optuna.storages.RDBStorage(url))
+    assert_each_configuration_once(study, 4)
+
+
+def test_refusals_write_nothing_to_a_storage(tmp_path: Path, postgres: Postgres) -> None:
+    import sqlalchemy
+
+    empty = postgres.database("empty")
+    runs = tmp_path / "runs"
+    assert_input_error(cli(runs, "sweep", "--join", "no-such-study", "--storage", empty), "holds no Optuna study")
+    database = tmp_path / "study.db"
+    assert_input_error(cli(runs, "sweep", "--join", "no-such-study", "--storage", f"sqlite:///{database}"),
+                       "no study database at sqlite:///")
+    assert not database.exists()
+    engine = sqlalchemy.create_engine(empty)
+    assert sqlalchemy.inspect(engine).get_table_names() == []
+    engine.dispose()
+    # a journal sweep resumed on a database would start from zero there: refused
+    result = cli(runs, "sweep", "--config", tiny_config(tmp_path, configurations=1), "--set", "holdout_seeds=[]")
+    assert result.returncode == 0, result.stderr
+    (sweep,) = run_dirs(runs, "sweep")
+    info = json.loads((sweep / "run.json").read_text())
+    info["status"] = "failed"
+    (sweep / "run.json").write_text(json.dumps(info))
+    assert_input_error(cli(runs, "sweep", "--resume", sweep.name, "--storage", empty),
+                       f"sweep {sweep.name} lives in its own journal.log; resume it without --storage")
+    engine = sqlalchemy.create_engine(empty)
+    assert sqlalchemy.inspect(engine).get_table_names() == []
+    engine.dispose()

@@ -8,15 +8,17 @@ hold-out seeds, which no configuration was chosen on; summary.json reports both 
 median, the IQM and 95 % bootstrap intervals, and trials.csv has one row per configuration.
 
 Faults: a worker that dies has its configuration failed and queued again (never counted
-twice, never lost) and is replaced; rerunning the same command (or `--resume <run>`)
-continues a killed sweep from the storage; Ctrl-C stops the workers and ends it interrupted.
+twice, never lost) and is replaced; a whole machine that dies is noticed by its silent
+heartbeat (database storages) and its configuration runs again elsewhere; workers end with
+their sweep; rerunning the same command (or `--resume <run>`) continues a killed sweep from the
+storage it was made on (another storage is refused); Ctrl-C stops the workers and ends it
+interrupted. Storage outages are waited out for `storage_patience_seconds`.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
-import socket
 import time
 from functools import partial
 from pathlib import Path
@@ -33,7 +35,9 @@ from segctl.commands.sweep_storage import (
     JOURNAL,
     load_study,
     open_storage,
+    probe_storage,
     redacted,
+    repair_journal,
     storage_spec,
 )
 from segctl.commands.sweep_worker import (
@@ -44,6 +48,7 @@ from segctl.commands.sweep_worker import (
     failing_configurations,
     run_seed,
     toml_value,
+    worker_id,
     worker_process,
 )
 from segctl.config import (
@@ -60,6 +65,7 @@ from segctl.errors import InputError, RunFailed
 from segctl.files import path_exists, read_json, write_json_atomic
 from segctl.runner import Context, Plan, open_for_resume, refuse_completed
 from segctl.runs import Run, is_stale, iter_run_dirs, load_run_info, process_alive
+from segctl.threads import cores_per_process, limited_threads
 
 STUDY_ATTR = "segctl_sweep"
 MAX_WORKERS = 64
@@ -79,7 +85,12 @@ def checked_base(config: SweepConfig, context: Context, base: dict[str, Any] | N
     root = context.root
     base = read_toml(Path(config.base)) if base is None else base
     model = TrainAcConfig if config.command == "train-ac" else SaeConfig
-    validate_config(model, apply_overrides(base, config.set))
+    if "space" in base and "base" in base:
+        raise InputError(f"base {config.base} is itself a sweep config; name a {config.command} preset")
+    try:
+        validate_config(model, apply_overrides(base, config.set))
+    except InputError as error:
+        raise InputError(f"base {config.base} (with the sweep's `set`): {error}") from None
     for key, dimension in config.space.items():
         values = dimension.choices if isinstance(dimension, Choices) else [dimension.low, dimension.high]
         for value in values:
@@ -133,7 +144,7 @@ def prepare(
             raise InputError("--join needs --storage URL: the database that holds the study")
         if config_path is not None or overrides or resume:
             raise InputError("--join takes the study's own config; drop --config, --set and --resume")
-        study = load_study(storage_spec(storage, None), join)
+        study = load_study(storage_spec(storage, None), join)  # probed first: a missing study writes nothing
         stored = study.user_attrs.get(STUDY_ATTR)
         if not isinstance(stored, dict):
             raise InputError(f"study {join!r} was not made by segctl sweep")
@@ -147,8 +158,7 @@ def prepare(
             refuse_completed(run, info)
             config = validate_config(SweepConfig, run.config())
             recorded = read_json(run.artifact("storage.json"), "storage.json") if path_exists(run.artifact("storage.json")) else {}
-            if recorded.get("url") and storage is None:
-                raise InputError(f"sweep {run.id} lives in {recorded['url']}: give --storage again (passwords are not stored)")
+            check_same_storage(run, recorded, storage)
             stored_base = read_json(run.artifact(BASE), BASE) if path_exists(run.artifact(BASE)) else None
             base, encoder_run = checked_base(config, context, stored_base)
             _check_storage(storage)
@@ -169,7 +179,21 @@ def prepare(
 
 def _check_storage(url: str | None) -> None:
     if url is not None:
-        open_storage(storage_spec(url, None))  # reachable, or an InputError naming it
+        probe_storage(url)  # reachable, or an InputError naming it; nothing is written to it yet
+
+
+def check_same_storage(run: Run, recorded: dict[str, Any], storage: str | None) -> None:
+    """InputError unless a resume names the storage the sweep was made on (another would start it from zero)."""
+    made_on = recorded.get("url")
+    if made_on and storage is None:
+        raise InputError(f"sweep {run.id} lives in {made_on}: give --storage again (passwords are not stored)")
+    if made_on is None and storage is not None and recorded:
+        raise InputError(f"sweep {run.id} lives in its own {JOURNAL}; resume it without --storage "
+                         f"(not {redacted(storage)})")
+    if made_on and storage is not None and redacted(storage) != made_on:
+        raise InputError(f"sweep {run.id} lives in {made_on}, not {redacted(storage)}; resume it there")
+    if made_on:
+        probe_storage(storage or "", must_hold_studies=True)
 
 
 def _killed_sweep(root: Path, config: SweepConfig) -> Run | None:
@@ -194,10 +218,21 @@ def _plan(context: Context, config: SweepConfig, base: dict[str, Any], encoder_r
 
 
 def _spec(run: Run, config: SweepConfig, study: str, storage: str | None, base: dict[str, Any],
-          encoder_run: str | None, context: Context, index: int) -> WorkerSpec:
-    return WorkerSpec(study=study, storage=storage_spec(storage, str(run.path / JOURNAL)),
+          encoder_run: str | None, context: Context, index: int, workers: int) -> WorkerSpec:
+    return WorkerSpec(study=study, storage=study_storage(config, storage, run),
                       config=config.model_dump(mode="json"), base=base, encoder_run=encoder_run, sweep_run=run.id,
-                      root=str(context.root), memory_budget=context.memory_budget, index=index)
+                      root=str(context.root), memory_budget=context.memory_budget, index=index,
+                      threads=threads_per_worker(workers))
+
+
+def study_storage(config: SweepConfig, storage: str | None, run: Run) -> dict[str, Any]:
+    return storage_spec(storage, str(run.path / JOURNAL), config.heartbeat_seconds, config.stale_seconds,
+                        config.storage_patience_seconds)
+
+
+def threads_per_worker(workers: int) -> int:
+    """The cores shared among the workers: never workers x all the cores."""
+    return cores_per_process(workers)
 
 
 def requeue_dead_trials(study: Any, dead: Any) -> int:
@@ -215,13 +250,14 @@ def requeue_dead_trials(study: Any, dead: Any) -> int:
 
 
 def gone_from_this_host(worker: str) -> bool:
-    """A worker of this host whose process no longer exists (another host's is not ours to judge)."""
-    host, _, pid = worker.rpartition(":")
-    return host == socket.gethostname() and pid.isdigit() and not process_alive(int(pid))
+    """A worker of this machine whose process no longer exists (another machine's is not ours to
+    judge, even under the same host name)."""
+    machine, _, pid = worker.rpartition(":")
+    return pid.isdigit() and worker == worker_id(int(pid)) and not process_alive(int(pid)) and bool(machine)
 
 
-def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec]) -> None:
-    """Run the workers to the end, replacing any that dies; Ctrl-C stops them all."""
+def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec]) -> set[str]:
+    """Run the workers to the end, replacing any that dies; Ctrl-C stops them all. The workers it ran."""
     from optuna.trial import TrialState
 
     from segctl.progress import progress_bar
@@ -233,12 +269,13 @@ def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec
 
     def start(spec: WorkerSpec) -> None:
         process = context.Process(target=worker_process, args=(spec,), daemon=False)
-        process.start()
+        with limited_threads(spec.threads):  # the spawned interpreter reads these before it imports torch
+            process.start()
         processes[spec.index] = (process, spec)
-        started.add(f"{socket.gethostname()}:{process.pid}")
+        started.add(worker_id(process.pid))
 
     def dead_worker(worker: str) -> bool:
-        alive = {f"{socket.gethostname()}:{p.pid}" for p, _ in processes.values() if p.is_alive()}
+        alive = {worker_id(p.pid) for p, _ in processes.values() if p.is_alive()}
         return worker in started and worker not in alive
 
     for spec in specs:
@@ -268,6 +305,7 @@ def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec
         if processes:  # interrupted: stop the workers (one signal each), their trials go again
             _stop(process for process, _ in processes.values())
             requeue_dead_trials(study, dead_worker)
+    return started
 
 
 def _stop(workers: Any) -> None:
@@ -294,7 +332,9 @@ def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: 
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    spec = storage_spec(storage, str(run.path / JOURNAL))
+    spec = study_storage(config, storage, run)
+    if storage is None and repair_journal(run.artifact(JOURNAL)):  # a write torn by a full disk
+        run.log_metrics({"journal_repaired": True})
     write_json_atomic(run.artifact("storage.json"), {"url": redacted(storage) if storage else None, "journal": JOURNAL})
     write_json_atomic(run.artifact(BASE), base)
     started = time.perf_counter()
@@ -302,7 +342,7 @@ def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: 
                                 directions=["minimize"] * len(config.objectives))
     study.set_user_attr(STUDY_ATTR, {"config": config.model_dump(mode="json"), "base": base, "encoder_run": encoder_run})
     requeue_dead_trials(study, gone_from_this_host)  # a resumed sweep: what its dead workers had running goes again
-    specs = [_spec(run, config, run.id, storage, base, encoder_run, context, i) for i in range(workers)]
+    specs = [_spec(run, config, run.id, storage, base, encoder_run, context, i, workers) for i in range(workers)]
     _supervise(run, config, study, specs)
     search_seconds = time.perf_counter() - started
     holdout_all(study, config, specs[0], workers)
@@ -324,8 +364,9 @@ def holdout_all(study: Any, config: SweepConfig, spec: WorkerSpec, workers: int)
     if not todo or not config.holdout_seeds:
         return
     jobs = [(t, seed) for t in todo for seed in config.holdout_seeds]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_quiet) as pool, progress_bar("hold-out", len(jobs)) as advance:
+    with limited_threads(spec.threads), ProcessPoolExecutor(
+            max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_quiet) as pool, \
+            progress_bar("hold-out", len(jobs)) as advance:
         futures = [pool.submit(run_seed, spec, t.user_attrs["overrides"], seed) for t, seed in jobs]
         results: dict[int, list[dict[str, Any]]] = {}
         for (trial, _), future in zip(jobs, futures):
@@ -346,13 +387,12 @@ def run_join(config: SweepConfig, run: Run, study: str, storage: str, workers: i
     """More workers for a study that lives in a database; the sweep that made it reports the results."""
     import optuna
 
-    handle = load_study(storage_spec(storage, None), study)
+    handle = load_study(study_storage(config, storage, run), study)
     write_json_atomic(run.artifact("storage.json"), {"url": redacted(storage), "joined": study})
-    specs = [_spec(run, config, study, storage, base, encoder_run, context, 1000 + os.getpid() % 1000 + i)
-             for i in range(workers)]
-    for spec in specs:
-        spec.sweep_run = study  # the configurations' runs belong to the study's sweep
-    _supervise(run, config, handle, specs)
+    specs = [_spec(run, config, study, storage, base, encoder_run, context, i, workers) for i in range(workers)]
+    started = _supervise(run, config, handle, specs)  # the configurations' runs name this join run as parent
     mine = [t for t in handle.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
-            if str(t.user_attrs.get(WORKER_ATTR, "")).startswith(f"{socket.gethostname()}:")]
-    return {"joined": study, "configurations": len(mine), "seeds_run": sum(len(t.user_attrs.get(SEEDS_ATTR, [])) for t in mine)}
+            if t.user_attrs.get(WORKER_ATTR) in started]
+    runs = [seed["run"] for t in mine for seed in t.user_attrs.get(SEEDS_ATTR, [])]
+    return {"joined": study, "configurations": len(mine), "trials": [t.number for t in mine],
+            "seeds_run": len(runs), "runs": runs}

@@ -1,17 +1,27 @@
 """One sweep worker: ask Optuna for a configuration, run it on every tuning seed, tell the result.
 
 A worker runs each seed as an ordinary train-ac run, in-process (the compiled kernel is
-loaded once per worker), whose parent is the sweep run and whose run.json records the
-host. The per-seed figures are stored as trial attributes, so a sweep's results can be
-read from the storage alone. Workers on one machine and on many share nothing but the
-storage: a worker stops when the study holds `trials` configurations done or running.
+loaded once per worker), whose parent is the sweep run (or the join run) and whose run.json
+records the host. The per-seed figures are stored as trial attributes, so a sweep's results
+can be read from the storage alone. Workers on one machine and on many share nothing but the
+storage: a worker stops when the study holds `trials` configurations done.
+
+Every configuration is a fresh draw from the study's history: the sampler is made anew for
+each trial, seeded by the sweep's seed and the trial's number (never by which worker asks, so
+a replacement worker or a resumed sweep does not repeat its predecessor's proposals), and a
+draw that repeats a configuration done, running or waiting is set aside and drawn again.
+While a configuration runs, a watch thread records its heartbeat (database storages) and ends
+the worker when its parent, the sweep, is gone.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +34,25 @@ from segctl.errors import RunInterrupted, SegctlError
 WORKER_ATTR = "worker"
 SEEDS_ATTR = "seeds"
 OVERRIDES_ATTR = "overrides"
+DUPLICATE_ATTR = "duplicate_of"
+MAX_REDRAWS = 50
+"""Draws in a row that only repeat configurations before a worker takes the space as exhausted."""
+
+
+def machine_name() -> str:
+    """This machine, told apart from others of the same host name (the systemd machine id, if any)."""
+    import uuid
+
+    try:
+        token = Path("/etc/machine-id").read_text().strip()[:12]
+    except OSError:
+        token = ""
+    return f"{socket.gethostname()}/{token or format(uuid.getnode(), 'x')}"
+
+
+def worker_id(pid: int | None = None) -> str:
+    """`machine:pid`, how trials name the worker that runs them."""
+    return f"{machine_name()}:{os.getpid() if pid is None else pid}"
 
 
 def toml_value(value: Any) -> str:
@@ -79,6 +108,7 @@ class WorkerSpec:
     root: str
     memory_budget: float
     index: int = 0
+    threads: int = 1  # torch / BLAS threads of this worker: the cores shared among the workers
 
 
 _LQR_RETURNS: dict[str, float] = {}
@@ -127,10 +157,48 @@ def run_seed(spec: WorkerSpec, overrides: list[str], seed: int) -> dict[str, Any
     }
 
 
-def make_sampler(config: SweepConfig, index: int) -> Any:
+def trial_seed(config: SweepConfig, number: int) -> int:
+    """The sampler's seed for trial `number`: the sweep's seed and the trial, not the worker."""
+    return int(np.random.SeedSequence([config.seed, number]).generate_state(1)[0])
+
+
+def fresh_draw_sampler(config: SweepConfig) -> Any:
+    """A sampler that makes the configured one afresh for each trial, seeded by `trial_seed`.
+
+    Optuna's samplers are stateless but for their random stream; drawing each trial with its
+    own stream keeps a sweep's proposals the same whichever worker asks, and new after a resume.
+    """
     import optuna
 
-    seed = config.seed + 7919 * index  # a fixed, distinct stream per worker
+    class FreshDrawSampler(optuna.samplers.BaseSampler):
+        def __init__(self) -> None:
+            self.inner = make_sampler(config, config.seed)
+
+        def before_trial(self, study: Any, trial: Any) -> None:
+            self.inner = make_sampler(config, trial_seed(config, trial.number))
+            self.inner.before_trial(study, trial)
+
+        def infer_relative_search_space(self, study: Any, trial: Any) -> Any:
+            return self.inner.infer_relative_search_space(study, trial)
+
+        def sample_relative(self, study: Any, trial: Any, search_space: Any) -> Any:
+            return self.inner.sample_relative(study, trial, search_space)
+
+        def sample_independent(self, study: Any, trial: Any, name: str, distribution: Any) -> Any:
+            return self.inner.sample_independent(study, trial, name, distribution)
+
+        def after_trial(self, study: Any, trial: Any, state: Any, values: Any) -> None:
+            self.inner.after_trial(study, trial, state, values)
+
+        def reseed_rng(self) -> None:
+            self.inner.reseed_rng()
+
+    return FreshDrawSampler()
+
+
+def make_sampler(config: SweepConfig, seed: int) -> Any:
+    import optuna
+
     name = config.sampler if config.sampler != "auto" else ("tpe" if len(config.objectives) == 1 else "nsga2")
     if name == "tpe":
         return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
@@ -148,21 +216,100 @@ def make_sampler(config: SweepConfig, index: int) -> Any:
     return optuna.samplers.GridSampler(grid, seed=seed)
 
 
-def next_trial(study: Any, total: int) -> Any | None:
-    """A new trial, or None once `total` configurations are done or running somewhere."""
+def next_trial(study: Any, total: int, poll_seconds: float = 1.0) -> Any | None:
+    """A new trial, or None once `total` configurations are done.
+
+    While the others still running would fill the study, wait: one of them may die (its
+    trial then fails, as stale or from its supervisor, and is queued again for whoever is left).
+    """
+    import optuna
     from optuna.trial import TrialState
 
     counted = (TrialState.COMPLETE, TrialState.RUNNING)
-    waiting = study.get_trials(deepcopy=False, states=(TrialState.WAITING,))
-    if len(study.get_trials(deepcopy=False, states=counted)) >= total and not waiting:
-        return None
+    while True:
+        fail_stale_trials(study)  # a database's silent trials: failed and queued again
+        trials = study.get_trials(deepcopy=False, states=(*counted, TrialState.WAITING))
+        done = sum(t.state == TrialState.COMPLETE for t in trials)
+        waiting = any(t.state == TrialState.WAITING for t in trials)
+        if done >= total:
+            return None
+        if waiting or sum(t.state in counted for t in trials) < total:
+            break
+        time.sleep(poll_seconds)
     trial = study.ask()
     ahead = sum(1 for t in study.get_trials(deepcopy=False, states=counted) if t.number < trial.number)
     if ahead >= total:  # another worker took the last one meanwhile: this ask was one too many
         study.tell(trial, state=TrialState.PRUNED)
         return None
-    trial.set_user_attr(WORKER_ATTR, f"{socket.gethostname()}:{os.getpid()}")
+    trial.set_user_attr(WORKER_ATTR, worker_id())
     return trial
+
+
+def fail_stale_trials(study: Any) -> None:
+    """Optuna's stale-trial check (experimental there since 2.9, stable in use; its warning is noise here)."""
+    import warnings
+
+    import optuna
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna.storages.fail_stale_trials(study)
+
+
+def repeated(study: Any, trial: Any) -> int | None:
+    """The number of a configuration done, running or waiting with the same parameters, if any."""
+    from optuna.trial import TrialState
+
+    trials = study.get_trials(deepcopy=False)
+    this = next(t for t in trials if t.number == trial.number)
+    if "fixed_params" in this.system_attrs:
+        return None  # a queued trial (a retry) runs its configuration again on purpose
+    counted = (TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING)
+    for other in trials:
+        if other.number != trial.number and other.state in counted and other.params == trial.params:
+            return other.number
+    return None
+
+
+class WorkerWatch(threading.Thread):
+    """Heartbeats for the running trial (database storages) and an end when the parent is gone.
+
+    The parent's end is noticed by polling: a worker whose sweep was killed interrupts itself
+    (SIGINT, so its run ends as interrupted), and exits at once if that does not end it.
+    """
+
+    def __init__(self, study: Any, interval: float):
+        super().__init__(daemon=True, name="segctl-worker-watch")
+        self.study = study
+        self.interval = interval
+        self.parent = os.getppid()
+        self.trial_id: int | None = None
+        self.stopped = threading.Event()
+
+    def run(self) -> None:
+        last_beat = 0.0
+        while not self.stopped.wait(0.5):
+            if os.getppid() != self.parent:
+                os.kill(os.getpid(), signal.SIGINT)
+                if self.stopped.wait(30.0):
+                    return
+                os._exit(1)
+            if self.trial_id is not None and time.monotonic() - last_beat >= self.interval:
+                self.beat()
+                last_beat = time.monotonic()
+
+    def beat(self) -> None:
+        storage = self.study._storage  # Optuna's own heartbeat thread reaches it the same way
+        if self.trial_id is None or not getattr(storage, "get_heartbeat_interval", lambda: None)():
+            return
+        try:
+            storage.record_heartbeat(self.trial_id)
+        except Exception:  # noqa: BLE001 - an outage: the next beat tries again; stale only after stale_seconds
+            pass
+
+    def watch(self, trial: Any | None) -> None:
+        self.trial_id = None if trial is None else trial._trial_id  # the storage's id: Optuna has no public one
+        self.beat()
 
 
 def worker_main(spec: WorkerSpec) -> int:
@@ -177,28 +324,62 @@ def worker_main(spec: WorkerSpec) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     config = SweepConfig.model_validate(spec.config)
     study = optuna.load_study(study_name=spec.study, storage=open_storage(spec.storage),
-                              sampler=make_sampler(config, spec.index))
-    done = 0
+                              sampler=fresh_draw_sampler(config))
+    watch = WorkerWatch(study, config.heartbeat_seconds)
+    watch.start()
+    done = redraws = 0
     failures = 0  # in a row, while the study has completed nothing
-    while (trial := next_trial(study, config.trials)) is not None:
-        overrides = [*config.set, *suggest(trial, config.space)]
-        trial.set_user_attr(OVERRIDES_ATTR, overrides)
-        try:
-            results = [run_seed(spec, overrides, seed) for seed in config.seeds]
-        except RunInterrupted:
-            raise  # the worker stops; the supervisor queues its configuration again
-        except SegctlError as error:  # not a valid config, or e.g. a diverging learner: this configuration failed
-            trial.set_user_attr("error", str(error))
-            study.tell(trial, state=TrialState.FAIL)
-            failures += 1
-            if failures >= FAILURES_BEFORE_STOP and not study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
-                raise ConfigurationsFail(str(error))
-            continue
-        trial.set_user_attr(SEEDS_ATTR, results)
-        study.tell(trial, objective_values(results, config.objectives))
-        done += 1
-        failures = 0
+    try:
+        while (trial := next_trial(study, config.trials, min(1.0, config.heartbeat_seconds / 2))) is not None:
+            watch.watch(trial)
+            overrides = [*config.set, *suggest(trial, config.space)]
+            twin = repeated(study, trial)
+            if twin is not None:  # the sampler proposed a configuration the study already has: draw again
+                trial.set_user_attr(DUPLICATE_ATTR, twin)
+                study.tell(trial, state=TrialState.PRUNED)
+                watch.watch(None)
+                redraws += 1
+                if redraws >= MAX_REDRAWS:
+                    break  # the space holds no configuration the study does not have
+                continue
+            redraws = 0
+            trial.set_user_attr(OVERRIDES_ATTR, overrides)
+            try:
+                results = [run_seed(spec, overrides, seed) for seed in config.seeds]
+            except SegctlError as error:  # not a valid config, or e.g. a diverging learner: this configuration failed
+                if isinstance(error, RunInterrupted):
+                    raise
+                trial.set_user_attr("error", str(error))
+                study.tell(trial, state=TrialState.FAIL)
+                watch.watch(None)
+                failures += 1
+                if failures >= FAILURES_BEFORE_STOP and not study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+                    raise ConfigurationsFail(str(error)) from None
+                continue
+            trial.set_user_attr(SEEDS_ATTR, results)
+            study.tell(trial, objective_values(results, config.objectives))
+            watch.watch(None)
+            done += 1
+            failures = 0
+    except (RunInterrupted, KeyboardInterrupt):
+        if watch.trial_id is not None:
+            requeue_own(study, trial)
+        raise
+    finally:
+        watch.stopped.set()
     return done
+
+
+def requeue_own(study: Any, trial: Any) -> None:
+    """Fail the interrupted worker's configuration and queue it again (best effort: the
+    supervisor, or a database's heartbeat, does it otherwise)."""
+    from optuna.trial import TrialState
+
+    try:
+        study.tell(trial, state=TrialState.FAIL)
+        study.enqueue_trial(trial.params, user_attrs={"retry_of": trial.number}, skip_if_exists=False)
+    except Exception:  # noqa: BLE001 - the storage may be what failed; the trial stays RUNNING for the others
+        pass
 
 
 FAILURES_BEFORE_STOP = 5
@@ -225,11 +406,18 @@ def worker_process(spec: WorkerSpec) -> None:
     """Entry of a worker process: exit 0 when the study is full, 1 when interrupted or failed."""
     import sys
 
+    from segctl.files import describe_os_error
+    from segctl.threads import limit_threads
+
+    limit_threads(spec.threads)
     try:
         worker_main(spec)
     except ConfigurationsFail as error:
         print(f"sweep worker {os.getpid()}: configurations keep failing: {error}", file=sys.stderr)
         sys.exit(CONFIGURATIONS_FAIL)
     except (SegctlError, KeyboardInterrupt) as error:
-        print(f"sweep worker {os.getpid()}: {error}", file=sys.stderr)
+        print(f"sweep worker {os.getpid()}: {error or 'interrupted'}", file=sys.stderr)
+        sys.exit(1)
+    except OSError as error:  # e.g. a full disk under the journal: one line, the supervisor decides
+        print(f"sweep worker {os.getpid()}: {describe_os_error(error)}", file=sys.stderr)
         sys.exit(1)

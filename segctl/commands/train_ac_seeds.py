@@ -20,6 +20,7 @@ from typing import Any
 from segctl.errors import InputError, RunInterrupted, SegctlError
 from segctl.memory import check_memory
 from segctl.runner import Context
+from segctl.threads import cores_per_process, limited_threads
 
 MAX_SEEDS = 10_000
 
@@ -88,7 +89,8 @@ def run_seeds(
     specs = [SeedJob(str(context.root), context.memory_budget, str(config_path) if config_path else None,
                      list(overrides or []), seed, encoder) for seed in seeds]
     results = {}
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    with limited_threads(cores_per_process(workers)):  # the spawned interpreters read it before torch loads
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
     try:
         futures = [pool.submit(_run_seed, spec) for spec in specs]
         for future in as_completed(futures):

@@ -1,0 +1,53 @@
+"""How many threads torch and the BLAS libraries use, so that parallel processes share the cores.
+
+Processes that segctl starts itself (sweep workers, `train-ac --seeds --jobs N`) each get
+cores // N threads instead of every core: N processes of all the cores would spin on cores that
+are busy. The thread count is read from the environment when a library loads, so it is set in
+the environment for spawned processes, and in torch directly where torch is already loaded.
+MKL's dynamic choice of threads is switched off: it can change the summation order under load.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+FIXED = {"MKL_DYNAMIC": "FALSE"}
+
+
+def cores_per_process(processes: int) -> int:
+    """The cores shared among `processes` (each at least one)."""
+    return max(1, (os.cpu_count() or 1) // max(processes, 1))
+
+
+def fix_library_threads() -> None:
+    """Settings every segctl process starts with (before torch or numpy load): no dynamic threads."""
+    for name, value in FIXED.items():
+        os.environ.setdefault(name, value)
+
+
+def limit_threads(threads: int) -> None:
+    """This process (and what it starts) uses `threads` threads from now on."""
+    for name in THREAD_VARIABLES:
+        os.environ[name] = str(threads)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
+
+
+@contextmanager
+def limited_threads(threads: int) -> Iterator[None]:
+    """The environment of processes started inside the block says `threads` threads."""
+    saved = {name: os.environ.get(name) for name in THREAD_VARIABLES}
+    for name in THREAD_VARIABLES:
+        os.environ[name] = str(threads)
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value

@@ -1,0 +1,162 @@
+"""The sweep's storage and sampling, in-process: fresh draws whichever worker asks, a torn
+journal mended, outages waited out, probes that write nothing."""
+
+from __future__ import annotations
+
+import errno
+import json
+from pathlib import Path
+
+import optuna
+import pytest
+from optuna.storages.journal import JournalFileBackend
+
+from segctl.commands.sweep import gone_from_this_host
+from segctl.commands.sweep_storage import (
+    StorageOutage,
+    patient,
+    probe_storage,
+    repair_journal,
+)
+from segctl.commands.sweep_worker import fresh_draw_sampler, repeated, suggest, trial_seed, worker_id
+from segctl.config import SweepConfig
+from segctl.errors import InputError
+
+SPACE = {"learning.actor_rate": {"low": 0.002, "high": 0.02, "log": True}, "learning.trace_decay": {"low": 0.5, "high": 0.9}}
+
+
+def sweep_config(**extra: object) -> SweepConfig:
+    return SweepConfig.model_validate({"space": SPACE, "seed": 3, "objectives": ["first_balanced_trial"], **extra})
+
+
+def journal(path: Path) -> optuna.storages.JournalStorage:
+    return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+
+
+def draw(study: optuna.Study, config: SweepConfig) -> optuna.Trial:
+    trial = study.ask()
+    suggest(trial, config.space)
+    return trial
+
+
+def test_a_replacement_worker_and_a_resume_draw_new_configurations(tmp_path: Path) -> None:
+    """Workers alternate, one is replaced, the study is reopened: every configuration differs."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    config = sweep_config()
+    path = tmp_path / "journal.log"
+    optuna.create_study(study_name="s", storage=journal(path))
+    workers = [optuna.load_study(study_name="s", storage=journal(path), sampler=fresh_draw_sampler(config))
+               for _ in range(2)]
+    params = []
+    for round_ in range(6):
+        if round_ == 3:  # worker 0 died: its replacement starts with a sampler of its own
+            workers[0] = optuna.load_study(study_name="s", storage=journal(path), sampler=fresh_draw_sampler(config))
+        trial = draw(workers[round_ % 2], config)
+        workers[round_ % 2].tell(trial, 1.0)
+        params.append(tuple(trial.params.values()))
+    resumed = optuna.load_study(study_name="s", storage=journal(path), sampler=fresh_draw_sampler(config))
+    trial = draw(resumed, config)
+    params.append(tuple(trial.params.values()))
+    assert len(set(params)) == len(params) == 7
+    assert trial_seed(config, 4) != trial_seed(config, 5)
+    assert trial_seed(config, 4) == trial_seed(sweep_config(), 4)  # the sweep's seed and the trial, nothing else
+
+
+def test_the_same_history_gives_the_same_draws(tmp_path: Path) -> None:
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    config = sweep_config()
+    drawn = []
+    for store in ("a", "b"):
+        study = optuna.create_study(storage=journal(tmp_path / f"{store}.log"), sampler=fresh_draw_sampler(config))
+        trials = [draw(study, config) for _ in range(3)]
+        drawn.append([t.params for t in trials])
+    assert drawn[0] == drawn[1]
+
+
+def test_a_draw_that_repeats_a_configuration_is_recognised(tmp_path: Path) -> None:
+    config = sweep_config(space={"learning.trace_decay": {"choices": [0.5, 0.7]}}, sampler="random")
+    study = optuna.create_study(storage=journal(tmp_path / "j.log"), sampler=fresh_draw_sampler(config))
+    first = draw(study, config)
+    study.tell(first, 1.0)
+    second = draw(study, config)
+    while second.params != first.params:
+        study.tell(second, 2.0)
+        second = draw(study, config)
+    assert repeated(study, second) == first.number
+    study.enqueue_trial(first.params, user_attrs={"retry_of": first.number})
+    retry = study.ask()
+    assert repeated(study, retry) is None  # a retry runs its configuration again on purpose
+
+
+def test_seed_cannot_be_searched_or_set() -> None:
+    with pytest.raises(ValueError, match="`seed` cannot be searched or set in a sweep"):
+        sweep_config(space={"seed": {"kind": "int", "low": 0, "high": 5}})
+    with pytest.raises(ValueError, match="`seed` cannot be searched or set in a sweep"):
+        sweep_config(set=["seed = 5"])
+    with pytest.raises(ValueError, match="stale_seconds .* must exceed heartbeat_seconds"):
+        sweep_config(heartbeat_seconds=30, stale_seconds=30)
+
+
+def test_a_journal_torn_by_a_full_disk_is_mended(tmp_path: Path) -> None:
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    path = tmp_path / "journal.log"
+    study = optuna.create_study(study_name="s", storage=journal(path))
+    for value in (3.0, 1.0, 2.0):
+        trial = study.ask()
+        trial.suggest_float("x", 0, 1)
+        study.tell(trial, value)
+    lines = path.read_bytes().split(b"\n")[:-1]
+    torn = lines[4][: len(lines[4]) // 2]  # a write cut off by ENOSPC, the next process's write glued after it
+    lines[5] = torn + lines[5]
+    path.write_bytes(b"\n".join(lines) + b"\n" + lines[-1][:20])  # and a torn last write
+    with pytest.raises(json.JSONDecodeError):
+        optuna.load_study(study_name="s", storage=journal(path))
+    assert repair_journal(path) == 2
+    mended = optuna.load_study(study_name="s", storage=journal(path))
+    assert len(mended.trials) == 3  # lines[4] itself was lost with the disk; the rest is whole
+    assert len(list(tmp_path.glob("journal.log.torn-*"))) == 1
+    assert repair_journal(path) == 0
+
+
+class Flaky:
+    """A storage stand-in whose calls fail with an outage `failures` times."""
+
+    def __init__(self, failures: int):
+        self.failures = failures
+        self.calls = 0
+
+    def get_all_studies(self) -> list[str]:
+        self.calls += 1
+        if self.calls <= self.failures:
+            raise OSError(errno.EIO, "input/output error")
+        return ["ok"]
+
+    def get_trial(self, number: int) -> int:
+        raise KeyError(number)  # not an outage: raised at once
+
+
+def test_an_outage_is_waited_out_then_named() -> None:
+    storage = patient(lambda: Flaky(2), "journal.log", patience=10.0)
+    assert storage.get_all_studies() == ["ok"] and storage.calls == 3
+    with pytest.raises(KeyError):
+        storage.get_trial(1)
+    broken = patient(lambda: Flaky(1000), "postgresql://db", patience=0.6)
+    with pytest.raises(StorageOutage, match=r"the storage postgresql://db has not answered for 0.6 s .*input/output"):
+        broken.get_all_studies()
+
+
+def test_probes_write_nothing(tmp_path: Path) -> None:
+    database = tmp_path / "study.db"
+    with pytest.raises(InputError, match="no study database at sqlite:///"):
+        probe_storage(f"sqlite:///{database}", must_hold_studies=True)
+    probe_storage(f"sqlite:///{database}")  # a new sweep may create it, later
+    assert not database.exists()
+    with pytest.raises(InputError, match="the folder .* does not exist"):
+        probe_storage(f"sqlite:///{tmp_path / 'nowhere' / 'study.db'}")
+
+
+def test_a_dead_worker_is_judged_only_on_its_own_machine() -> None:
+    assert not gone_from_this_host(worker_id())  # this process: alive
+    assert gone_from_this_host(worker_id(2**22 + 12345))  # no such process here
+    other = worker_id(2**22 + 12345).replace("/", "/other-machine-")
+    assert not gone_from_this_host(other)  # same host name, another machine: not ours to judge
