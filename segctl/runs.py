@@ -164,12 +164,24 @@ class Run:
         write_json_atomic(self.path / "run.json", info)
 
     def finish(self, status: str, error: str | None = None) -> bool:
-        """Record the final status (completed, failed or interrupted); False if it could not be written."""
+        """Record the final status (completed, failed or interrupted); False if it could not be written.
+
+        A completed run also records the size of each of its artifacts, so a later truncated or
+        deleted artifact shows the run as damaged (`run_problem`), and `latest` passes it by.
+        """
         try:
-            self.update_info(status=status, finished=now_utc(), error=error)
+            extra = {"artifacts": self.artifact_sizes()} if status == "completed" else {}
+            self.update_info(status=status, finished=now_utc(), error=error, **extra)
         except (OSError, InputError):
             return False
         return True
+
+
+    def artifact_sizes(self) -> dict[str, int]:
+        """Bytes of each artifact: the run's files but its own records and hidden temp files."""
+        own = {"run.json", "config.json", "metrics.jsonl", "summary.json", LOCK_FILE}
+        return {p.name: p.stat().st_size for p in sorted(self.path.iterdir())
+                if p.is_file() and p.name not in own and not p.name.startswith(".")}
 
 
 LOCK_FILE = "lock"
@@ -337,6 +349,26 @@ def run_problem(path: Path) -> str | None:
     return None
 
 
+def artifact_problem(path: Path) -> str | None:
+    """Which artifact of a completed run is missing or no longer the size it was written with, or None.
+
+    A cheap look (no file is read), for choosing `latest`; a named run's artifacts are checked by
+    their readers, which say what exactly is wrong.
+    """
+    try:
+        recorded = load_run_info(path).get("artifacts") or {}
+    except InputError as error:
+        return str(error)
+    for name, size in recorded.items() if isinstance(recorded, dict) else ():
+        try:
+            found = (path / str(name)).stat().st_size
+        except OSError:
+            return f"its artifact {name} is missing"
+        if found != size:
+            return f"its artifact {name} has {found} bytes, not the {size} it was written with"
+    return None
+
+
 def is_stale(info: dict[str, Any], path: Path | None = None) -> bool:
     """A run still marked running whose process is gone (on this host): its lock is free."""
     if info.get("status") != "running" or info.get("host") != socket.gethostname():
@@ -403,7 +435,8 @@ def resolve_run(root: Path, reference: str, command: str | tuple[str, ...] | Non
     elif reference == "latest":
         candidates = sorted((p for name in (wanted or COMMANDS) for p in iter_run_dirs(root, name)), key=lambda p: p.name)
         # newest first; a damaged run is skipped, never chosen and never fatal
-        usable = (p for p in reversed(candidates) if _safe_status(p) == "completed" and run_problem(p) is None)
+        usable = (p for p in reversed(candidates)
+                  if _safe_status(p) == "completed" and run_problem(p) is None and artifact_problem(p) is None)
         newest = next(usable, None)
         if newest is None:
             kind = " or ".join(wanted) if wanted else "any"

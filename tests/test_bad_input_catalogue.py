@@ -1,7 +1,9 @@
-"""The bad-input catalogue: every subcommand against bad input, through the real CLI.
+"""The bad-input catalogue: every subcommand against bad input.
 
 Each entry must exit with its code (2: usage or input, 1: runtime), name the problem
-on stderr without a traceback, and leave no run marked `running`.
+on stderr without a traceback, and leave no run marked `running`. Refusals (exit 2) are
+checked in-process through the same Typer app (one interpreter, the kernels loaded once);
+every REAL_CLI_EVERY-th of them, and every runtime failure, through the real command line.
 """
 
 from __future__ import annotations
@@ -34,6 +36,28 @@ def cli(runs: Path, *args: object, limit_file_size: int | None = None,
 
     return subprocess.run([sys.executable, "-m", "segctl.cli", *map(str, args)], capture_output=True, text=True,
                           env=env, cwd=REPO, timeout=300, preexec_fn=limit if limit_file_size else None)
+
+
+def in_process(runs: Path, *args: object, extra_env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    """`segctl <args>` in this interpreter, as `segctl.cli.main` runs it; its exit code and output."""
+    import traceback
+
+    from typer.testing import CliRunner
+
+    from segctl.cli import app
+    from segctl.errors import SegctlError
+
+    env = {"SEGCTL_RUNS_DIR": str(runs), "COLUMNS": "200", **(extra_env or {})}
+    result = CliRunner().invoke(app, [str(a) for a in args], env=env)
+    stderr, code = result.stderr, result.exit_code
+    if isinstance(result.exception, SegctlError):  # main() turns these into a message and an exit code
+        stderr, code = stderr + f"error: {result.exception}\n", result.exception.exit_code
+    elif result.exception is not None and not isinstance(result.exception, SystemExit):
+        stderr += "Traceback (in process)\n" + "".join(traceback.format_exception(result.exception))
+    return subprocess.CompletedProcess(list(args), code, result.stdout, stderr)
+
+
+REAL_CLI_EVERY = 8
 
 
 def write_h5(path: Path, **datasets: np.ndarray) -> str:
@@ -121,6 +145,10 @@ def plant_damaged_runs(runs: Path, learner: Path, encoder: Path, collect: Path) 
     (path / "model.json").write_text(json.dumps({**description, "layers": [4, 65, 3]}))
     path = damaged("model_activation", encoder, "d00023")
     (path / "model.json").write_text(json.dumps({**description, "activation": "x" * 10_000}))
+    path = damaged("model_code_ranges", encoder, "d00026")
+    (path / "model.json").write_text(json.dumps({**description, "code_ranges": [{"p01": "low", "p99": "high"}] * 3}))
+    path = damaged("model_code_ranges_order", encoder, "d00027")
+    (path / "model.json").write_text(json.dumps({**description, "code_ranges": [{"p01": 1.0, "p99": -1.0}] * 3}))
     path = damaged("collect_info", collect, "d00024")
     (path / "run.json").write_text("{\"format\": 1, \"status\": \"completed\"")
     path = damaged("inputs_gone", encoder, "d00025")
@@ -338,6 +366,9 @@ NON_FINITE: list[tuple] = [
     (["evaluate", "{learner}", "--set", "lqr_beta_weight=inf"], 2, "lqr_beta_weight"),
 ]
 TOO_LARGE: list[tuple] = [
+    ([*TRAIN_AC, "--set", "learning.trace_tolerance=1e-300", "--set", "learning.trace_decay=0.99999999",
+      "--set", "learning.discount=0.99999999"], 2, "x 25 active features"),
+    ([*SAE_DATA, "--set", "device=\"cuda\""], 2, "device = 'cuda' but no CUDA device is available"),
     ([*TRAIN_AC, "--set", "features.counts=[1000000000, 30]"], 2, "features.counts.0: Input should be less than or equal to 100000"),
     ([*TRAIN_AC, "--set", "features.counts=[100000, 100000]"], 2, "make 1e+10 features"),
     ([*TRAIN_AC, *FOUR_DIMS, "--set", "features.counts=[100000, 100000, 100000, 100000]"], 2, "make 1e+20 features"),
@@ -407,6 +438,10 @@ DAMAGED_STORE: list[tuple] = [
     (["train-ac", "--encoder", "{model_json_list}", "--config", CONFIGS / "drl.toml"], 2, "top level is list"),
     (["train-ac", "--encoder", "{model_shapes}", "--config", CONFIGS / "drl.toml"], 2, "does not match the architecture"),
     (["train-ac", "--encoder", "{model_activation}", "--config", CONFIGS / "drl.toml"], 2, "unknown activation"),
+    (["train-ac", "--encoder", "{model_code_ranges}", "--config", CONFIGS / "drl.toml"], 2,
+     "model.json's code_ranges are not pairs of numbers (p01, p99)"),
+    (["train-ac", "--encoder", "{model_code_ranges_order}", "--config", CONFIGS / "drl.toml"], 2,
+     "model.json's code_ranges must be 3 finite ranges, low < high"),
     (["evaluate", "{model_json_layers}", "--data", "{collect}"], 2, "are not 2 to 32 sizes"),
     (["evaluate", "{model_shapes}", "--data", "{collect}"], 2, "does not match the architecture"),
     (["runs", "show", "{info_dir}"], 2, "is a directory, not a file"),
@@ -501,12 +536,13 @@ def statuses(runs: Path) -> dict[str, str]:
     return found
 
 
-@pytest.mark.parametrize("entry", CATALOGUE + SECOND_PASS, ids=lambda v: None)
-def test_bad_input(store: dict[str, str], entry: tuple) -> None:
+@pytest.mark.parametrize(("index", "entry"), list(enumerate(CATALOGUE + SECOND_PASS)), ids=lambda v: None)
+def test_bad_input(store: dict[str, str], index: int, entry: tuple) -> None:
     arguments, code, message, *rest = entry
     runs = Path(store["runs"])
     before = snapshot(runs.parent)
-    result = cli(runs, *fill(arguments, store), extra_env=rest[0] if rest else None)
+    run = in_process if code == 2 and index % REAL_CLI_EVERY else cli
+    result = run(runs, *fill(arguments, store), extra_env=rest[0] if rest else None)
     assert result.returncode == code, result.stderr[-3000:]
     assert message.format(**store) in result.stderr, result.stderr[-3000:]
     assert "Traceback" not in result.stderr

@@ -6,6 +6,8 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import h5py
@@ -56,19 +58,38 @@ def summary(run_dir: Path) -> dict:
     return data
 
 
+def pipeline(runs: Path) -> tuple[Path, ...]:
+    """Every command once, on small settings: the runs it made."""
+    collected = run(runs, "collect", "--config", CONFIGS / "collect-wide.toml", "--set", "episodes=4", "--set", "duration=1")
+    sae = run(runs, "train-sae", "--data", collected.name, "--config", CONFIGS / "sae-wide.toml",
+              "--set", "finetune.iterations=2", "--set", "pretrain.iterations=[1,1,1]")
+    learner = run(runs, "train-ac", "--config", CONFIGS / "drl.toml", "--encoder", sae.name, "--set", "trials=12")
+    evaluation = run(runs, "evaluate", learner.name, "--set", "random_starts=2")
+    sae_evaluation = run(runs, "evaluate", sae.name, "--data", collected.name)
+    report = run(runs, "report", learner.name)
+    return collected, sae, learner, evaluation, sae_evaluation, report
+
+
+@contextmanager
+def busy_cpus() -> Iterator[None]:
+    """Every core kept busy by another process (thread counts chosen under load must not change a number)."""
+    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 1)]
+    try:
+        yield
+    finally:
+        for spinner in spinners:
+            spinner.kill()
+            spinner.wait()
+
+
 def test_every_command_is_deterministic(tmp_path: Path) -> None:
-    """Same config and seed, twice, in two stores: identical metrics and artifacts (timings aside)."""
+    """Same config and seed, twice, in two stores, the second with every core busy: identical
+    metrics and artifacts (timings aside)."""
     outputs = []
     for store in ("a", "b"):
-        runs = tmp_path / store
-        collected = run(runs, "collect", "--config", CONFIGS / "collect-wide.toml", "--set", "episodes=4", "--set", "duration=1")
-        sae = run(runs, "train-sae", "--data", collected.name, "--config", CONFIGS / "sae-wide.toml",
-                  "--set", "finetune.iterations=2", "--set", "pretrain.iterations=[1,1,1]")
-        learner = run(runs, "train-ac", "--config", CONFIGS / "drl.toml", "--encoder", sae.name, "--set", "trials=12")
-        evaluation = run(runs, "evaluate", learner.name, "--set", "random_starts=2")
-        sae_evaluation = run(runs, "evaluate", sae.name, "--data", collected.name)
-        report = run(runs, "report", learner.name)
-        outputs.append((collected, sae, learner, evaluation, sae_evaluation, report))
+        load = busy_cpus() if store == "b" else nullcontext()
+        with load:
+            outputs.append(pipeline(tmp_path / store))
     first, second = outputs
     for a, b in zip(first, second):
         assert summary(a) == summary(b), a.parent.name

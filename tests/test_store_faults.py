@@ -57,9 +57,10 @@ def test_runs_list_and_latest_survive_every_kind_of_damaged_run(tmp_path: Path) 
     assert listing.stdout.count("broken") == len(broken_kinds), listing.stdout
     assert listing.stdout.count("completed") >= 3
     # the damaged runs are the newest of their commands: `latest` must skip them, and not fail on them
-    # `latest` skips damaged store files; a damaged artifact or a config that parses but does not validate
-    # is refused by the command that reads it, naming the file (the catalogue checks those)
-    for kind in ("policy_counts", "policy_nan", "policy_truncated", "config_invalid"):
+    # `latest` skips damaged store files and artifacts that are not the size they were written with
+    # (policy_truncated stays); an artifact rewritten whole, or a config that parses but does not
+    # validate, is refused by the command that reads it, naming the file (the catalogue checks those)
+    for kind in ("policy_counts", "policy_nan", "config_invalid"):
         shutil.rmtree(runs / "train-ac" / damaged[kind])
     evaluated = cli(runs, "evaluate", "latest")
     assert evaluated.returncode == 0, evaluated.stderr

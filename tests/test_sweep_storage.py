@@ -18,7 +18,13 @@ from segctl.commands.sweep_storage import (
     probe_storage,
     repair_journal,
 )
-from segctl.commands.sweep_worker import fresh_draw_sampler, repeated, suggest, trial_seed, worker_id
+from segctl.commands.sweep_worker import (
+    fresh_draw_sampler,
+    repeated,
+    suggest,
+    trial_seed,
+    worker_id,
+)
 from segctl.config import SweepConfig
 from segctl.errors import InputError
 

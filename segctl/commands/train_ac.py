@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -11,9 +12,10 @@ import numpy as np
 
 from segctl.commands.common import require_completed, usable_run
 from segctl.config import TrainAcConfig, load_config, validate_config
-from segctl.errors import InputError, RunFailed
+from segctl.errors import InputError, RunFailed, shorten
 from segctl.files import load_npz, path_exists, write_npz_atomic
 from segctl.memory import Need, learner_needs
+from segctl.rl.actor_critic import trace_window
 from segctl.progress import progress_bar
 from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
@@ -134,9 +136,12 @@ def _prepare_resume(context: Context, reference: str, config_path: Path | None, 
 
 def _needs(config: TrainAcConfig) -> list[Need]:
     steps = int(round(config.trial.duration / config.trial.sample_time))
+    learning, dims = config.learning, len(config.features.counts)
+    window = trace_window(learning.trace_decay, learning.discount, learning.trace_tolerance)
     return learner_needs(config.features.size, steps, config.trials, model_outputs=(
-        len(config.features.counts) + 1 if config.learning.algorithm == "mlac" else 0),
-        replay_capacity=config.replay.capacity if config.replay.updates else 0, dims=len(config.features.counts))
+        dims + 1 if learning.algorithm == "mlac" else 0),
+        replay_capacity=config.replay.capacity if config.replay.updates else 0, dims=dims,
+        trace_window=window, active_features=min(config.features.active, max(config.features.counts)) ** dims)
 
 
 def _check_grid(config: TrainAcConfig, ranges: list[tuple[float, float]] | None) -> RbfGrid:
@@ -159,11 +164,26 @@ def load_encoder(model_run: Run, config: TrainAcConfig) -> tuple[EncoderArrays, 
         raise InputError(
             f"encoder {model_run.id} has a {model.code_size}-D code but features.counts has {dims} entries"
         )
-    stored = description.get("code_ranges")
-    ranges = [(float(r["p01"]), float(r["p99"])) for r in stored] if stored else None
+    ranges = stored_code_ranges(model_run, description.get("code_ranges"), dims)
     if config.features.ranges == "auto" and not ranges:
         raise InputError(f"features.ranges = 'auto' but encoder {model_run.id} stored no code ranges")
     return model.encoder_arrays(), ranges
+
+
+def stored_code_ranges(model_run: Run, stored: Any, dims: int) -> list[tuple[float, float]] | None:
+    """model.json's code ranges (the 1 and 99 % points of each code variable), checked: an InputError
+    names the run unless they are `dims` pairs of finite numbers, low below high."""
+    if not stored:
+        return None
+    try:
+        ranges = [(float(r["p01"]), float(r["p99"])) for r in stored]
+    except (TypeError, KeyError, ValueError):
+        raise InputError(f"encoder {model_run.id}: model.json's code_ranges are not pairs of numbers "
+                         "(p01, p99)") from None
+    if len(ranges) != dims or not all(math.isfinite(low) and math.isfinite(high) and low < high for low, high in ranges):
+        raise InputError(f"encoder {model_run.id}: model.json's code_ranges must be {dims} finite ranges, low < high; "
+                         f"got {shorten(str(stored), 120)}")
+    return ranges
 
 
 def run_train_ac(

@@ -119,7 +119,13 @@ def prepare(
 
 def _plan(context: Context, config: SaeConfig, train_path: Path, validation_path: Path | None, parents: list[str],
           checkpoint: dict[str, Any] | None) -> Plan:
-    """Read and check the data (within the memory budget), estimate the training's memory."""
+    """Check the device, read and check the data (within the memory budget), estimate the training's memory."""
+    from segctl.sae.train import choose_device
+
+    try:
+        choose_device(config.device)  # before a run exists: a missing CUDA device writes nothing
+    except ValueError as error:
+        raise InputError(str(error)) from None
     train_states = training_states(train_path, config.max_samples, context.memory_budget)
     validation_states = (training_states(validation_path, config.max_samples, context.memory_budget)
                          if validation_path else None)
