@@ -5,6 +5,10 @@ cores // N threads instead of every core: N processes of all the cores would spi
 are busy. The thread count is read from the environment when a library loads, so it is set in
 the environment for spawned processes, and in torch directly where torch is already loaded.
 MKL's dynamic choice of threads is switched off: it can change the summation order under load.
+OpenMP threads wait passively (sleep rather than spin between parallel regions): measured on 2
+cores, `train-sae --config configs/sae-wide.toml` took 12.1 s alone and 47.5 s beside two busy
+processes with spinning threads, 14.8 s and 27.0 s with passive ones. Set OMP_WAIT_POLICY=ACTIVE
+for the last 20 % on a machine that does nothing else.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-FIXED = {"MKL_DYNAMIC": "FALSE"}
+FIXED = {"MKL_DYNAMIC": "FALSE", "OMP_WAIT_POLICY": "PASSIVE"}
 
 
 def cores_per_process(processes: int) -> int:
