@@ -1,19 +1,23 @@
-"""Side by side on the same machine, in one run: segctl's actor-critic, Stable-Baselines3
-SAC and PPO on `segctl/Segway-v0`, the saturated discrete LQR, and the thesis (quoted).
+"""Side by side on the same machine: segctl's learners, a control engineer's system
+identification + LQR, Stable-Baselines3 / sb3-contrib peers (SAC, high-replay SAC, CrossQ,
+TQC, PPO), the saturated discrete LQR, and the thesis (quoted), on every task of the thesis.
 
     .venv/bin/python benchmarks/compare.py --quick        # a few minutes
-    .venv/bin/python benchmarks/compare.py --full         # the whole table (about an hour on 2 cores)
-    pip install -e .[bench]                               # Stable-Baselines3, optional
+    .venv/bin/python benchmarks/compare.py --full         # the whole table (CPU-hours; resumable)
+    pip install -e .[bench]                               # Stable-Baselines3 and sb3-contrib
 
-Tasks are the thesis presets ac-link.toml and ac-link-wheel.toml: observed variables,
-reward Q and P, start state, 8 s trials at 0.02 s. segctl's learners run from their own
-presets of each task (SEGCTL_PRESETS: ac-, er-ac- and mlac-), which share all of that. Every method's greedy evaluation runs
-through segctl's one rollout path (`segctl.rl.policy.rollout`), every `eval_every` trials
-(episodes), and "balanced" is train-ac's definition. Writes results.json, results.md and
-learning-curve PNGs (against trials and against wall-clock seconds) to --out.
-SB3 hyper-parameters: rl-baselines3-zoo's defaults for continuous control (stated in
-the table's notes); an SB3 actor is exported to policy-mlp.npz in a train-ac run, which
-`segctl evaluate` evaluates like segctl's own policies.
+Tasks are the thesis presets ac-link.toml, ac-link-wheel.toml and ac-full.toml: observed
+variables, reward Q and P, start state, 8 s trials at 0.02 s. segctl's learners run from their
+own presets of each task (SEGCTL_PRESETS: ac-, er-ac- and mlac-), which share all of that.
+`sysid-lqr` is segctl.rl.sysid's recipe. Every method is evaluated greedily after every trial
+through segctl's one rollout path (`segctl.rl.policy.rollout`), and "balanced" is train-ac's
+definition. A run ends at its budget or once its last `--stop-after` evaluations all balanced
+(default 10 consecutive trials), the same rule for every method.
+
+Resumable: each finished job is appended to --out/partial.jsonl, and a long peer run saves
+itself every few minutes under --out/checkpoints/ (benchmarks/peers.py), so a killed --full
+run started again loses at most that. Writes results.json, results.md and learning-curve PNGs
+(greedy return against trials and against wall-clock seconds, one figure per task) to --out.
 """
 
 from __future__ import annotations
@@ -25,42 +29,45 @@ import resource
 import statistics
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from segctl.commands.evaluate import env_for, lqr_baseline  # noqa: E402
-from segctl.config import TrainAcConfig, read_toml, validate_config  # noqa: E402
-from segctl.rl.actor_critic import balanced, first_balanced_index  # noqa: E402
-from segctl.rl.policy import rollout  # noqa: E402
-from segctl.rl.training import Trainer, learner_settings  # noqa: E402
+from benchmarks.peers import PEER_SETTINGS, PEERS, export_actor, run_peer
+from segctl.commands.evaluate import env_for, lqr_baseline
+from segctl.config import TrainAcConfig, read_toml, validate_config
+from segctl.rl.actor_critic import first_balanced_index
+from segctl.rl.policy import rollout
+from segctl.rl.sysid import SysidLqr
+from segctl.rl.training import Trainer, learner_settings
+from segctl.segway.reward import weight_matrix
 
-TASKS = {"link": "ac-link.toml", "link-wheel": "ac-link-wheel.toml"}
+TASKS = {"link": "ac-link.toml", "link-wheel": "ac-link-wheel.toml", "full": "ac-full.toml"}
 SEGCTL_PRESETS = {  # method -> task -> preset; every preset of a task shares its reward, start and trial
     "segctl": TASKS,
-    "segctl-er-ac": {"link": "er-ac-link.toml", "link-wheel": "er-ac-link-wheel.toml"},
-    "segctl-mlac": {"link": "mlac-link.toml", "link-wheel": "mlac-link-wheel.toml"},
+    "segctl-er-ac": {"link": "er-ac-link.toml", "link-wheel": "er-ac-link-wheel.toml", "full": "er-ac-full.toml"},
+    "segctl-mlac": {"link": "mlac-link.toml", "link-wheel": "mlac-link-wheel.toml", "full": "mlac-full.toml"},
 }
+SYSID = "sysid-lqr"
+METHODS = [*SEGCTL_PRESETS, SYSID, *PEERS]
 THESIS = {  # quoted from the thesis, not rerun: first balanced trial and seconds per trial
     "link": {"trials_to_balance": 80, "ms_per_trial": 703.0},
     "link-wheel": {"trials_to_balance": 400, "ms_per_trial": 4452.0},
+    "full": {"ms_per_trial": 156000.0},  # Section 3.2: abandoned as infeasible at 156 s a trial
 }
-SB3_SETTINGS = {
-    "sac": "SAC, MlpPolicy [256, 256] ReLU, lr 3e-4, buffer 1e6, batch 256, tau 0.005, gamma 0.97 (the task's), "
-           "learning_starts 1000, train_freq 1, auto entropy (zoo defaults for continuous control)",
-    "ppo": "PPO, MlpPolicy [64, 64] Tanh, lr 3e-4, n_steps 2048, batch 64, 10 epochs, gamma 0.97, gae 0.95, clip 0.2 "
-           "(zoo defaults)",
-}
-SCALES = {
-    "quick": {"seeds": 2, "sac_steps": {"link": 8000, "link-wheel": 8000}, "ppo_steps": {"link": 16000, "link-wheel": 16000},
-              "ac_trials": {"link": 200, "link-wheel": 800}},
-    "full": {"seeds": 3, "sac_steps": {"link": 60000, "link-wheel": 80000},
-             "ppo_steps": {"link": 200000, "link-wheel": 320000}, "ac_trials": {"link": 200, "link-wheel": 800}},
+SETTINGS = {**PEER_SETTINGS,
+            SYSID: "one trial of uniform random input, then the discrete LQR (reward's Q, P) of a least-squares "
+                   "linear model y+ = A y + B u of the observed variables, refitted after every trial on all "
+                   "transitions with |alpha| < 0.8 (segctl/rl/sysid.py)"}
+SCALES = {  # peers' and sysid-lqr's budgets in trials; segctl's learners take their preset's own unless --ac-trials
+    "quick": {"seeds": 2, "peer_trials": {"link": 20, "link-wheel": 20, "full": 20}, "sysid_trials": 20},
+    "full": {"seeds": 3, "peer_trials": {"link": 200, "link-wheel": 200, "full": 200}, "sysid_trials": 30,
+             "per_method": {"sb3-sac-hr": 150, "sb3-crossq": 100, "sb3-tqc": 150, "sb3-ppo": 1000}},
 }
 
 
@@ -68,7 +75,23 @@ def task_config(task: str, trials: int | None = None, method: str = "segctl") ->
     data = read_toml(REPO / "configs" / SEGCTL_PRESETS.get(method, TASKS)[task])
     if trials:
         data["trials"] = trials
+    data["eval_every"] = 1
     return validate_config(TrainAcConfig, data)
+
+
+class Job(NamedTuple):
+    method: str
+    task: str
+    seed: int
+    budget: int  # trials
+    stop_after: int  # consecutive balanced evaluations that end a run (0: the whole budget)
+    export_to: str | None  # a run store for the peer's exported actor (segctl evaluate)
+    checkpoints: str | None  # where a peer saves itself while it runs
+
+    @property
+    def key(self) -> tuple[str, str, int, int, int]:
+        """What makes two jobs the same job."""
+        return self.method, self.task, self.seed, self.budget, self.stop_after
 
 
 def first_balanced(evaluations: list[tuple[int, bool, float, float, int]]) -> tuple[int, float, int] | None:
@@ -84,23 +107,36 @@ def peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_segctl(task: str, seed: int, trials: int, method: str = "segctl") -> dict[str, Any]:
-    config = task_config(task, trials, method).model_copy(update={"seed": seed})
-    trainer = Trainer(config, learner_settings(config))
-    steps_per_trial = trainer.settings.steps
-    evaluations, wall = [], 0.0
-    while trainer.trials_done < config.trials:
+def balanced_run_ended(evaluations: list[tuple[Any, ...]], stop_after: int) -> bool:
+    return stop_after > 0 and len(evaluations) >= stop_after and all(e[1] for e in evaluations[-stop_after:])
+
+
+def run_learner(job: Job) -> dict[str, Any]:
+    """segctl's learner from its preset, or sysid-lqr: one record per trial, a greedy evaluation each."""
+    config = task_config(job.task, job.budget, job.method).model_copy(update={"seed": job.seed})
+    steps_per_trial = round(config.trial.duration / config.trial.sample_time)
+    if job.method == SYSID:
+        learner: Any = SysidLqr(env_for(config), tuple(config.observed),
+                                weight_matrix(config.reward.state_weights, len(config.observed)),
+                                config.reward.input_weight, np.array(config.trial.start_state), job.seed,
+                                balance_window=config.balance.window, balance_threshold=config.balance.threshold)
+    else:
+        learner = Trainer(config, learner_settings(config))
+    evaluations: list[tuple[int, bool, float, float, int]] = []
+    wall, cpu = 0.0, time.process_time()
+    while learner.trials_done < job.budget and not balanced_run_ended(evaluations, job.stop_after):
         started = time.perf_counter()
-        record = trainer.next_trial()
+        record = learner.next_trial()
         wall += time.perf_counter() - started
         if "greedy_return" in record:
             evaluations.append((record["trial"], record["greedy_balanced"], record["greedy_return"], wall,
                                 record["trial"] * steps_per_trial))
-    return {"evaluations": evaluations, "wall_seconds": wall, "trials": trainer.trials_done,
-            "steps": trainer.trials_done * steps_per_trial, "peak_mb": peak_memory_mb()}
+    return {"evaluations": evaluations, "wall_seconds": wall, "cpu_seconds": time.process_time() - cpu,
+            "trials": learner.trials_done, "steps": learner.trials_done * steps_per_trial, "peak_mb": peak_memory_mb()}
 
 
-def make_peer_env(task: str):
+def make_peer_env(task: str) -> Any:
+    """segctl/Segway-v0 with the task's reward, its observation cut to the observed variables."""
     import gymnasium
 
     config = task_config(task)
@@ -113,77 +149,33 @@ def make_peer_env(task: str):
     return gymnasium.wrappers.TransformObservation(env, lambda obs: obs[columns], space)
 
 
-def export_actor(model: Any, kind: str, observed: list[str], u_max: float) -> Any:
-    """The SB3 deterministic actor as plain arrays (segctl.rl.mlp_policy.MlpPolicy)."""
-    from segctl.rl.mlp_policy import MlpPolicy
+def run_sb3(job: Job) -> dict[str, Any]:
+    config = task_config(job.task).model_copy(update={"seed": job.seed})
+    folder = Path(job.checkpoints) / "-".join(map(str, job.key)) if job.checkpoints else None
+    result, model = run_peer(job.method, config, lambda: make_peer_env(job.task), env_for(config), job.seed,
+                             job.budget, job.stop_after, folder)
+    result["peak_mb"] = peak_memory_mb()
+    if job.export_to:
+        actor = export_actor(model, job.method, config.observed, config.segway.max_input)
+        if actor is not None:
+            export_run(Path(job.export_to), job.task, actor, result, job.method, job.seed)
+    if folder:
+        from benchmarks.peers import Checkpoints
 
-    if kind == "sac":
-        network = model.policy.actor.latent_pi
-        head = model.policy.actor.mu
-        activation, output = "relu", "tanh"
-    else:
-        network = model.policy.mlp_extractor.policy_net
-        head = model.policy.action_net
-        activation, output = "tanh", "clip"
-    import torch
-
-    linears = [m for m in network if isinstance(m, torch.nn.Linear)] + [head]
-    layers = [(m.weight.detach().double().numpy(), m.bias.detach().double().numpy()) for m in linears]
-    return MlpPolicy(layers, activation, output, tuple(observed), u_max, {"library": "stable-baselines3", "algorithm": kind})
-
-
-def run_sb3(task: str, seed: int, kind: str, total_steps: int, export_to: str | None = None) -> dict[str, Any]:
-    import torch
-    from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    torch.set_num_threads(1)
-    config = task_config(task)
-    env = make_peer_env(task)
-    evaluation_env = env_for(config)
-    start = np.array(config.trial.start_state)
-    u_max = config.segway.max_input
-    if kind == "sac":
-        model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=1_000_000, batch_size=256, tau=0.005,
-                    gamma=config.learning.discount, learning_starts=1000, train_freq=1, seed=seed, device="cpu")
-    else:
-        model = PPO("MlpPolicy", env, learning_rate=3e-4, n_steps=2048, batch_size=64, n_epochs=10,
-                    gamma=config.learning.discount, gae_lambda=0.95, clip_range=0.2, seed=seed, device="cpu")
-    evaluations: list[tuple[int, bool, float, float, int]] = []
-    clock = {"wall": 0.0, "since": time.perf_counter()}
-    steps_per_trial = int(round(config.trial.duration / config.trial.sample_time))
-
-    class GreedyEvaluation(BaseCallback):
-        def _on_step(self) -> bool:
-            if self.num_timesteps % (steps_per_trial * config.eval_every) == 0:
-                clock["wall"] += time.perf_counter() - clock["since"]
-                actor = export_actor(model, kind, config.observed, u_max)
-                trajectory = rollout(actor, evaluation_env, start)
-                is_balanced = balanced(trajectory.states, config.trial.sample_time, config.balance.window, config.balance.threshold)
-                trials = self.num_timesteps // steps_per_trial
-                evaluations.append((trials, is_balanced, trajectory.total_reward, clock["wall"], self.num_timesteps))
-                clock["since"] = time.perf_counter()
-            return True
-
-    model.learn(total_timesteps=total_steps, callback=GreedyEvaluation())
-    clock["wall"] += time.perf_counter() - clock["since"]
-    result = {"evaluations": evaluations, "wall_seconds": clock["wall"], "trials": total_steps // steps_per_trial,
-              "steps": total_steps, "peak_mb": peak_memory_mb()}
-    if export_to:
-        export_run(Path(export_to), task, export_actor(model, kind, config.observed, u_max), result, kind, seed)
+        Checkpoints(folder).clear()
     return result
 
 
-def export_run(root: Path, task: str, actor: Any, result: dict[str, Any], kind: str, seed: int) -> None:
+def export_run(root: Path, task: str, actor: Any, result: dict[str, Any], method: str, seed: int) -> None:
     """A train-ac run holding the peer's exported actor, for `segctl evaluate`."""
     from segctl.rl.mlp_policy import MLP_POLICY_FILE, save_mlp_policy
     from segctl.runs import claim_run
 
     config = task_config(task).model_copy(update={"seed": seed})
-    run, lock = claim_run(root, "train-ac", config.model_dump(mode="json"), ["benchmarks/compare.py", kind, task], seed)
+    run, lock = claim_run(root, "train-ac", config.model_dump(mode="json"), ["benchmarks/compare.py", method, task], seed)
     save_mlp_policy(run.artifact(MLP_POLICY_FILE), actor)
     final = result["evaluations"][-1] if result["evaluations"] else None
-    run.write_summary({"method": f"sb3-{kind}", "final_greedy_return": final[2] if final else None,
+    run.write_summary({"method": method, "final_greedy_return": final[2] if final else None,
                        "trials": result["trials"], "first_balanced_trial": (first_balanced(result["evaluations"]) or [None])[0]})
     run.finish("completed")
     lock.release()
@@ -194,24 +186,12 @@ def lqr_return(task: str) -> float:
     return rollout(lqr_baseline(config), env_for(config), np.array(config.trial.start_state)).total_reward
 
 
-def job(spec: tuple[str, str, int, int, str | None]) -> tuple[str, str, int, dict[str, Any]]:
-    method, task, seed, budget, export_to = spec
-    if method in SEGCTL_PRESETS:
-        return method, task, seed, run_segctl(task, seed, budget, method)
-    return method, task, seed, run_sb3(task, seed, method.removeprefix("sb3-"), budget, export_to)
+def run_job(job: Job) -> tuple[str, str, int, dict[str, Any]]:
+    result = run_sb3(job) if job.method in PEERS else run_learner(job)
+    return job.method, job.task, job.seed, result
 
 
-def spec_key(spec: tuple[str, str, int, int, str | None]) -> tuple[str, str, int, int]:
-    """What makes two jobs the same job: method, task, seed and budget."""
-    method, task, seed, budget, _ = spec
-    return method, task, seed, budget
-
-
-def budgets_of(specs: list[tuple[str, str, int, int, str | None]]) -> dict[tuple[str, str], int]:
-    return {(m, t): b for m, t, _, b, _ in specs}
-
-
-def load_partial(path: Path) -> dict[tuple[str, str, int, int], tuple[str, str, int, dict[str, Any]]]:
+def load_partial(path: Path) -> dict[tuple[Any, ...], tuple[str, str, int, dict[str, Any]]]:
     """Finished jobs of an earlier run (a torn last line, from a kill, is ignored)."""
     done = {}
     if not path.exists():
@@ -219,8 +199,7 @@ def load_partial(path: Path) -> dict[tuple[str, str, int, int], tuple[str, str, 
     for line in path.read_text().splitlines():
         try:
             entry = json.loads(line)
-            key = tuple(entry["spec"])
-            done[key] = tuple(entry["result"])
+            done[tuple(entry["spec"])] = tuple(entry["result"])
         except (ValueError, KeyError, TypeError):
             continue
     return done
@@ -255,6 +234,7 @@ def summarise(results: list[tuple[str, str, int, dict[str, Any]]], lqr: dict[str
                 "return_ratio_to_lqr": (median_or_none(finals) or float("nan")) / lqr[task],
                 "budget_trials": median_or_none([r["trials"] for r in runs]),
                 "wall_seconds": median_or_none([r["wall_seconds"] for r in runs]),
+                "cpu_seconds": median_or_none([r.get("cpu_seconds") for r in runs]),
                 "ms_per_trial": median_or_none([1000 * r["wall_seconds"] / max(r["trials"], 1) for r in runs]),
                 "us_per_step": median_or_none([1e6 * r["wall_seconds"] / max(r["steps"], 1) for r in runs]),
                 "peak_mb": median_or_none([r["peak_mb"] for r in runs]),
@@ -266,28 +246,36 @@ def summarise(results: list[tuple[str, str, int, dict[str, Any]]], lqr: dict[str
 
 COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread", "steps_to_balance",
            "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return", "return_ratio_to_lqr",
-           "budget_trials", "wall_seconds", "ms_per_trial", "us_per_step", "peak_mb"]
+           "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial", "us_per_step", "peak_mb"]
+COLOURS = {"segctl": "tab:blue", "segctl-er-ac": "tab:purple", "segctl-mlac": "tab:red", SYSID: "black",
+           "sb3-sac": "tab:orange", "sb3-sac-hr": "tab:brown", "sb3-crossq": "tab:green", "sb3-tqc": "tab:olive",
+           "sb3-ppo": "tab:gray"}
 
 
-def markdown(rows: list[dict[str, Any]], machine: dict[str, Any], scale: str) -> str:
+def markdown(rows: list[dict[str, Any]], machine: dict[str, Any], label: str, cpu_hours: float, stop_after: int) -> str:
     def cell(value: Any) -> str:
         if value is None:
             return "–"
         return f"{value:.4g}" if isinstance(value, float) else str(value)
 
-    lines = [f"# segctl vs Stable-Baselines3 on segctl/Segway-v0 ({scale})", "",
-             f"Machine: {machine['cpu']}, {machine['cores']} cores, Python {machine['python']}.", "",
+    lines = [f"# segctl, system identification + LQR and deep-RL peers on segctl/Segway-v0 ({label})", "",
+             f"Machine: {machine['cpu']}, {machine['cores']} cores, Python {machine['python']}; "
+             f"CPU time of the whole table: {cpu_hours:.2f} CPU-hours.", "",
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(cell(row.get(c)) for c in COLUMNS) + " |" for row in rows]
-    lines += ["", "Medians over seeds; spreads are min–max. 'to balance': the first greedy evaluation from which every "
-              "later one balanced (|alpha| < 0.1 rad over the last 2 s); a method that did not balance within its "
-              "budget_trials has no 'to balance' figures, and its wall_seconds is a lower bound on its time to "
-              "balance. Thesis rows are quoted, not rerun.", ""]
-    lines += [f"- {name}: {text}" for name, text in SB3_SETTINGS.items()]
+    lines += ["", "Medians over seeds; spreads are min–max. Every method is evaluated greedily after every trial; "
+              "'to balance': the first greedy evaluation from which every later one balanced (|alpha| < 0.1 rad over "
+              f"the last 2 s). A run ends at its budget or after {stop_after} balanced evaluations in a row (the same "
+              "rule for every method), so final_greedy_return is the return where it stopped. A method that did not "
+              "balance within its budget_trials has no 'to balance' figures, and its wall_seconds is a lower bound on "
+              "its time to balance. Peers run on one thread. Thesis rows are quoted, not rerun.", ""]
+    lines += [f"- {name}: {text}" for name, text in SETTINGS.items()]
     return "\n".join(lines) + "\n"
 
 
-def plot(results: list[tuple[str, str, int, dict[str, Any]]], out: Path, tasks: list[str]) -> list[str]:
+def plot(results: list[tuple[str, str, int, dict[str, Any]]], out: Path, tasks: list[str],
+         lqr: dict[str, float]) -> list[str]:
+    """One figure per task: |greedy return| / |LQR return| against trials and against seconds."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -295,23 +283,25 @@ def plot(results: list[tuple[str, str, int, dict[str, Any]]], out: Path, tasks: 
 
     names = []
     for task in tasks:
-        fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+        fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
         for method in dict.fromkeys(m for m, t, _, _ in results if t == task):
-            for k, (m, t, _, r) in enumerate((x for x in results if x[0] == method and x[1] == task)):
+            for k, (m, t, _, r) in enumerate(x for x in results if x[0] == method and x[1] == task):
                 if not r["evaluations"]:
                     continue
                 trials, _, returns, seconds, _ = zip(*r["evaluations"])
-                colour = {"segctl": "tab:blue", "segctl-er-ac": "tab:purple", "segctl-mlac": "tab:red",
-                          "sb3-sac": "tab:orange", "sb3-ppo": "tab:green"}[method]
-                axes[0].plot(trials, returns, color=colour, alpha=0.7, label=method if k == 0 else None)
-                axes[1].plot(seconds, returns, color=colour, alpha=0.7, label=method if k == 0 else None)
+                ratio = np.array(returns) / lqr[task]
+                colour = COLOURS.get(method, "tab:cyan")
+                axes[0].plot(trials, ratio, color=colour, alpha=0.7, label=method if k == 0 else None)
+                axes[1].plot(np.maximum(seconds, 1e-3), ratio, color=colour, alpha=0.7,
+                             label=method if k == 0 else None)
         for ax, label in ((axes[0], "trials (episodes)"), (axes[1], "wall-clock seconds")):
             ax.set_xlabel(label)
-            ax.set_ylabel("greedy return")
-            ax.set_yscale("symlog")
-            ax.legend()
-        axes[1].set_xscale("log")
-        fig.suptitle(f"{task}: greedy return during learning")
+            ax.set_ylabel("greedy return / LQR return")
+            ax.set_yscale("log")
+            ax.axhline(1.0, color="black", lw=0.8, ls=":")
+            ax.set_xscale("log")
+        axes[0].legend(fontsize=8, ncol=2)
+        fig.suptitle(f"{task}: greedy return during learning (1 = the saturated LQR; lower is better)")
         fig.tight_layout()
         name = f"curves-{task}.png"
         fig.savefig(out / name, dpi=90)
@@ -334,75 +324,136 @@ def machine_info() -> dict[str, Any]:
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
 
 
+README_START, README_END = "<!-- compare-table-start -->", "<!-- compare-table-end -->"
+
+
+def readme_section(rows: list[dict[str, Any]], finished: int, jobs: int, cpu_hours: float) -> str:
+    """The README's comparison tables and per-task verdicts, from the results (printed by --readme)."""
+    lines = [f"Measured: {finished} of {jobs} jobs, {cpu_hours:.1f} CPU-hours so far.", ""]
+    for task in dict.fromkeys(r["task"] for r in rows):
+        measured = [r for r in rows if r["task"] == task and r.get("seeds")]
+        lines += [f"**{task}**", "", "| method | balanced | trials to balance, median (spread) | seconds to balance "
+                  "| \\|return\\| / LQR at the stop | trials run | CPU s |", "|---|---|---|---|---|---|---|"]
+        for r in sorted(measured, key=lambda r: (r["trials_to_balance"] is None, r["trials_to_balance"] or 0)):
+            trials = "–" if r["trials_to_balance"] is None else f"{r['trials_to_balance']:g} ({r['trials_to_balance_spread']})"
+            seconds = "–" if r["seconds_to_balance"] is None else f"{r['seconds_to_balance']:.3g}"
+            lines.append(f"| {r['method']} | {r['balanced_seeds']}/{r['seeds']} | {trials} | {seconds} | "
+                         f"{r['return_ratio_to_lqr']:.3g} | {r['budget_trials']:g} | {r.get('cpu_seconds') or 0:.3g} |")
+        balanced = [r for r in measured if r["trials_to_balance"] is not None]
+        if balanced:
+            fewest = min(balanced, key=lambda r: r["trials_to_balance"])
+            ours = [r for r in balanced if r["method"].startswith("segctl")]
+            best_ours = min(ours, key=lambda r: r["trials_to_balance"]) if ours else None
+            verdict = (f"Fewest trials: <!-- {task}-fewest-trials --> `{fewest['method']}`, median "
+                       f"{fewest['trials_to_balance']:g} trials")
+            if best_ours and best_ours is not fewest:
+                verdict += (f"; segctl's best, `{best_ours['method']}`, needs {best_ours['trials_to_balance']:g} "
+                            f"({best_ours['trials_to_balance'] / max(fewest['trials_to_balance'], 1):.3g}x as many)")
+            lines += ["", verdict + "."]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plan_jobs(args: argparse.Namespace, methods: list[str], settings: dict[str, Any], seeds: int) -> list[Job]:
+    """Every job, seed by seed (a partial table covers every method early), cheap learners first."""
+    jobs = []
+    for seed in range(seeds):
+        for method in methods:
+            for task in args.tasks:
+                if method in SEGCTL_PRESETS:
+                    budget = args.ac_trials or task_config(task, method=method).trials
+                elif method == SYSID:
+                    budget = args.peer_trials or settings["sysid_trials"]
+                else:
+                    budget = args.peer_trials or settings.get("per_method", {}).get(method, settings["peer_trials"][task])
+                export = str(args.export_runs) if args.export_runs and method in PEERS and seed == 0 else None
+                jobs.append(Job(method, task, seed, budget, args.stop_after, export, str(args.out / "checkpoints")))
+    return jobs
+
+
+def write_outputs(args: argparse.Namespace, jobs: list[Job], finished: dict[tuple[Any, ...], Any], label: str,
+                  extra: dict[str, Any]) -> str:
+    tasks = list(args.tasks)
+    results = sorted((finished[job.key] for job in jobs if job.key in finished),
+                     key=lambda r: (tasks.index(r[1]), METHODS.index(r[0]), r[2]))
+    lqr = {task: lqr_return(task) for task in tasks}
+    rows = summarise(results, lqr)
+    machine = machine_info()
+    figures = plot(results, args.out, tasks, lqr)
+    cpu_hours = sum(r[3].get("cpu_seconds", r[3]["wall_seconds"]) for r in results) / 3600
+    output = {**extra, "machine": machine, "budgets": {f"{j.method}/{j.task}": j.budget for j in jobs},
+              "stop_after": args.stop_after, "argv": sys.argv[1:], "settings": SETTINGS, "jobs": len(jobs),
+              "finished_jobs": len(results), "cpu_hours": cpu_hours, "rows": rows, "figures": figures,
+              "runs": [{"method": m, "task": t, "seed": s, **r} for m, t, s, r in results]}
+    text = markdown(rows, machine, f"{label}; {len(results)} of {len(jobs)} jobs", cpu_hours, args.stop_after)
+    (args.out / "results.json").write_text(json.dumps(output, indent=2))
+    (args.out / "results.md").write_text(text)
+    if args.readme:
+        section = readme_section(rows, len(results), len(jobs), cpu_hours)
+        readme = REPO / "README.md"
+        before, rest = readme.read_text().split(README_START, 1)
+        _, after = rest.split(README_END, 1)
+        readme.write_text(f"{before}{README_START}\n{section}\n{README_END}{after}")
+        return section
+    return text
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--full", action="store_true")
     parser.add_argument("--seeds", type=int)
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--methods", nargs="+", default=[*SEGCTL_PRESETS, "sb3-sac", "sb3-ppo"],
-                        choices=[*SEGCTL_PRESETS, "sb3-sac", "sb3-ppo"])
-    parser.add_argument("--sac-steps", type=int)
-    parser.add_argument("--ppo-steps", type=int)
-    parser.add_argument("--ac-trials", type=int)
+    parser.add_argument("--methods", nargs="+", default=METHODS, choices=METHODS)
+    parser.add_argument("--peer-trials", type=int, help="every peer's (and sysid-lqr's) budget in trials")
+    parser.add_argument("--ac-trials", type=int, help="segctl learners' budget (default: each preset's own)")
+    parser.add_argument("--stop-after", type=int, default=10,
+                        help="end a run after this many balanced evaluations in a row (0: run the whole budget)")
     parser.add_argument("--jobs", type=int, default=1)
-    parser.add_argument("--export-runs", type=Path, help="store SB3 actors as train-ac runs here (for segctl evaluate)")
+    parser.add_argument("--export-runs", type=Path, help="store peers' actors as train-ac runs here (for segctl evaluate)")
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "out")
     parser.add_argument("--fresh", action="store_true", help="forget the finished jobs in --out/partial.jsonl")
+    parser.add_argument("--readme", action="store_true",
+                        help="write the README's comparison tables (between its compare-table markers) at the end")
+    parser.add_argument("--report-only", action="store_true", help="write the outputs from partial.jsonl, run nothing")
     args = parser.parse_args()
     scale = "full" if args.full else "quick"
     settings = SCALES[scale]
-    overridden = any(v is not None for v in (args.seeds, args.sac_steps, args.ppo_steps, args.ac_trials))
+    overridden = any(v is not None for v in (args.seeds, args.peer_trials, args.ac_trials))
     seeds = args.seeds or settings["seeds"]
-    methods = list(args.methods)
+    methods = list(dict.fromkeys(args.methods))
     skipped = None
-    if any(m.startswith("sb3") for m in methods):
+    if any(m in PEERS for m in methods):
         try:
+            import sb3_contrib  # noqa: F401
             import stable_baselines3  # noqa: F401
         except ImportError:
-            skipped = "Stable-Baselines3 is not installed (pip install -e .[bench]); SB3 rows skipped"
-            methods = [m for m in methods if not m.startswith("sb3")]
+            skipped = "Stable-Baselines3 / sb3-contrib are not installed (pip install -e .[bench]); peer rows skipped"
+            methods = [m for m in methods if m not in PEERS]
             print(skipped)
-    specs = []
-    for task in args.tasks:
-        for method in methods:
-            if method in SEGCTL_PRESETS:
-                budget = args.ac_trials or settings["ac_trials"][task]
-            elif method == "sb3-sac":
-                budget = args.sac_steps or settings["sac_steps"][task]
-            else:
-                budget = args.ppo_steps or settings["ppo_steps"][task]
-            for seed in range(seeds):
-                export = str(args.export_runs) if args.export_runs and method not in SEGCTL_PRESETS and seed == 0 else None
-                specs.append((method, task, seed, budget, export))
     started = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
     partial = args.out / "partial.jsonl"  # each finished job, so a long run that is stopped keeps what it did
     if args.fresh:
         partial.write_text("")
-    done = load_partial(partial)
-    results = [done[key] for key in map(spec_key, specs) if key in done]
-    todo = [spec for spec in specs if spec_key(spec) not in done]
-    print(f"{len(results)} of {len(specs)} jobs already in {partial}; running {len(todo)}", flush=True)
-    with ProcessPoolExecutor(args.jobs, max_tasks_per_child=1) as pool:
-        for spec, result in zip(todo, pool.map(job, todo)):
-            results.append(result)
-            with open(partial, "a") as handle:
-                handle.write(json.dumps({"spec": spec_key(spec), "result": list(result)}) + "\n")
-    order = {spec_key(spec): index for index, spec in enumerate(specs)}
-    results.sort(key=lambda r: order[(r[0], r[1], r[2], budgets_of(specs)[(r[0], r[1])])])
-    lqr = {task: lqr_return(task) for task in args.tasks}
-    rows = summarise(results, lqr)
-    machine = machine_info()
-    figures = plot(results, args.out, args.tasks)
-    budgets = {f"{m}/{t}": b for m, t, _, b, _ in specs}
-    output = {"scale": scale, "machine": machine, "seeds": seeds, "budgets": budgets, "argv": sys.argv[1:], "sb3_settings": SB3_SETTINGS, "skipped": skipped,
-              "seconds": time.perf_counter() - started, "rows": rows, "figures": figures,
-              "runs": [{"method": m, "task": t, "seed": s, **r} for m, t, s, r in results]}
-    (args.out / "results.json").write_text(json.dumps(output, indent=2))
+    jobs = plan_jobs(args, methods, settings, seeds)
+    finished = load_partial(partial)
+    todo = [] if args.report_only else [job for job in jobs if job.key not in finished]
+    print(f"{len(jobs) - len(todo)} of {len(jobs)} jobs already in {partial}; running {len(todo)}", flush=True)
     label = f"{scale}, budgets overridden: {' '.join(sys.argv[1:])}" if overridden else scale
-    (args.out / "results.md").write_text(markdown(rows, machine, label))
-    print(markdown(rows, machine, label))
+    extra = {"scale": scale, "seeds": seeds, "skipped": skipped}
+    with ProcessPoolExecutor(args.jobs, max_tasks_per_child=1) as pool:
+        running = {pool.submit(run_job, job): job for job in todo}
+        for future in as_completed(running):
+            job, result = running[future], future.result()
+            finished[job.key] = result
+            with open(partial, "a") as handle:
+                handle.write(json.dumps({"spec": list(job.key), "result": list(result)}) + "\n")
+            first = first_balanced(result[3]["evaluations"])
+            print(f"[{time.perf_counter() - started:7.0f} s] {job.method} {job.task} seed {job.seed}: "
+                  f"{result[3]['trials']} trials, balanced from {first[0] if first else '-'}", flush=True)
+            write_outputs(args, jobs, finished, label, {**extra, "seconds": time.perf_counter() - started})
+    print(write_outputs(args, jobs, finished, label, {**extra, "seconds": time.perf_counter() - started}))
 
 
 if __name__ == "__main__":

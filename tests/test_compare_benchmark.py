@@ -1,8 +1,7 @@
-"""The side-by-side benchmark's quick path on a tiny budget, and the committed results."""
+"""The side-by-side benchmark: its quick path on a tiny budget, resuming, and the committed results."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import subprocess
@@ -12,35 +11,73 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-HAVE_SB3 = importlib.util.find_spec("stable_baselines3") is not None
+sys.path.insert(0, str(REPO))
+
 EXPECTED_COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread",
                     "steps_to_balance", "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return",
-                    "return_ratio_to_lqr", "budget_trials", "wall_seconds", "ms_per_trial", "us_per_step", "peak_mb"]
+                    "return_ratio_to_lqr", "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial",
+                    "us_per_step", "peak_mb"]
 
 
-def test_quick_path_on_a_tiny_budget(tmp_path: Path) -> None:
-    methods = ["segctl", "segctl-mlac", "sb3-ppo"] if HAVE_SB3 else ["segctl", "segctl-mlac"]
-    command = [sys.executable, "benchmarks/compare.py", "--quick", "--seeds", "1", "--tasks", "link", "--ac-trials", "10",
-               "--ppo-steps", "2048", "--methods", *methods, "--out", str(tmp_path / "out"),
-               "--export-runs", str(tmp_path / "runs")]
-    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600)
+def compare(out: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    command = [sys.executable, "benchmarks/compare.py", "--quick", "--seeds", "1", "--out", str(out), *args]
+    return subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600)
+
+
+def test_quick_path_on_a_tiny_budget_then_resume(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    methods = ["segctl", "segctl-mlac", "sysid-lqr", "sb3-sac-hr", "sb3-ppo"]
+    result = compare(out, "--tasks", "link-wheel", "--ac-trials", "3", "--peer-trials", "2", "--methods", *methods,
+                     "--export-runs", str(tmp_path / "runs"))
     assert result.returncode == 0, result.stderr
-    table = (tmp_path / "out" / "results.md").read_text()
+    assert "0 of 5 jobs already" in result.stdout
+    table = (out / "results.md").read_text()
     header = next(line for line in table.splitlines() if line.startswith("| task"))
     assert [c.strip() for c in header.strip("|").split("|")] == EXPECTED_COLUMNS
-    results = json.loads((tmp_path / "out" / "results.json").read_text())
-    methods_seen = {row["method"] for row in results["rows"]}
-    assert {"segctl", "segctl-mlac", "lqr (reference)", "thesis (quoted)"} <= methods_seen
-    assert all((tmp_path / "out" / name).read_bytes()[:4] == b"\x89PNG" for name in results["figures"])
-    if not HAVE_SB3:
-        pytest.skip("Stable-Baselines3 is not installed (pip install -e .[bench]): the SB3 part was skipped")
-    assert "sb3-ppo" in methods_seen
-    # the exported SB3 actor is evaluated by `segctl evaluate`, through the same rollout path
-    exported = next((tmp_path / "runs" / "train-ac").iterdir())
+    results = json.loads((out / "results.json").read_text())
+    rows = {row["method"]: row for row in results["rows"]}
+    assert set(methods) | {"lqr (reference)", "thesis (quoted)"} <= set(rows)
+    # the control engineer's recipe balances link + wheel from its first identification trial on
+    assert rows["sysid-lqr"]["trials_to_balance"] == 1
+    assert rows["sysid-lqr"]["return_ratio_to_lqr"] < 1.2
+    assert all((out / name).read_bytes()[:4] == b"\x89PNG" for name in results["figures"])
+    # every method is evaluated after every trial: PPO's one rollout of 2,048 steps is 5 trials
+    ppo = next(run for run in results["runs"] if run["method"] == "sb3-ppo")
+    assert [e[0] for e in ppo["evaluations"]] == [1, 2, 3, 4, 5]
+    # the exported SB3 actors are evaluated by `segctl evaluate`, through the same rollout path
+    exported = sorted((tmp_path / "runs" / "train-ac").iterdir())
+    assert len(exported) == 2
     evaluation = subprocess.run([sys.executable, "-m", "segctl.cli", "--runs-dir", str(tmp_path / "runs"), "evaluate",
-                                 exported.name, "--set", "random_starts=1"], cwd=REPO, capture_output=True, text=True)
+                                 exported[0].name, "--set", "random_starts=1"], cwd=REPO, capture_output=True, text=True)
     assert evaluation.returncode == 0, evaluation.stderr
     assert "lqr_return" in evaluation.stdout
+    # started again (as after a kill), the finished jobs are not rerun
+    again = compare(out, "--tasks", "link-wheel", "--ac-trials", "3", "--peer-trials", "2", "--methods", *methods)
+    assert again.returncode == 0, again.stderr
+    assert "5 of 5 jobs already" in again.stdout
+    assert json.loads((out / "results.json").read_text())["rows"] == results["rows"]
+
+
+def test_a_killed_peer_run_continues_from_its_checkpoint(tmp_path: Path) -> None:
+    """CrossQ saved after each trial, then continued for one more: the earlier evaluations are kept."""
+    from benchmarks.compare import make_peer_env, task_config
+    from benchmarks.peers import Checkpoints, run_peer
+    from segctl.commands.evaluate import env_for
+
+    config = task_config("link").model_copy(update={"seed": 0})
+    folder = tmp_path / "checkpoints"
+    first, _ = run_peer("sb3-crossq", config, lambda: make_peer_env("link"), env_for(config), 0, 1, 0, folder,
+                        checkpoint_seconds=0.0)
+    saved = Checkpoints(folder).latest()
+    assert saved is not None and saved[1]["timesteps"] == 400
+    assert not first["resumed"] and len(first["evaluations"]) == 1
+    second, model = run_peer("sb3-crossq", config, lambda: make_peer_env("link"), env_for(config), 0, 2, 0, folder,
+                             checkpoint_seconds=1e9)
+    assert second["resumed"]
+    assert model.num_timesteps == 800
+    assert [e[0] for e in second["evaluations"]] == [1, 2]
+    assert second["evaluations"][0] == pytest.approx(first["evaluations"][0])
+    assert second["wall_seconds"] > first["wall_seconds"]
 
 
 def committed_results() -> list[Path]:
@@ -49,23 +86,17 @@ def committed_results() -> list[Path]:
 
 @pytest.mark.skipif(not committed_results(), reason="no committed comparison results yet")
 def test_readme_quotes_the_committed_results() -> None:
-    """README quotes segctl's wall-clock advantage over SAC per task, as in the committed results.
-
-    When SAC did not balance within its budget, its whole training time is a lower bound
-    and the README must say so with '>='.
-    """
+    """README quotes, per task, the method with the fewest trials to balance and its figure, as committed."""
     readme = (REPO / "README.md").read_text()
     for path in committed_results():
         results = json.loads(path.read_text())
-        rows = {(r["task"], r["method"]): r for r in results["rows"]}
-        for task in {r["task"] for r in results["rows"]}:
-            ours, sac = rows.get((task, "segctl")), rows.get((task, "sb3-sac"))
-            if not ours or not sac or not ours.get("seconds_to_balance"):
+        for task in dict.fromkeys(r["task"] for r in results["rows"]):
+            measured = [r for r in results["rows"] if r["task"] == task and r.get("trials_to_balance") is not None
+                        and r.get("seeds")]
+            if not measured:
                 continue
-            bound = sac.get("seconds_to_balance") is None
-            sac_seconds = sac["wall_seconds"] if bound else sac["seconds_to_balance"]
-            ratio = sac_seconds / ours["seconds_to_balance"]
-            quoted = re.search(rf"<!-- {task}-wall-clock-ratio -->\s*(>=\s*)?([\d,.]+)x", readme)
-            assert quoted, f"README does not quote the {task} wall-clock ratio"
-            assert bool(quoted.group(1)) == bound
-            assert float(quoted.group(2).replace(",", "")) == pytest.approx(ratio, rel=0.01)
+            fewest = min(r["trials_to_balance"] for r in measured)
+            quoted = re.search(rf"<!-- {task}-fewest-trials -->\s*`([\w-]+)`, median ([\d.]+) trials?", readme)
+            assert quoted, f"README does not say which method balances {task} in the fewest trials"
+            assert quoted.group(1) in {r["method"] for r in measured if r["trials_to_balance"] == fewest}
+            assert float(quoted.group(2)) == pytest.approx(fewest)
