@@ -41,6 +41,35 @@ def segctl(runs_dir: Path) -> CliRunner:
     return run
 
 
+def in_process(runs: Path, *args: object, extra_env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    """`segctl <args>` in this interpreter, as `segctl.cli.main` runs it; its exit code and output."""
+    import traceback
+
+    from typer.testing import CliRunner
+
+    from segctl.cli import app
+    from segctl.errors import SegctlError
+
+    env = {"SEGCTL_RUNS_DIR": str(runs), "COLUMNS": "200", **(extra_env or {})}
+    result = CliRunner().invoke(app, [str(a) for a in args], env=env)
+    stderr, code = result.stderr, result.exit_code
+    if isinstance(result.exception, SegctlError):  # main() turns these into a message and an exit code
+        stderr, code = stderr + f"error: {result.exception}\n", result.exception.exit_code
+    elif result.exception is not None and not isinstance(result.exception, SystemExit):
+        stderr += "Traceback (in process)\n" + "".join(traceback.format_exception(result.exception))
+    return subprocess.CompletedProcess(list(args), code, result.stdout, stderr)
+
+
+@pytest.fixture
+def segctl_in_process(runs_dir: Path) -> CliRunner:
+    """`segctl <args>` in this interpreter (for refusals, which need no process of their own)."""
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return in_process(runs_dir, *args)
+
+    return run
+
+
 def run_dirs(runs_dir: Path, command: str) -> list[Path]:
     folder = runs_dir / command
     return sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []

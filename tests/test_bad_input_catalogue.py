@@ -21,7 +21,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import CONFIGS, REPO, assert_input_error, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs
 
 from segctl.runs import RunLock
 
@@ -36,25 +36,6 @@ def cli(runs: Path, *args: object, limit_file_size: int | None = None,
 
     return subprocess.run([sys.executable, "-m", "segctl.cli", *map(str, args)], capture_output=True, text=True,
                           env=env, cwd=REPO, timeout=300, preexec_fn=limit if limit_file_size else None)
-
-
-def in_process(runs: Path, *args: object, extra_env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    """`segctl <args>` in this interpreter, as `segctl.cli.main` runs it; its exit code and output."""
-    import traceback
-
-    from typer.testing import CliRunner
-
-    from segctl.cli import app
-    from segctl.errors import SegctlError
-
-    env = {"SEGCTL_RUNS_DIR": str(runs), "COLUMNS": "200", **(extra_env or {})}
-    result = CliRunner().invoke(app, [str(a) for a in args], env=env)
-    stderr, code = result.stderr, result.exit_code
-    if isinstance(result.exception, SegctlError):  # main() turns these into a message and an exit code
-        stderr, code = stderr + f"error: {result.exception}\n", result.exception.exit_code
-    elif result.exception is not None and not isinstance(result.exception, SystemExit):
-        stderr += "Traceback (in process)\n" + "".join(traceback.format_exception(result.exception))
-    return subprocess.CompletedProcess(list(args), code, result.stdout, stderr)
 
 
 REAL_CLI_EVERY = 8

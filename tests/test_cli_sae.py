@@ -74,9 +74,10 @@ def bad_files(tmp: Path) -> list[tuple[str, str]]:
     ]
 
 
-def test_bad_data_files_exit_2(segctl, runs_dir: Path, tmp_path: Path) -> None:
-    for path, message in bad_files(tmp_path):
-        result = segctl("train-sae", "--data", path, *FAST)
+def test_bad_data_files_exit_2(segctl, segctl_in_process, runs_dir: Path, tmp_path: Path) -> None:
+    for index, (path, message) in enumerate(bad_files(tmp_path)):
+        run = segctl if index == 0 else segctl_in_process  # one through the real command line
+        result = run("train-sae", "--data", path, *FAST)
         assert_input_error(result, message)
     assert not run_dirs(runs_dir, "train-sae")
 

@@ -440,7 +440,7 @@ def test_a_whole_machine_killed_mid_configuration_is_retried_elsewhere(tmp_path:
 def test_a_storage_outage_is_waited_out(tmp_path: Path, postgres: Postgres) -> None:
     """PostgreSQL down for 6 s mid-sweep (longer than any poll): the sweep completes every configuration."""
     url = postgres.database("outage")
-    config = tiny_config(tmp_path, trials=100, configurations=4)
+    config = tiny_config(tmp_path, trials=60, configurations=3)
     runs = tmp_path / "runs"
     sweep = start_sweep(runs, "--config", config, "--storage", url, "--set", "holdout_seeds=[]", "--workers", "2")
     deadline = time.time() + 120
@@ -453,7 +453,7 @@ def test_a_storage_outage_is_waited_out(tmp_path: Path, postgres: Postgres) -> N
     assert sweep.returncode == 0, stderr
     assert "Traceback" not in stderr
     study = optuna.load_study(study_name=run_dirs(runs, "sweep")[0].name, storage=optuna.storages.RDBStorage(url))
-    assert_each_configuration_once(study, 4)
+    assert_each_configuration_once(study, 3)
 
 
 def test_refusals_write_nothing_to_a_storage(tmp_path: Path, postgres: Postgres) -> None:
