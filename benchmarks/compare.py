@@ -39,10 +39,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from benchmarks.peers import PEER_SETTINGS, PEERS, export_actor, run_peer
-from segctl.commands.evaluate import env_for, lqr_baseline
 from segctl.config import TrainAcConfig, read_toml, validate_config
 from segctl.rl.actor_critic import first_balanced_index
-from segctl.rl.policy import rollout
+from segctl.rl.policy import env_for, lqr_baseline, rollout
 from segctl.rl.sysid import SysidLqr
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.reward import weight_matrix

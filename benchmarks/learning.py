@@ -24,9 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from segctl.commands.evaluate import env_for, lqr_baseline
 from segctl.config import TrainAcConfig, apply_overrides, read_toml, validate_config
-from segctl.rl.policy import rollout
+from segctl.rl.policy import env_for, lqr_baseline, rollout
 from segctl.rl.training import Trainer, learner_settings
 from segctl.stats import describe
 
@@ -35,7 +34,7 @@ def train_one(preset: str, overrides: list[str], seed: int, encoder: str | None 
     config = validate_config(TrainAcConfig, apply_overrides(read_toml(Path(preset)), overrides + [f"seed={seed}"]))
     if encoder:  # Algorithm 3: the frozen encoder of a train-sae run in the store ($SEGCTL_RUNS_DIR or ./runs)
         from segctl.commands.common import usable_run
-        from segctl.commands.train_ac import load_encoder
+        from segctl.encoder import load_encoder
         from segctl.rl.training import build_grid
         from segctl.runs import runs_root
 

@@ -22,9 +22,8 @@ from scipy.optimize import minimize
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from segctl.commands.evaluate import env_for, lqr_baseline  # noqa: E402
 from segctl.config import TrainAcConfig, read_toml, validate_config  # noqa: E402
-from segctl.rl.policy import LqrPolicy, rollout  # noqa: E402
+from segctl.rl.policy import LqrPolicy, env_for, lqr_baseline, rollout  # noqa: E402  # noqa: E402
 from segctl.segway.reward import observed_indices  # noqa: E402
 
 

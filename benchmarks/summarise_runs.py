@@ -21,9 +21,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from segctl.commands.evaluate import env_for, lqr_baseline  # noqa: E402
 from segctl.config import TrainAcConfig, validate_config  # noqa: E402
-from segctl.rl.policy import rollout  # noqa: E402
+from segctl.rl.policy import (  # noqa: E402
+    env_for,
+    lqr_baseline,
+    rollout,  # noqa: E402
+)
 from segctl.runs import Run, iter_run_dirs, load_run_info  # noqa: E402
 from segctl.stats import describe  # noqa: E402
 

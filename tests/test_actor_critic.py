@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from segctl.commands.evaluate import env_for
 from segctl.config import TrainAcConfig, validate_config
 from segctl.rl.actor_critic import ActorCritic, trace_window
-from segctl.rl.encoder_kernel import EncoderArrays
-from segctl.rl.policy import RbfPolicy, rollout
+from segctl.rl.policy import RbfPolicy, env_for, rollout
 from segctl.rl.training import Trainer, learner_settings
+from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.dynamics import INTEGRATORS, integrate
 from segctl.segway.reward import observed_indices
 

@@ -62,7 +62,7 @@ def test_a_killed_peer_run_continues_from_its_checkpoint(tmp_path: Path) -> None
     """CrossQ saved after each trial, then continued for one more: the earlier evaluations are kept."""
     from benchmarks.compare import make_peer_env, task_config
     from benchmarks.peers import Checkpoints, run_peer
-    from segctl.commands.evaluate import env_for
+    from segctl.rl.policy import env_for
 
     config = task_config("link").model_copy(update={"seed": 0})
     folder = tmp_path / "checkpoints"

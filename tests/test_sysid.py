@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import CONFIGS
 
-from segctl.commands.evaluate import env_for
 from segctl.config import TrainAcConfig, read_toml, validate_config
+from segctl.rl.policy import env_for
 from segctl.rl.sysid import SysidLqr, fit_linear_model
 from segctl.segway.reward import weight_matrix
-from conftest import CONFIGS
 
 
 def test_fit_recovers_a_known_linear_system_and_equals_a_direct_least_squares() -> None:

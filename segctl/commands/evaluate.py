@@ -20,11 +20,17 @@ from segctl.errors import InputError
 from segctl.files import write_h5_atomic
 from segctl.rl.actor_critic import balanced
 from segctl.rl.mlp_policy import MLP_POLICY_FILE, load_mlp_policy
-from segctl.rl.policy import LqrPolicy, Policy, Trajectory, load_policy, rollout
+from segctl.rl.policy import (
+    Policy,
+    Trajectory,
+    env_for,
+    load_policy,
+    lqr_baseline,
+    rollout,
+)
 from segctl.runner import Context, Plan
 from segctl.runs import Run
 from segctl.segway.env import SegwayEnv
-from segctl.segway.reward import weight_matrix
 
 
 def prepare(
@@ -55,13 +61,6 @@ def prepare(
     return Plan("evaluate", config, partial(run_evaluate_policy, trained=trained, policy=policy), parents=[target.id])
 
 
-def lqr_baseline(trained: TrainAcConfig, beta_weight: float = 0.0) -> LqrPolicy:
-    """The saturated discrete LQR on a training config's own reward, sampling time and model."""
-    weights = weight_matrix(trained.reward.state_weights, len(trained.observed))
-    return LqrPolicy.for_reward(trained.observed, weights, trained.reward.input_weight, trained.trial.sample_time,
-                                trained.segway, beta_weight)
-
-
 def evaluation_starts(config: EvaluateConfig, thesis_start: list[float]) -> np.ndarray:
     """The thesis start state, then `random_starts` seeded ones with |alpha| <= max_start_angle."""
     rng = np.random.default_rng(config.seed)
@@ -69,20 +68,6 @@ def evaluation_starts(config: EvaluateConfig, thesis_start: list[float]) -> np.n
     for alpha in rng.uniform(-config.max_start_angle, config.max_start_angle, config.random_starts):
         starts.append(np.array([alpha, 0.0, 0.0, 0.0]))
     return np.array(starts)
-
-
-def env_for(trained: TrainAcConfig) -> SegwayEnv:
-    """The environment of a training config: same reward, sampling time, trial length, model."""
-    return SegwayEnv(
-        observed=trained.observed,
-        state_weights=trained.reward.state_weights,
-        input_weight=trained.reward.input_weight,
-        sample_time=trained.trial.sample_time,
-        max_steps=int(round(trained.trial.duration / trained.trial.sample_time)),
-        parameters=trained.segway,
-        max_substep=trained.max_substep,
-        integrator=trained.integrator,
-    )
 
 
 def compare_policies(

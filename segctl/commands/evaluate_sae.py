@@ -8,13 +8,12 @@ from typing import Any
 
 import numpy as np
 
-from segctl.commands.train_sae import figures_for
 from segctl.config import SaeConfig, SaeEvaluateConfig, validate_config
 from segctl.data import training_states
 from segctl.errors import InputError
 from segctl.files import path_exists, write_npy_atomic
 from segctl.runs import Run
-from segctl.sae.metrics import Pca, Standardiser, probe_r2
+from segctl.sae.metrics import Pca, Standardiser, probe_r2, reconstruction_summary
 from segctl.sae.model import StackedAutoencoder, load_model
 
 
@@ -30,7 +29,7 @@ def run_evaluate_sae(
 ) -> dict[str, Any]:
     standardiser = Standardiser.fit(train_states)
     pca = Pca.fit(train_states)
-    figures = figures_for(model, pca, states, standardiser, "data")
+    figures = reconstruction_summary(model, pca, states, standardiser, "data")
     codes = model.encode(states)
     train_codes = model.encode(train_states)
     summary: dict[str, Any] = {

@@ -111,25 +111,10 @@ class WorkerSpec:
     threads: int = 1  # torch / BLAS threads of this worker: the cores shared among the workers
 
 
-_LQR_RETURNS: dict[str, float] = {}
-
-
-def lqr_return(config: TrainAcConfig) -> float:
-    """The saturated LQR's return on the configuration's own reward, from its start (cached)."""
-    from segctl.commands.evaluate import env_for, lqr_baseline
-    from segctl.rl.policy import rollout
-
-    key = json.dumps(config.model_dump(mode="json", exclude={"seed", "trials", "eval_every", "checkpoint_every"}),
-                     sort_keys=True)
-    if key not in _LQR_RETURNS:
-        trajectory = rollout(lqr_baseline(config), env_for(config), np.array(config.trial.start_state))
-        _LQR_RETURNS[key] = trajectory.total_reward
-    return _LQR_RETURNS[key]
-
-
 def run_seed(spec: WorkerSpec, overrides: list[str], seed: int) -> dict[str, Any]:
     """One run of a configuration (its parent: the sweep run); its headline figures."""
     from segctl.commands import train_ac, train_sae
+    from segctl.rl.policy import lqr_return
     from segctl.runner import Context, execute
 
     context = Context(Path(spec.root), spec.memory_budget)
@@ -222,7 +207,6 @@ def next_trial(study: Any, total: int, poll_seconds: float = 1.0) -> Any | None:
     While the others still running would fill the study, wait: one of them may die (its
     trial then fails, as stale or from its supervisor, and is queued again for whoever is left).
     """
-    import optuna
     from optuna.trial import TrialState
 
     counted = (TrialState.COMPLETE, TrialState.RUNNING)

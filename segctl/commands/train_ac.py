@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -12,12 +11,12 @@ import numpy as np
 
 from segctl.commands.common import require_completed, usable_run
 from segctl.config import TrainAcConfig, load_config, validate_config
-from segctl.errors import InputError, RunFailed, shorten
+from segctl.encoder import load_encoder
+from segctl.errors import InputError, RunFailed
 from segctl.files import load_npz, path_exists, write_npz_atomic
 from segctl.memory import Need, learner_needs
-from segctl.rl.actor_critic import trace_window
 from segctl.progress import progress_bar
-from segctl.rl.encoder_kernel import EncoderArrays
+from segctl.rl.actor_critic import trace_window
 from segctl.rl.features import RbfGrid
 from segctl.rl.policy import save_policy
 from segctl.rl.training import Trainer, build_grid, check_extra_state, learner_settings
@@ -29,6 +28,7 @@ from segctl.runner import (
     refuse_completed,
 )
 from segctl.runs import Run
+from segctl.sae.encoder_kernel import EncoderArrays
 
 CHECKPOINT = "checkpoint.npz"
 
@@ -150,40 +150,6 @@ def _check_grid(config: TrainAcConfig, ranges: list[tuple[float, float]] | None)
         return build_grid(config, ranges)
     except ValueError as error:
         raise InputError(str(error)) from None
-
-
-def load_encoder(model_run: Run, config: TrainAcConfig) -> tuple[EncoderArrays, list[tuple[float, float]] | None]:
-    """The frozen encoder of a completed train-sae run, checked against the learner's grid."""
-    from segctl.sae.model import load_model
-
-    model, description = load_model(model_run.path)
-    if model.layers[0] != 4:
-        raise InputError(f"encoder {model_run.id} takes {model.layers[0]} inputs; the segway state has 4")
-    dims = len(config.features.counts)
-    if model.code_size != dims:
-        raise InputError(
-            f"encoder {model_run.id} has a {model.code_size}-D code but features.counts has {dims} entries"
-        )
-    ranges = stored_code_ranges(model_run, description.get("code_ranges"), dims)
-    if config.features.ranges == "auto" and not ranges:
-        raise InputError(f"features.ranges = 'auto' but encoder {model_run.id} stored no code ranges")
-    return model.encoder_arrays(), ranges
-
-
-def stored_code_ranges(model_run: Run, stored: Any, dims: int) -> list[tuple[float, float]] | None:
-    """model.json's code ranges (the 1 and 99 % points of each code variable), checked: an InputError
-    names the run unless they are `dims` pairs of finite numbers, low below high."""
-    if not stored:
-        return None
-    try:
-        ranges = [(float(r["p01"]), float(r["p99"])) for r in stored]
-    except (TypeError, KeyError, ValueError):
-        raise InputError(f"encoder {model_run.id}: model.json's code_ranges are not pairs of numbers "
-                         "(p01, p99)") from None
-    if len(ranges) != dims or not all(math.isfinite(low) and math.isfinite(high) and low < high for low, high in ranges):
-        raise InputError(f"encoder {model_run.id}: model.json's code_ranges must be {dims} finite ranges, low < high; "
-                         f"got {shorten(str(stored), 120)}")
-    return ranges
 
 
 def run_train_ac(

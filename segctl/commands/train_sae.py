@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -25,23 +25,6 @@ from segctl.memory import autoencoder_needs
 from segctl.progress import progress_bar
 from segctl.runner import Context, Plan, open_for_resume, refuse_completed
 from segctl.runs import Run
-
-if TYPE_CHECKING:  # torch is imported by the run, not by prepare: bad input is refused fast
-    from segctl.sae.metrics import Pca, Standardiser
-    from segctl.sae.model import StackedAutoencoder
-
-
-def figures_for(model: StackedAutoencoder, pca: Pca, states: np.ndarray, standardiser: Standardiser, prefix: str) -> dict[str, Any]:
-    from segctl.sae.metrics import reconstruction_figures
-
-    ours = reconstruction_figures(states, model.reconstruct(states), standardiser)
-    baseline = reconstruction_figures(states, pca.reconstruct(states), standardiser)
-    return {
-        f"{prefix}_mse": ours["mse"],
-        f"{prefix}_per_variable": ours["per_variable"],
-        f"pca3_{prefix}_mse": baseline["mse"],
-        f"pca3_{prefix}_per_variable": baseline["per_variable"],
-    }
 
 
 def against_pca3(mse: float, pca3_mse: float) -> str:
@@ -147,7 +130,12 @@ def run_train_sae(
     validation_path: Path | None = None,
     checkpoint: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    from segctl.sae.metrics import Pca, Standardiser, code_ranges
+    from segctl.sae.metrics import (
+        Pca,
+        Standardiser,
+        code_ranges,
+        reconstruction_summary,
+    )
     from segctl.sae.model import save_model
     from segctl.sae.train import train_sae
 
@@ -178,10 +166,10 @@ def run_train_sae(
     codes = model.encode(train_states)
     ranges = code_ranges(codes)
     save_model(model, run.path, {"code_ranges": ranges, "training_data": str(Path(train_path).resolve())})
-    summary: dict[str, Any] = figures_for(model, pca, train_states, standardiser, "train")
+    summary: dict[str, Any] = reconstruction_summary(model, pca, train_states, standardiser, "train")
     summary["per_variable"] = summary.pop("train_per_variable")
     if validation_states is not None:
-        summary.update(figures_for(model, pca, validation_states, standardiser, "validation"))
+        summary.update(reconstruction_summary(model, pca, validation_states, standardiser, "validation"))
         summary["validation_against_pca3"] = against_pca3(summary["validation_mse"], summary["pca3_validation_mse"])
         write_npy_atomic(run.artifact("validation_codes.npy"), model.encode(validation_states))
     else:

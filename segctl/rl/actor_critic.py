@@ -25,7 +25,6 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from segctl.rl.encoder_kernel import EncoderArrays, EncoderRecord, encode_state
 from segctl.rl.features import (
     GridRecord,
     RbfGrid,
@@ -57,6 +56,7 @@ from segctl.rl.updates import (
     saturate,
     td_error,
 )
+from segctl.sae.encoder_kernel import EncoderArrays, EncoderRecord, encode_state
 from segctl.segway.angles import wrap_angle
 from segctl.segway.dynamics import INTEGRATORS, integrate
 from segctl.segway.reward import observe, quadratic_reward, wrapped

@@ -15,15 +15,16 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from segctl.config import TrainAcConfig
 from segctl.errors import InputError
 from segctl.files import load_npz, write_npz_atomic
-from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
+from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.angles import with_wrapped_link_angle
 from segctl.segway.control import discrete_lqr, discretise, linearise
 from segctl.segway.env import SegwayEnv
 from segctl.segway.parameters import STATE_NAMES, SegwayParameters
-from segctl.segway.reward import observe, observed_indices
+from segctl.segway.reward import observe, observed_indices, weight_matrix
 
 POLICY_FORMAT = 1
 
@@ -110,6 +111,41 @@ class Trajectory:
     @property
     def total_reward(self) -> float:
         return float(np.sum(self.rewards))
+
+
+def lqr_baseline(trained: TrainAcConfig, beta_weight: float = 0.0) -> LqrPolicy:
+    """The saturated discrete LQR on a training config's own reward, sampling time and model."""
+    weights = weight_matrix(trained.reward.state_weights, len(trained.observed))
+    return LqrPolicy.for_reward(trained.observed, weights, trained.reward.input_weight, trained.trial.sample_time,
+                                trained.segway, beta_weight)
+
+
+def env_for(trained: TrainAcConfig) -> SegwayEnv:
+    """The environment of a training config: same reward, sampling time, trial length, model."""
+    return SegwayEnv(
+        observed=trained.observed,
+        state_weights=trained.reward.state_weights,
+        input_weight=trained.reward.input_weight,
+        sample_time=trained.trial.sample_time,
+        max_steps=int(round(trained.trial.duration / trained.trial.sample_time)),
+        parameters=trained.segway,
+        max_substep=trained.max_substep,
+        integrator=trained.integrator,
+    )
+
+
+_LQR_RETURNS: dict[str, float] = {}
+
+
+def lqr_return(trained: TrainAcConfig) -> float:
+    """The saturated LQR's return on a training config's own reward, from its start (cached per reward,
+    model and trial: a sweep asks for it once per seed)."""
+    key = json.dumps(trained.model_dump(mode="json", exclude={"seed", "trials", "eval_every", "checkpoint_every"}),
+                     sort_keys=True)
+    if key not in _LQR_RETURNS:
+        trajectory = rollout(lqr_baseline(trained), env_for(trained), np.array(trained.trial.start_state))
+        _LQR_RETURNS[key] = trajectory.total_reward
+    return _LQR_RETURNS[key]
 
 
 def rollout(policy: Policy, env: SegwayEnv, start_state: np.ndarray) -> Trajectory:

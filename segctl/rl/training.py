@@ -22,8 +22,8 @@ from segctl.rl.actor_critic import (
     first_balanced_index,
     trace_window,
 )
-from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.rl.features import RbfGrid
+from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.dynamics import integrator_steps
 from segctl.segway.reward import observed_indices, weight_matrix
 

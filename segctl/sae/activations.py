@@ -1,6 +1,6 @@
 """The hidden-layer activations an auto-encoder may use: one table for config, torch and numba.
 
-The index of a name is its code in the compiled encoder (rl/encoder_kernel.py); the
+The index of a name is its code in the compiled encoder (sae/encoder_kernel.py); the
 torch module of each is looked up in sae/model.py. Importing this costs nothing (no torch).
 """
 

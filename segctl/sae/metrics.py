@@ -100,3 +100,17 @@ def probe_r2(train_codes: np.ndarray, train_states: np.ndarray, codes: np.ndarra
         residual = np.mean((prediction[:, j] - states[:, j]) ** 2)
         scores[name] = float(1.0 - residual / variance) if variance > 0 else 0.0
     return scores
+
+
+def reconstruction_summary(model: Any, pca: Pca, states: np.ndarray, standardiser: Standardiser, prefix: str) -> dict[str, Any]:
+    """The code's reconstruction error on `states`, overall and per variable, beside PCA-3's (summary keys `prefix`_...)."""
+    ours = reconstruction_figures(states, model.reconstruct(states), standardiser)
+    baseline = reconstruction_figures(states, pca.reconstruct(states), standardiser)
+    return {
+        f"{prefix}_mse": ours["mse"],
+        f"{prefix}_per_variable": ours["per_variable"],
+        f"pca3_{prefix}_mse": baseline["mse"],
+        f"pca3_{prefix}_per_variable": baseline["per_variable"],
+    }
+
+

@@ -21,8 +21,8 @@ from torch import nn
 
 from segctl.errors import InputError
 from segctl.files import load_torch, read_json, write_json_atomic, write_torch_atomic
-from segctl.rl.encoder_kernel import EncoderArrays
 from segctl.sae.activations import ACTIVATION_NAMES
+from segctl.sae.encoder_kernel import EncoderArrays
 
 MODEL_FORMAT = 1
 _TORCH_ACTIVATIONS = {"sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "identity": nn.Identity}
