@@ -136,3 +136,15 @@ def test_input_saturates_at_u_max() -> None:
 def test_parameters_reject_non_positive_mass() -> None:
     with pytest.raises(ValueError, match="link_mass"):
         SegwayParameters(link_mass=0.0)
+
+
+def test_the_dop853_tableau_is_scipys() -> None:
+    """segctl holds Dormand and Prince's constants itself; they are the ones scipy's DOP853 uses."""
+    from scipy.integrate._ivp import dop853_coefficients  # the test may read scipy's private table
+
+    from segctl.segway import dop853_tableau
+
+    np.testing.assert_array_equal(dop853_tableau.A, dop853_coefficients.A[:12, :12])
+    np.testing.assert_array_equal(dop853_tableau.B, dop853_coefficients.B)
+    np.testing.assert_allclose(dop853_tableau.A.sum(axis=1), dop853_coefficients.C[:12], rtol=1e-14, atol=1e-15)
+    assert dop853_tableau.B.sum() == pytest.approx(1.0, abs=1e-14)

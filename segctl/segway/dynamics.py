@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 from numba import njit
-from scipy.integrate._ivp import dop853_coefficients
 
+from segctl.segway import dop853_tableau
 from segctl.segway.parameters import (
     DEFAULT_INTEGRATOR,
     DEFAULT_MAX_SUBSTEP,
@@ -26,9 +26,9 @@ DOP853_MAX_STEP = 0.01
 required range (|alpha_dot| <= 8, |beta_dot| <= 20, any input): 24 derivative evaluations where RK4
 needs 18 sub-steps, 72 evaluations, for 6.6e-5."""
 
-# Dormand and Prince's 8th-order tableau, as scipy's DOP853 uses it (its first 12 stages)
-_DOP_A = np.ascontiguousarray(dop853_coefficients.A[:12, :12])
-_DOP_B = np.ascontiguousarray(dop853_coefficients.B)
+# Dormand and Prince's 8th-order tableau (its 12 stages; segway/dop853_tableau.py cites the source)
+_DOP_A = np.ascontiguousarray(dop853_tableau.A)
+_DOP_B = np.ascontiguousarray(dop853_tableau.B)
 
 # Indices into the parameter array (see PARAMETER_ORDER).
 _IB, _MB, _IW, _MW, _G, _L, _R, _BG, _BJ, _KT, _KE, _RM, _NG, _NS, _UMAX = range(15)
