@@ -135,17 +135,12 @@ def run_learner(job: Job) -> dict[str, Any]:
 
 
 def make_peer_env(task: str) -> Any:
-    """segctl/Segway-v0 with the task's reward, its observation cut to the observed variables."""
+    """segctl/Segway-v1 with the task's reward: its observation is the task's observed variables."""
     import gymnasium
 
     config = task_config(task)
-    env = gymnasium.make("segctl/Segway-v0", observed=config.observed, state_weights=config.reward.state_weights,
-                         input_weight=config.reward.input_weight, parameters=config.segway.model_dump())
-    columns = [["alpha", "beta", "alpha_dot", "beta_dot"].index(name) for name in config.observed]
-    low = env.observation_space.low[columns]
-    high = env.observation_space.high[columns]
-    space = gymnasium.spaces.Box(low, high, dtype=np.float64)
-    return gymnasium.wrappers.TransformObservation(env, lambda obs: obs[columns], space)
+    return gymnasium.make("segctl/Segway-v1", observed=config.observed, state_weights=config.reward.state_weights,
+                          input_weight=config.reward.input_weight, parameters=config.segway.model_dump())
 
 
 def run_sb3(job: Job) -> dict[str, Any]:
@@ -257,7 +252,7 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any], label: str, cp
             return "–"
         return f"{value:.4g}" if isinstance(value, float) else str(value)
 
-    lines = [f"# segctl, system identification + LQR and deep-RL peers on segctl/Segway-v0 ({label})", "",
+    lines = [f"# segctl, system identification + LQR and deep-RL peers on segctl/Segway-v1 ({label})", "",
              f"Machine: {machine['cpu']}, {machine['cores']} cores, Python {machine['python']}; "
              f"CPU time of the whole table: {cpu_hours:.2f} CPU-hours.", "",
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]

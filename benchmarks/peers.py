@@ -1,4 +1,4 @@
-"""Deep-RL peers for benchmarks/compare.py: Stable-Baselines3 and sb3-contrib on segctl/Segway-v0.
+"""Deep-RL peers for benchmarks/compare.py: Stable-Baselines3 and sb3-contrib on segctl/Segway-v1.
 
 Each peer is built with rl-baselines3-zoo's settings for the nearest task the zoo tunes (the
 inverted pendulum, Pendulum-v1 / -v0), except where stated; gamma is always the task's own.

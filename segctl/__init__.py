@@ -1,6 +1,6 @@
 """segctl: learning to balance a two-wheeled segway with actor-critic reinforcement learning.
 
-Importing segctl registers the Gymnasium environment `segctl/Segway-v0`: at once if
+Importing segctl registers the Gymnasium environments `segctl/Segway-v1` and `-v0`: at once if
 gymnasium is already imported, otherwise the moment it is (a post-import hook), so the
 command line does not pay for importing gymnasium when it does not use it.
 """
@@ -19,12 +19,16 @@ __version__ = "0.1.0"
 
 fix_library_threads()  # before torch or numpy load in any segctl process
 
-ENV_ID = "segctl/Segway-v0"
+ENV_ID = "segctl/Segway-v1"
+"""The observation is the observed variables; `segctl/Segway-v0` gives the full state (segway/env.py)."""
+ENV_VERSIONS = {"segctl/Segway-v1": "observed", "segctl/Segway-v0": "state"}
 
 
 def _register_env(gymnasium: ModuleType) -> None:
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="segctl.segway.env:SegwayEnv")
+    for env_id, observation in ENV_VERSIONS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point="segctl.segway.env:SegwayEnv",
+                               kwargs={"observation": observation})
 
 
 class _RegisterWhenGymnasiumLoads(importlib.abc.MetaPathFinder):

@@ -1,4 +1,4 @@
-"""The Gymnasium environment segctl/Segway-v0."""
+"""The Gymnasium environments segctl/Segway-v1 (observed variables) and -v0 (the full state)."""
 
 from __future__ import annotations
 
@@ -31,12 +31,15 @@ def test_registered_whichever_is_imported_first(order: str) -> None:
 
 def test_start_state_reward_and_truncation() -> None:
     env = gymnasium.make(segctl.ENV_ID, observed=["alpha", "alpha_dot"], state_weights=[3.0, 0.3], input_weight=0.01)
-    observation, _ = env.reset(seed=0)
-    np.testing.assert_allclose(observation, [-np.pi / 8, 0, 0, 0])
+    observation, info = env.reset(seed=0)
+    np.testing.assert_allclose(observation, [-np.pi / 8, 0])  # link-only: the agent sees alpha, alpha_dot
+    np.testing.assert_allclose(info["state"], [-np.pi / 8, 0, 0, 0])
+    assert env.observation_space.shape == (2,)
     p = SegwayParameters().as_array()
     expected_state = rk4_step(np.array([-np.pi / 8, 0, 0, 0]), 2.5, 0.02, substeps_for(0.02), p)
-    observation, reward, terminated, truncated, _ = env.step(np.array([0.5], dtype=np.float32))
-    np.testing.assert_allclose(observation, expected_state)
+    observation, reward, terminated, truncated, info = env.step(np.array([0.5], dtype=np.float32))
+    np.testing.assert_allclose(observation, expected_state[[0, 2]])
+    np.testing.assert_allclose(info["state"], expected_state)
     assert reward == pytest.approx(-(3.0 * expected_state[0] ** 2 + 0.3 * expected_state[2] ** 2) - 0.01 * 2.5**2)
     steps = 1
     while not (terminated or truncated):
@@ -45,8 +48,25 @@ def test_start_state_reward_and_truncation() -> None:
     assert steps == 400 and truncated and not terminated
 
 
+def test_version_0_observes_the_full_state_whatever_is_observed() -> None:
+    env = gymnasium.make("segctl/Segway-v0", observed=["alpha", "alpha_dot"], state_weights=[3.0, 0.3])
+    observation, _ = env.reset(options={"state": [0.1, 1.0, 0.5, -0.5]})
+    np.testing.assert_allclose(observation, [0.1, 1.0, 0.5, -0.5])
+    assert env.observation_space.shape == (4,)
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_made_from_another_program_by_module_and_id() -> None:
+    code = ("import gymnasium\nenv = gymnasium.make('segctl:segctl/Segway-v1', observed=['alpha', 'alpha_dot'], "
+            "state_weights=[3.0, 0.3])\nprint(env.observation_space.shape)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "(2,)"
+
+
 def test_reset_options_state_and_wrapping() -> None:
-    env = gymnasium.make(segctl.ENV_ID)
+    env = gymnasium.make(segctl.ENV_ID, observed=["alpha", "beta", "alpha_dot", "beta_dot"],
+                         state_weights=[1.0, 0.0, 1.0, 1.0])
     observation, _ = env.reset(options={"state": [3 * np.pi / 2, 1.0, 0.5, -0.5]})
     np.testing.assert_allclose(observation, [-np.pi / 2, 1.0, 0.5, -0.5])
     with pytest.raises(ValueError):

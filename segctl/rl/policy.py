@@ -1,6 +1,6 @@
 """Policies as functions of the full state, and the one rollout path they all share.
 
-`rollout` steps `segctl/Segway-v0` with any `Policy` (the learned RBF actor, the
+`rollout` steps `segctl/Segway-v1` with any `Policy` (the learned RBF actor, the
 saturated discrete LQR, a policy from another library), so every method is judged by
 the same dynamics, reward and balance test. The RBF policy is stored as `policy.npz`:
 plain arrays only, loaded with `allow_pickle=False`.

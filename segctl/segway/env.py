@@ -1,8 +1,10 @@
-"""Gymnasium environment `segctl/Segway-v0`: the link + wheel segway of thesis Section 3.1.
+"""Gymnasium environments `segctl/Segway-v1` (and `-v0`): the link + wheel segway of thesis Section 3.1.
 
 ## Observation
-The full state `[alpha, beta, alpha_dot, beta_dot]` as float64, alpha wrapped to [-pi, pi)
-(rad, rad, rad/s, rad/s). Learners that see a subset pick its columns themselves.
+v1: the `observed` variables, in that order, as float64 (alpha wrapped to [-pi, pi)): what a
+learner of that task may see, so `observed=["alpha", "alpha_dot"]` gives the link-only task.
+v0: always the full state `[alpha, beta, alpha_dot, beta_dot]` (rad, rad, rad/s, rad/s), whatever
+`observed` says. Both put the full state in `info["state"]`.
 
 ## Action
 Box(-1, 1, (1,)); the input is u = u_max * action with u_max = 5 (motor voltage
@@ -22,7 +24,15 @@ a fallen link swings down and hangs at |alpha| = pi.
 steps, a third of the derivative evaluations); both within 1e-4 of a tight DOP853 reference.
 
 ## Version history
+- v1: the observation is the `observed` variables (v0 gave the full state for every task, so an
+  agent asked to balance with link-only sensing also saw the wheel velocity).
 - v0: first version; the `integrator` argument added later, its default unchanged.
+
+## Registration
+Importing segctl registers both (at once if gymnasium is loaded, otherwise when it is).
+Gymnasium 1.x has no entry-point plugins (they were removed in 1.0), so from another program
+`gymnasium.make("segctl:segctl/Segway-v1", ...)` imports segctl first: Gymnasium's own
+`module:id` form for third-party environments.
 """
 
 from __future__ import annotations
@@ -67,7 +77,11 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         parameters: SegwayParameters | dict[str, float] | None = None,
         max_substep: float = DEFAULT_MAX_SUBSTEP,
         integrator: str = DEFAULT_INTEGRATOR,
+        observation: str = "observed",
     ) -> None:
+        if observation not in ("observed", "state"):
+            raise ValueError(f"observation must be 'observed' (v1) or 'state' (v0), got {observation!r}")
+        self.observation = observation
         self.observed = tuple(observed)
         self.indices = observed_indices(self.observed)
         default_q = {3: [3.0, 0.1, 0.1], 2: [3.0, 0.3]}.get(len(self.indices), [1.0] * len(self.indices))
@@ -87,14 +101,16 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         self._integrator = INTEGRATORS.index(integrator)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         high = np.array([np.pi, np.inf, np.inf, np.inf])
+        if observation == "observed":
+            high = high[self.indices]
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float64)
         self.state = self.start_state.copy()
         self.steps = 0
 
     def _observation(self) -> np.ndarray:
-        observation = self.state.copy()
-        observation[0] = wrapped(observation[0])
-        return observation
+        state = self.state.copy()
+        state[0] = wrapped(state[0])
+        return state[self.indices] if self.observation == "observed" else state
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
