@@ -58,7 +58,7 @@ from segctl.rl.updates import (
 )
 from segctl.sae.encoder_kernel import EncoderArrays, EncoderRecord, encode_state
 from segctl.segway.angles import wrap_angle
-from segctl.segway.dynamics import INTEGRATORS, integrate
+from segctl.segway.dynamics import INTEGRATORS, U_MAX_INDEX, integrate
 from segctl.segway.reward import observe, quadratic_reward, wrapped
 
 ALGORITHMS = ("ac", "er-ac", "mlac")
@@ -85,6 +85,7 @@ class PlantRecord(NamedTuple):
     input_weight: float  # P
     periodic: np.ndarray  # bool per learner dimension: an angle, whose differences wrap
     integrator: int  # index in segway.dynamics.INTEGRATORS
+    u_max: float  # the input's bound
 
 
 class LearnerRecord(NamedTuple):
@@ -147,7 +148,8 @@ class LearnerSettings:
         else:
             periodic = np.asarray(self.observed_indices) == 0
         return PlantRecord(self.segway, self.sample_time, self.substeps, self.steps, self.observed_indices,
-                           self.state_weights, self.input_weight, periodic, INTEGRATORS.index(self.integrator))
+                           self.state_weights, self.input_weight, periodic, INTEGRATORS.index(self.integrator),
+                           float(self.segway[U_MAX_INDEX]))
 
     def learner(self) -> LearnerRecord:
         return LearnerRecord(ALGORITHMS.index(self.algorithm), self.discount, self.trace_decay, self.critic_rate,
@@ -195,7 +197,7 @@ def run_trial(
     error or the policy became non-finite (the trial stops there; the caller keeps its last
     good checkpoint).
     """
-    u_max = plant.segway[14]
+    u_max = plant.u_max
     dims = grid.lows.shape[0]
     max_active, widest = window_sizes(grid)
     trace = empty_trace(rates.window, max_active, dims, widest)
@@ -307,7 +309,7 @@ class ActorCritic:
         grid, plant, _, rates = self._records
         replay_updates(self.critic, self.actor, self.model, grid, self.buffer, np.asarray(picks, dtype=np.int64),
                        s.algorithm == "mlac", s.discount, s.replay_critic_rate, s.replay_actor_rate, s.model_rate,
-                       float(s.segway[14]), s.input_weight, plant.periodic, s.model_critic_rate)
+                       plant.u_max, s.input_weight, plant.periodic, s.model_critic_rate)
 
     @property
     def transitions_held(self) -> int:

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
-from segctl.segway.dynamics import integrate, state_derivative
+from segctl.segway.dynamics import U_MAX_INDEX, integrate, state_derivative
 from segctl.segway.parameters import SegwayParameters
 
 MEASURED_STATES = (0, 1)
@@ -124,7 +124,7 @@ def simulate_closed_loop(
     x_ref = [0, reference, 0, reference_rate]. Returns states, estimates and inputs at each k.
     """
     n = reference.shape[0]
-    u_max = p[14]
+    u_max = p[U_MAX_INDEX]
     states = np.empty((n, 4))
     estimates = np.empty((n, 4))
     inputs = np.empty(n)

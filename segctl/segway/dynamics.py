@@ -32,6 +32,8 @@ _DOP_B = np.ascontiguousarray(dop853_tableau.B)
 
 # Indices into the parameter array (see PARAMETER_ORDER).
 _IB, _MB, _IW, _MW, _G, _L, _R, _BG, _BJ, _KT, _KE, _RM, _NG, _NS, _UMAX = range(15)
+U_MAX_INDEX = _UMAX
+"""Where the parameter array holds u_max (for compiled code that is given only that array)."""
 
 
 @njit(cache=True)
