@@ -31,6 +31,15 @@ class RunFailed(SegctlError):
     exit_code = 1
 
 
+class StoreError(SegctlError):
+    """The run store could not be written (a full disk, a read-only folder). Exit code 1.
+
+    Not the computation's fault: a sweep stops on it rather than count a configuration as failed.
+    """
+
+    exit_code = 1
+
+
 def shorten(value: object, limit: int = 80, quote: bool = True) -> str:
     """repr(value) (or str with `quote=False`), cut to `limit` characters: a message never echoes megabytes."""
     text = repr(value) if quote else str(value)

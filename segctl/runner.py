@@ -25,7 +25,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from segctl.errors import InputError, RunInterrupted, SegctlError
+from segctl.errors import InputError, RunInterrupted, SegctlError, StoreError
 from segctl.files import describe_os_error, write_text_atomic
 from segctl.memory import Need, check_memory
 from segctl.runs import Run, RunLock, claim_run, now_utc, resolve_run
@@ -177,7 +177,7 @@ def _run(plan: Plan, run: Run) -> tuple[Run, dict[str, Any]]:
             reason = describe_os_error(error)
             recorded = run.finish("failed", error=f"{type(error).__name__}: {reason}")
             note = "" if recorded else " (its status could not be written either)"
-            raise SegctlError(f"run {run.id} failed writing its files: {reason}{note}") from None
+            raise StoreError(f"run {run.id} failed writing its files: {reason}{note}") from None
         if not isinstance(error, Exception):  # SystemExit and the like
             run.finish("failed", error=f"{type(error).__name__}")
             raise
@@ -195,6 +195,7 @@ def _run(plan: Plan, run: Run) -> tuple[Run, dict[str, Any]]:
     except (OSError, ValueError, TypeError) as error:  # a full disk, or a non-finite figure
         reason = describe_os_error(error) if isinstance(error, OSError) else str(error)
         run.finish("failed", error=f"cannot write summary.json: {reason}")
-        raise SegctlError(f"run {run.id} failed writing summary.json: {reason}") from None
+        kind = StoreError if isinstance(error, OSError) else SegctlError
+        raise kind(f"run {run.id} failed writing summary.json: {reason}") from None
     run.finish("completed")
     return run, summary

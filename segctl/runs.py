@@ -24,7 +24,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from segctl.errors import InputError, SegctlError, shorten
+from segctl.errors import InputError, SegctlError, StoreError, shorten
 from segctl.files import (
     append_line,
     describe_os_error,
@@ -306,7 +306,7 @@ def claim_run(
         lock.release()
         shutil.rmtree(staging, ignore_errors=True)
         shutil.rmtree(path, ignore_errors=True)
-        raise SegctlError(f"cannot write a run in {parent_dir}: {describe_os_error(error)}") from None
+        raise StoreError(f"cannot write a run in {parent_dir}: {describe_os_error(error)}") from None
     lock.directory = path
     return Run(path), lock
 

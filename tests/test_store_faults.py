@@ -146,3 +146,41 @@ def test_full_disk_during_collect(tiny_disk: Path) -> None:
     runs = tiny_disk / "runs"
     fill_up(tiny_disk, 48_000)
     assert_disk_full_failure(cli(runs, "collect", "--set", "duration=5"), runs, "collect")
+
+
+SWEEP = """
+base = "configs/ac-link.toml"
+set = ["trials=30", "eval_every=5"]
+seeds = [0, 1]
+holdout_seeds = []
+trials = 4
+seed = 3
+
+[space]
+"learning.actor_rate" = {low = 0.002, high = 0.02, log = true}
+"""
+
+
+def test_full_disk_during_a_sweep_then_the_same_command_continues(tiny_disk: Path, tmp_path: Path) -> None:
+    """The sweep stops with one message (no worker tracebacks, no configuration counted as failed);
+    once space is freed the same command continues it to every configuration."""
+    import optuna
+    from optuna.storages.journal import JournalFileBackend
+
+    config = tmp_path / "sweep.toml"
+    config.write_text(SWEEP)
+    runs = tiny_disk / "runs"
+    fill_up(tiny_disk, 150_000)  # about one configuration's runs fit
+    result = cli(runs, "sweep", "--config", config)
+    assert result.returncode == 1, result.stderr
+    assert "no space left on device" in result.stderr and "free space and run the same command again" in result.stderr
+    assert "Traceback" not in result.stderr, result.stderr
+    (tiny_disk / "filler").unlink()
+    again = cli(runs, "sweep", "--config", config)
+    assert again.returncode == 0, again.stderr
+    (sweep,) = run_dirs(runs, "sweep")
+    storage = optuna.storages.JournalStorage(JournalFileBackend(str(sweep / "journal.log")))
+    study = optuna.load_study(study_name=sweep.name, storage=storage)
+    states = [t.state for t in study.trials]
+    assert states.count(optuna.trial.TrialState.COMPLETE) == 4
+    assert not any("error" in t.user_attrs for t in study.trials)  # the full disk failed no configuration

@@ -42,6 +42,7 @@ from segctl.commands.sweep_storage import (
 )
 from segctl.commands.sweep_worker import (
     CONFIGURATIONS_FAIL,
+    STORE_FAULT,
     SEEDS_ATTR,
     WORKER_ATTR,
     WorkerSpec,
@@ -61,7 +62,7 @@ from segctl.config import (
     read_toml,
     validate_config,
 )
-from segctl.errors import InputError, RunFailed
+from segctl.errors import InputError, RunFailed, SegctlError, StoreError
 from segctl.files import path_exists, read_json, write_json_atomic
 from segctl.runner import Context, Plan, open_for_resume, refuse_completed
 from segctl.runs import Run, is_stale, iter_run_dirs, load_run_info, process_alive
@@ -291,6 +292,10 @@ def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec
                     del processes[index]
                     if process.exitcode == CONFIGURATIONS_FAIL:
                         raise RunFailed(failing_configurations(study))
+                    if process.exitcode == STORE_FAULT:  # a full disk: retrying would only fail again
+                        requeue_quietly(study, dead_worker)
+                        raise StoreError("a sweep worker could not write its runs or the study (its message is above); "
+                                         "free space and run the same command again to continue")
                     if process.exitcode != 0:  # killed or failed mid-configuration: its trial goes again
                         requeue_dead_trials(study, dead_worker)
                         replacements += 1
@@ -304,8 +309,16 @@ def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec
     finally:
         if processes:  # interrupted: stop the workers (one signal each), their trials go again
             _stop(process for process, _ in processes.values())
-            requeue_dead_trials(study, dead_worker)
+            requeue_quietly(study, dead_worker)
     return started
+
+
+def requeue_quietly(study: Any, dead: Any) -> None:
+    """requeue_dead_trials where the storage may be what failed (a full disk): a resume requeues them then."""
+    try:
+        requeue_dead_trials(study, dead)
+    except (OSError, SegctlError):
+        pass
 
 
 def _stop(workers: Any) -> None:

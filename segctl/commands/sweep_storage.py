@@ -135,8 +135,9 @@ def transient(error: BaseException) -> bool:
             return True
         if isinstance(seen, sqlalchemy.exc.DBAPIError) and seen.connection_invalidated:
             return True
-        if isinstance(seen, OSError) and seen.errno in (errno.ENOSPC, errno.EIO, errno.EAGAIN, errno.ESTALE,
-                                                        errno.EDQUOT, errno.ECONNREFUSED, errno.ECONNRESET):
+        # (a full disk is not waited for: it stays full; the sweep stops and resumes once space is freed)
+        if isinstance(seen, OSError) and seen.errno in (errno.EIO, errno.EAGAIN, errno.ESTALE, errno.ECONNREFUSED,
+                                                        errno.ECONNRESET):
             return True
         if type(seen).__module__.startswith("psycopg") and type(seen).__name__ in ("OperationalError", "AdminShutdown"):
             return True

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from segctl.config import Choices, FloatRange, IntRange, SweepConfig, TrainAcConfig
-from segctl.errors import RunInterrupted, SegctlError
+from segctl.errors import RunInterrupted, SegctlError, StoreError
 
 WORKER_ATTR = "worker"
 SEEDS_ATTR = "seeds"
@@ -331,7 +331,7 @@ def worker_main(spec: WorkerSpec) -> int:
             try:
                 results = [run_seed(spec, overrides, seed) for seed in config.seeds]
             except SegctlError as error:  # not a valid config, or e.g. a diverging learner: this configuration failed
-                if isinstance(error, RunInterrupted):
+                if isinstance(error, (RunInterrupted, StoreError)):  # not the configuration's fault
                     raise
                 trial.set_user_attr("error", str(error))
                 study.tell(trial, state=TrialState.FAIL)
@@ -345,7 +345,7 @@ def worker_main(spec: WorkerSpec) -> int:
             watch.watch(None)
             done += 1
             failures = 0
-    except (RunInterrupted, KeyboardInterrupt):
+    except (RunInterrupted, KeyboardInterrupt, StoreError, OSError):
         if watch.trial_id is not None:
             requeue_own(study, trial)
         raise
@@ -371,6 +371,8 @@ FAILURES_BEFORE_STOP = 5
 (an error every point of the space shares) instead of asking for configurations forever."""
 CONFIGURATIONS_FAIL = 3
 """The exit code of a worker that stopped for that reason."""
+STORE_FAULT = 4
+"""The exit code of a worker that could not write its runs or the journal (a full disk): the sweep stops."""
 
 
 class ConfigurationsFail(SegctlError):
@@ -399,9 +401,12 @@ def worker_process(spec: WorkerSpec) -> None:
     except ConfigurationsFail as error:
         print(f"sweep worker {os.getpid()}: configurations keep failing: {error}", file=sys.stderr)
         sys.exit(CONFIGURATIONS_FAIL)
+    except StoreError as error:
+        print(f"sweep worker {os.getpid()}: {error}", file=sys.stderr)
+        sys.exit(STORE_FAULT)
     except (SegctlError, KeyboardInterrupt) as error:
         print(f"sweep worker {os.getpid()}: {error or 'interrupted'}", file=sys.stderr)
         sys.exit(1)
-    except OSError as error:  # e.g. a full disk under the journal: one line, the supervisor decides
-        print(f"sweep worker {os.getpid()}: {describe_os_error(error)}", file=sys.stderr)
-        sys.exit(1)
+    except OSError as error:  # e.g. a full disk under the journal: one line, and the sweep stops
+        print(f"sweep worker {os.getpid()}: cannot write the study: {describe_os_error(error)}", file=sys.stderr)
+        sys.exit(STORE_FAULT)
