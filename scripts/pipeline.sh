@@ -16,7 +16,7 @@ segctl collect --config configs/collect-wide.toml;   wide_data=$(last collect)
 
 echo "== 2. stacked auto-encoders (Algorithm 2)"
 segctl train-sae --data "$train_data" --validation "$chirp_data" --config configs/sae.toml
-segctl train-sae --data "$wide_data" --config configs/sae-wide.toml;  encoder=$(last train-sae)
+segctl train-sae --data "$wide_data" --validation "$chirp_data" --config configs/sae-wide.toml;  encoder=$(last train-sae)
 segctl evaluate "$encoder" --data "$chirp_data"
 
 echo "== 3. actor-critic on the physical state (Algorithm 1) and on the code (Algorithm 3)"

@@ -468,6 +468,12 @@ class SaeConfig(StrictModel):
         default_factory=lambda: [1.0, 1.0, 1.0, 1.0], min_length=4, max_length=4,
         description="reconstruction weight of alpha, beta, alpha_dot, beta_dot",
     )
+    input_transform: Literal["none", "asinh"] = Field(
+        "none", description="asinh: each variable x -> c asinh(x / c) before standardisation (sae/transform.py): "
+        "linear below c, logarithmic above, so small motions weigh in the cost beside full swings")
+    transform_scales: list[Positive] = Field(
+        default_factory=lambda: [1.0, 1.0, 1.0, 1.0], min_length=4, max_length=4,
+        description="c of the asinh transform for alpha, beta, alpha_dot, beta_dot (rad, rad, rad/s, rad/s)")
     weight_decay: NonNegative = Field(0.0, description="lambda of Eq. 2.2.30")
     cost: Literal["mean", "eq-2.2.30"] = Field(
         "mean", description="reconstruction term: mean over all elements, or Eq. 2.2.30's (1/m) sum 1/2 ||x^ - x||^2 "

@@ -165,7 +165,8 @@ def run_train_sae(
     pca = Pca.fit(train_states)
     codes = model.encode(train_states)
     ranges = code_ranges(codes)
-    save_model(model, run.path, {"code_ranges": ranges, "training_data": str(Path(train_path).resolve())})
+    save_model(model, run.path, {"code_ranges": ranges, "training_data": str(Path(train_path).resolve()),
+                                 "validation_data": str(Path(validation_path).resolve()) if validation_path else None})
     summary: dict[str, Any] = reconstruction_summary(model, pca, train_states, standardiser, "train")
     summary["per_variable"] = summary.pop("train_per_variable")
     if validation_states is not None:

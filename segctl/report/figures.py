@@ -252,7 +252,8 @@ def train_sae_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
     model, description = load_model(run.path)
     path = description.get("training_data")
     if path and Path(path).is_file():
-        states = training_states(Path(path), SaeConfig.model_validate(run.config()).max_samples)[:20000]
+        all_states = training_states(Path(path), SaeConfig.model_validate(run.config()).max_samples)
+        states = all_states[:20000]
         figures.append((_reconstruction(states, model.reconstruct(states), "training data", folder, f"{prefix}-train-reconstruction.png"),
                         "Training data against its reconstruction, per state variable (thesis Figures 4.5 to 4.8)."))
         codes = model.encode(states)
@@ -262,7 +263,34 @@ def train_sae_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
             axes[j].set_ylabel(f"code {j + 1}")
         axes[-1].set_xlabel("sample")
         figures.append((_save(fig, folder, f"{prefix}-codes.png"), "The code (mapped variables) over time (thesis Figures 4.9 to 4.11)."))
+        validation = description.get("validation_data")
+        if validation and Path(validation).is_file():
+            figures.append(_validation_alpha(model, all_states, training_states(Path(validation), None), folder, prefix))
     return figures
+
+
+def _validation_alpha(model: Any, train_states: np.ndarray, states: np.ndarray, folder: Path, prefix: str) -> Figure:
+    """The validation data's link angle (the chirp's, Section 4.2), reconstructed by the code and by PCA-3."""
+    from segctl.sae.metrics import Pca
+
+    pca = Pca.fit(train_states)
+    ours, linear = model.reconstruct(states)[:, 0], pca.reconstruct(states)[:, 0]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+    t = np.arange(len(states))
+    top.plot(t, states[:, 0], color="black", lw=1.2, label="data")
+    top.plot(t, ours, "--", color="tab:blue", label="the code")
+    top.plot(t, linear, ":", color="tab:orange", label="PCA-3 (fitted on the training data)")
+    top.set_ylabel(f"{LABELS['alpha']}\n[rad]")
+    top.legend(fontsize=8)
+    bottom.plot(t, ours - states[:, 0], color="tab:blue", label="the code")
+    bottom.plot(t, linear - states[:, 0], color="tab:orange", label="PCA-3")
+    bottom.set_ylabel("error [rad]")
+    bottom.set_xlabel("sample")
+    bottom.legend(fontsize=8)
+    fig.suptitle("validation data: the link angle where it is small")
+    return (_save(fig, folder, f"{prefix}-validation-alpha.png"),
+            "The validation data's link angle against its reconstruction by the code and by PCA-3, and their errors "
+            "(the small angles the thesis's code lost, Section 4.2).")
 
 
 def evaluate_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:

@@ -184,6 +184,7 @@ def save_policy(
         encoder_weights=encoder.weights, encoder_biases=encoder.biases, encoder_shapes=encoder.shapes,
         encoder_activation=np.array(encoder.activation),
         encoder_mean=encoder.input_mean, encoder_scale=encoder.input_scale, encoder_skip=encoder.skip,
+        encoder_transform_scales=encoder.transform_scales,
         metadata=np.array(json.dumps(metadata)),
     ))
 
@@ -223,9 +224,13 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray]) -> RbfPolicy:
             arrays["encoder_weights"], arrays["encoder_biases"], arrays["encoder_shapes"].astype(np.int64),
             int(arrays["encoder_activation"]), arrays["encoder_mean"], arrays["encoder_scale"],
             arrays["encoder_skip"] if "encoder_skip" in arrays else np.zeros((0, 0)),
+            arrays["encoder_transform_scales"] if "encoder_transform_scales" in arrays else np.zeros(0),
         )
         code, inputs = int(encoder.shapes[-1, 0]), int(encoder.shapes[0, 1])
         if encoder.skip.shape not in ((0, 0), (code, inputs)):
             raise ValueError(f"the encoder's linear path has shape {encoder.skip.shape}, not ({code}, {inputs})")
+        scales = encoder.transform_scales
+        if scales.shape not in ((0,), (inputs,)) or not (np.isfinite(scales).all() and (scales > 0).all()):
+            raise ValueError(f"the encoder's transform scales {scales.tolist()[:8]} are not {inputs} positive numbers")
     metadata = json.loads(str(arrays["metadata"])) if "metadata" in arrays else {}
     return RbfPolicy(grid, arrays["actor"], arrays["critic"], observed, float(arrays["u_max"]), encoder, metadata)

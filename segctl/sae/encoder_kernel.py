@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from segctl.sae.activations import activation_code
+from segctl.sae.transform import asinh_scalar
 
 
 class EncoderRecord(NamedTuple):
@@ -28,12 +29,14 @@ class EncoderRecord(NamedTuple):
     input_mean: np.ndarray
     input_scale: np.ndarray
     skip: np.ndarray
+    transform_scales: np.ndarray
 
 
 @dataclass(frozen=True)
 class EncoderArrays:
-    """Layers y = act(W x + b), the last one linear; inputs standardised by (x - mean) / scale;
-    optionally a linear path, code += skip @ standardised input."""
+    """Layers y = act(W x + b), the last one linear; inputs transformed (optionally, c asinh(x / c),
+    sae/transform.py) and standardised by (x - mean) / scale; optionally a linear path,
+    code += skip @ standardised input."""
 
     weights: np.ndarray  # all W matrices, row-major, concatenated
     biases: np.ndarray  # all b vectors, concatenated
@@ -42,6 +45,7 @@ class EncoderArrays:
     input_mean: np.ndarray
     input_scale: np.ndarray
     skip: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (code, input) linear path, or empty
+    transform_scales: np.ndarray = field(default_factory=lambda: np.zeros(0))  # asinh scales per input, or empty
 
     @classmethod
     def none(cls) -> "EncoderArrays":
@@ -50,7 +54,7 @@ class EncoderArrays:
     @classmethod
     def from_layers(
         cls, layers: list[tuple[np.ndarray, np.ndarray]], activation: str, mean: np.ndarray, scale: np.ndarray,
-        skip: np.ndarray | None = None,
+        skip: np.ndarray | None = None, transform_scales: np.ndarray | None = None,
     ) -> "EncoderArrays":
         return cls(
             np.concatenate([np.ascontiguousarray(w, dtype=np.float64).ravel() for w, _ in layers]),
@@ -60,6 +64,7 @@ class EncoderArrays:
             np.asarray(mean, dtype=np.float64),
             np.asarray(scale, dtype=np.float64),
             np.zeros((0, 0)) if skip is None else np.ascontiguousarray(skip, dtype=np.float64),
+            np.zeros(0) if transform_scales is None else np.asarray(transform_scales, dtype=np.float64),
         )
 
     @property
@@ -72,7 +77,7 @@ class EncoderArrays:
 
     def record(self) -> EncoderRecord:
         return EncoderRecord(self.weights, self.biases, self.shapes, self.activation, self.input_mean, self.input_scale,
-                             self.skip)
+                             self.skip, self.transform_scales)
 
     def encode(self, states: np.ndarray) -> np.ndarray:
         """Codes of a batch of full states (N, 4) -> (N, code_size), as the learner computes them."""
@@ -98,7 +103,7 @@ def _activate(value: float, activation: int) -> float:
 
 @njit(cache=True)
 def encode_state(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> None:
-    """out = encoder(state): standardise, then each layer act(W x + b), the last linear."""
+    """out = encoder(state): transform (if any) and standardise, then each layer act(W x + b), the last linear."""
     weights, biases, shapes, activation = encoder.weights, encoder.biases, encoder.shapes, encoder.activation
     input_mean, input_scale = encoder.input_mean, encoder.input_scale
     width = state.shape[0]
@@ -108,8 +113,10 @@ def encode_state(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> 
     following = np.empty(width)
     n_in = state.shape[0]
     standardised = np.empty(n_in)
+    scales = encoder.transform_scales
     for j in range(n_in):
-        standardised[j] = (state[j] - input_mean[j]) / input_scale[j]
+        value = asinh_scalar(state[j], scales[j]) if scales.shape[0] > 0 else state[j]
+        standardised[j] = (value - input_mean[j]) / input_scale[j]
         current[j] = standardised[j]
     w_offset = 0
     b_offset = 0

@@ -12,6 +12,8 @@ from elsewhere cannot run code) and `model.json` the architecture and normalisat
 
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +25,7 @@ from segctl.errors import InputError
 from segctl.files import load_torch, read_json, write_json_atomic, write_torch_atomic
 from segctl.sae.activations import ACTIVATION_NAMES
 from segctl.sae.encoder_kernel import EncoderArrays
+from segctl.sae.transform import asinh_forward, asinh_inverse
 
 MODEL_FORMAT = 1
 _TORCH_ACTIVATIONS = {"sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "identity": nn.Identity}
@@ -36,8 +39,12 @@ def activation_module(name: str) -> nn.Module:
 class StackedAutoencoder(nn.Module):
     """Encoder layers[0] -> ... -> layers[-1] (the code), decoder mirrored back to layers[0]."""
 
-    def __init__(self, layers: list[int], activation: str = "sigmoid", linear_path: bool = False):
+    def __init__(self, layers: list[int], activation: str = "sigmoid", linear_path: bool = False,
+                 transform_scales: list[float] | None = None):
         super().__init__()
+        # the asinh input transform's scales (sae/transform.py), or None: not a buffer, so that
+        # model.pt keeps its shape; model.json holds them
+        self.transform_scales = None if transform_scales is None else list(map(float, transform_scales))
         if len(layers) < 2:
             raise ValueError("an auto-encoder needs at least an input and a code size")
         self.layers = list(layers)
@@ -63,11 +70,20 @@ class StackedAutoencoder(nn.Module):
         self.input_mean.copy_(torch.as_tensor(mean, dtype=torch.float64))
         self.input_scale.copy_(torch.as_tensor(scale, dtype=torch.float64))
 
+    def transform(self, states: torch.Tensor) -> torch.Tensor:
+        """The input transform of physical states (float64), or the states themselves."""
+        if self.transform_scales is None:
+            return states.double()
+        return asinh_forward(states.double(), torch.tensor(self.transform_scales, dtype=torch.float64))
+
     def normalise(self, states: torch.Tensor) -> torch.Tensor:
-        return ((states.double() - self.input_mean) / self.input_scale).to(self.encoder_linear[0].weight.dtype)
+        return ((self.transform(states) - self.input_mean) / self.input_scale).to(self.encoder_linear[0].weight.dtype)
 
     def denormalise(self, values: torch.Tensor) -> torch.Tensor:
-        return values.double() * self.input_scale + self.input_mean
+        transformed = values.double() * self.input_scale + self.input_mean
+        if self.transform_scales is None:
+            return transformed
+        return asinh_inverse(transformed, torch.tensor(self.transform_scales, dtype=torch.float64))
 
     def _through(self, layers: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
         """Eq. 2.2.26 and 2.2.27 layer by layer; the last layer (code or output) is linear."""
@@ -124,7 +140,8 @@ class StackedAutoencoder(nn.Module):
             layers[-1] = (weights * gate[:, None], biases * gate)
             skip = self.encoder_skip.weight.detach().double().cpu().numpy()
         return EncoderArrays.from_layers(
-            layers, self.activation_name, self.input_mean.cpu().numpy(), self.input_scale.cpu().numpy(), skip
+            layers, self.activation_name, self.input_mean.cpu().numpy(), self.input_scale.cpu().numpy(), skip,
+            None if self.transform_scales is None else np.array(self.transform_scales),
         )
 
     def description(self) -> dict[str, Any]:
@@ -133,6 +150,8 @@ class StackedAutoencoder(nn.Module):
             "layers": self.layers,
             "activation": self.activation_name,
             "linear_path": self.linear_path,
+            "input_transform": "none" if self.transform_scales is None else "asinh",
+            "transform_scales": self.transform_scales,
             "input_mean": self.input_mean.tolist(),
             "input_scale": self.input_scale.tolist(),
             "dtype": str(self.encoder_linear[0].weight.dtype).removeprefix("torch."),
@@ -170,6 +189,7 @@ def load_model(directory: Path) -> tuple[StackedAutoencoder, dict[str, Any]]:
     linear_path = description.get("linear_path", False)
     if not isinstance(linear_path, bool):
         raise InputError(f"{description_file}: linear_path must be true or false")
+    transform_scales = _transform_scales(description, description_file, layers[0])
     state = load_torch(weights_file, "model weights")
     expected = _state_shapes(layers, linear_path)
     found = {k: tuple(v.shape) for k, v in state.items()} if isinstance(state, dict) and all(
@@ -178,12 +198,25 @@ def load_model(directory: Path) -> tuple[StackedAutoencoder, dict[str, Any]]:
         raise InputError(f"{weights_file} does not match the architecture in {description_file.name} (layers {layers})")
     if not all(torch.isfinite(v).all() for v in state.values()):
         raise InputError(f"{weights_file} holds non-finite weights")
-    model = StackedAutoencoder(layers, activation, linear_path)
+    model = StackedAutoencoder(layers, activation, linear_path, transform_scales)
     if description.get("dtype") == "float64":
         model = model.double()
     model.load_state_dict(state)
     model.eval()
     return model, description
+
+
+def _transform_scales(description: dict[str, Any], description_file: Path, inputs: int) -> list[float] | None:
+    """model.json's input transform: None, or `inputs` positive finite scales (files before it: none)."""
+    kind = description.get("input_transform", "none")
+    if kind == "none":
+        return None
+    scales = description.get("transform_scales")
+    if kind != "asinh" or not isinstance(scales, list) or len(scales) != inputs or not all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) and c > 0 for c in scales):
+        raise InputError(f"{description_file}: input_transform {str(kind)[:20]!r} with transform_scales "
+                         f"{str(scales)[:80]} is not 'asinh' with {inputs} positive scales")
+    return [float(c) for c in scales]
 
 
 def _state_shapes(layers: list[int], linear_path: bool = False) -> dict[str, tuple[int, ...]]:

@@ -28,6 +28,7 @@ from segctl.config import SaeConfig, SaePhase
 from segctl.sae.backprop import Chain, Workspace, chain_cost_and_gradient
 from segctl.sae.cost import reconstruction_cost, weight_decay_cost
 from segctl.sae.model import StackedAutoencoder, activation_module
+from segctl.sae.transform import asinh_forward_array
 
 OnIteration = Callable[[dict[str, Any]], None]
 
@@ -172,11 +173,13 @@ class SaeTraining:
         self.generator = torch.Generator().manual_seed(config.seed)
         self.device = choose_device(config.device)
         self.dtype = torch.float64 if config.dtype == "float64" else torch.float32
-        model = StackedAutoencoder(config.layers, config.activation, config.linear_path).to(self.dtype)
-        mean, scale = fit_normalisation(states, config.normalisation)
+        scales = config.transform_scales if config.input_transform == "asinh" else None
+        model = StackedAutoencoder(config.layers, config.activation, config.linear_path, scales).to(self.dtype)
+        transformed = states if scales is None else asinh_forward_array(states, np.asarray(scales))
+        mean, scale = fit_normalisation(transformed, config.normalisation)
         model.set_normalisation(mean, scale)
         if config.linear_path:  # PCA of the same standardised inputs the network sees
-            model.start_at_pca(np.linalg.svd((states - mean) / scale, full_matrices=False)[2][: config.layers[-1]])
+            model.start_at_pca(np.linalg.svd((transformed - mean) / scale, full_matrices=False)[2][: config.layers[-1]])
         self.model = model.to(self.device)
         self.inputs = model.normalise(torch.as_tensor(states, device=self.device))
         self.variable_weights = torch.as_tensor(config.variable_weights, dtype=self.dtype, device=self.device)

@@ -1,0 +1,41 @@
+"""An input transform that keeps small motions visible to the auto-encoder's cost.
+
+The learner's data swing the link through +-pi, while balancing lives within a few hundredths
+of a radian: standardised, the chirp's alpha (+-0.02 rad) is about 1 % of the data's spread and
+a plain squared error gives it up (issue 24). `input_transform = "asinh"` maps each variable as
+
+    y = c asinh(x / c)        (inverse: x = c sinh(y / c))
+
+before standardisation: linear for |x| << c (a small motion keeps its size), logarithmic for
+|x| >> c (a full swing is compressed), so the reconstruction error is weighed relative to the
+amplitude, per variable, with the scale c of `transform_scales`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from numba import njit
+
+
+def asinh_forward(x: torch.Tensor, scales: torch.Tensor) -> torch.Tensor:
+    """y = c asinh(x / c), variable by variable (the last axis)."""
+    return scales * torch.asinh(x / scales)
+
+
+def asinh_inverse(y: torch.Tensor, scales: torch.Tensor) -> torch.Tensor:
+    """x = c sinh(y / c): the inverse of asinh_forward."""
+    return scales * torch.sinh(y / scales)
+
+
+def asinh_forward_array(x: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """asinh_forward on numpy arrays (for fitting the standardisation)."""
+    return scales * np.arcsinh(x / scales)
+
+
+@njit(cache=True)
+def asinh_scalar(x: float, scale: float) -> float:
+    """One variable of asinh_forward, inside the learner's compiled encoder."""
+    return scale * math.asinh(x / scale)
