@@ -72,8 +72,10 @@ def pipeline(runs: Path) -> tuple[Path, ...]:
 
 @contextmanager
 def busy_cpus() -> Iterator[None]:
-    """Every core kept busy by another process (thread counts chosen under load must not change a number)."""
-    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 1)]
+    """Every core kept busy (thread counts chosen under load must not change a number): under pytest-xdist
+    the other worker's tests keep one core busy, so one spinner fewer."""
+    cores = (os.cpu_count() or 1) - (1 if os.environ.get("PYTEST_XDIST_WORKER") else 0)
+    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(max(cores, 1))]
     try:
         yield
     finally:
