@@ -59,19 +59,20 @@ def test_quick_path_on_a_tiny_budget_then_resume(tmp_path: Path) -> None:
 
 
 def test_a_killed_peer_run_continues_from_its_checkpoint(tmp_path: Path) -> None:
-    """CrossQ saved after each trial, then continued for one more: the earlier evaluations are kept."""
+    """SAC saved after each trial, then continued for one more: the earlier evaluations are kept (the
+    checkpoint is SB3's model and replay buffer, the same for every peer; SAC is the cheapest to run)."""
     from benchmarks.compare import make_peer_env, task_config
     from benchmarks.peers import Checkpoints, run_peer
     from segctl.rl.policy import env_for
 
     config = task_config("link").model_copy(update={"seed": 0})
     folder = tmp_path / "checkpoints"
-    first, _ = run_peer("sb3-crossq", config, lambda: make_peer_env("link"), env_for(config), 0, 1, 0, folder,
+    first, _ = run_peer("sb3-sac", config, lambda: make_peer_env("link"), env_for(config), 0, 1, 0, folder,
                         checkpoint_seconds=0.0)
     saved = Checkpoints(folder).latest()
     assert saved is not None and saved[1]["timesteps"] == 400
     assert not first["resumed"] and len(first["evaluations"]) == 1
-    second, model = run_peer("sb3-crossq", config, lambda: make_peer_env("link"), env_for(config), 0, 2, 0, folder,
+    second, model = run_peer("sb3-sac", config, lambda: make_peer_env("link"), env_for(config), 0, 2, 0, folder,
                              checkpoint_seconds=1e9)
     assert second["resumed"]
     assert model.num_timesteps == 800
