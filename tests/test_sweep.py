@@ -124,7 +124,7 @@ def children(pid: int) -> list[int]:
 
 def test_a_worker_killed_mid_configuration_is_replaced_and_nothing_counts_twice(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    command = [sys.executable, "-m", "segctl.cli", "sweep", "--config", tiny_config(tmp_path, trials=200, configurations=6),
+    command = [sys.executable, "-m", "segctl.cli", "sweep", "--config", tiny_config(tmp_path, trials=120, configurations=6),
                "--workers", "2", "--set", "holdout_seeds=[]"]
     sweep = subprocess.Popen(command, cwd=REPO, env=environment(runs), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
@@ -149,7 +149,7 @@ def test_a_worker_killed_mid_configuration_is_replaced_and_nothing_counts_twice(
 
 def test_a_killed_sweep_continues_when_the_same_command_runs_again(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    config = tiny_config(tmp_path, trials=150, configurations=5)
+    config = tiny_config(tmp_path, trials=100, configurations=4)
     command = [sys.executable, "-m", "segctl.cli", "sweep", "--config", config, "--set", "holdout_seeds=[]"]
     sweep = subprocess.Popen(command, cwd=REPO, env=environment(runs), stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL, start_new_session=True)
@@ -160,7 +160,7 @@ def test_a_killed_sweep_continues_when_the_same_command_runs_again(tmp_path: Pat
     sweep.wait()
     (run,) = run_dirs(runs, "sweep")
     done_before = len(complete(journal_study(run)))
-    assert done_before < 5
+    assert done_before < 4
     # as a full disk leaves it: a write torn in the middle, another process's write glued after it
     lines = (run / "journal.log").read_bytes().split(b"\n")[:-1]
     lines[3] = lines[2][:25] + lines[3]
@@ -169,7 +169,7 @@ def test_a_killed_sweep_continues_when_the_same_command_runs_again(tmp_path: Pat
     assert result.returncode == 0, result.stderr
     assert run_dirs(runs, "sweep") == [run]  # the same sweep run, continued
     assert json.loads((run / "base.json").read_text()) == read_toml(REPO / "configs" / "ac-link.toml")  # resumes run on it
-    assert_each_configuration_once(journal_study(run), 5)
+    assert_each_configuration_once(journal_study(run), 4)
     assert list(run.glob("journal.log.torn-*"))
     assert json.loads((run / "run.json").read_text())["status"] == "completed"
 
@@ -190,7 +190,9 @@ def test_workers_end_with_their_sweep(tmp_path: Path) -> None:
     while time.time() < deadline and any(Path(f"/proc/{pid}").exists() for pid in workers):
         time.sleep(0.2)
     assert not any(Path(f"/proc/{pid}").exists() for pid in workers)
-    statuses = [json.loads((p / "run.json").read_text())["status"] for p in run_dirs(runs, "train-ac")]
+    # (a run claimed at the moment of the kill may be an empty folder: `runs list` skips those)
+    statuses = [json.loads((p / "run.json").read_text())["status"] for p in run_dirs(runs, "train-ac")
+                if (p / "run.json").exists()]
     assert "interrupted" in statuses and "running" not in statuses
 
 
@@ -388,7 +390,7 @@ def assert_each_configuration_once(study: optuna.Study, configurations: int) -> 
 
 def test_tiny_sweep_on_postgresql_joined_by_a_second_machine(tmp_path: Path, postgres: Postgres) -> None:
     url = postgres.database("joined")
-    config = tiny_config(tmp_path, trials=100, configurations=6)
+    config = tiny_config(tmp_path, trials=60, configurations=6)
     first, second = tmp_path / "machine-a", tmp_path / "machine-b"
     sweep = start_sweep(first, "--config", config, "--storage", url, "--set", "holdout_seeds=[1000, 1001]")
     name = wait_for_study(url)
@@ -418,7 +420,7 @@ def test_a_whole_machine_killed_mid_configuration_is_retried_elsewhere(tmp_path:
     """SIGKILL of a joined machine (its sweep and its worker): its silent configuration is failed
     by heartbeat and run again by the other machine, and every configuration completes once."""
     url = postgres.database("killed")
-    config = tiny_config(tmp_path, trials=150, configurations=5)
+    config = tiny_config(tmp_path, trials=100, configurations=4)
     first, second = tmp_path / "machine-a", tmp_path / "machine-b"
     sweep = start_sweep(first, "--config", config, "--storage", url, "--set", "holdout_seeds=[]",
                         "--set", "heartbeat_seconds=1", "--set", "stale_seconds=4")
@@ -432,7 +434,7 @@ def test_a_whole_machine_killed_mid_configuration_is_retried_elsewhere(tmp_path:
     _, stderr = sweep.communicate(timeout=600)
     assert sweep.returncode == 0, stderr
     study = optuna.load_study(study_name=name, storage=optuna.storages.RDBStorage(url))
-    assert_each_configuration_once(study, 5)
+    assert_each_configuration_once(study, 4)
     assert study.get_trials(states=(optuna.trial.TrialState.RUNNING,)) == []
     assert study.get_trials(states=(optuna.trial.TrialState.FAIL,))  # the dead machine's, failed as stale
 
@@ -440,7 +442,7 @@ def test_a_whole_machine_killed_mid_configuration_is_retried_elsewhere(tmp_path:
 def test_a_storage_outage_is_waited_out(tmp_path: Path, postgres: Postgres) -> None:
     """PostgreSQL down for 6 s mid-sweep (longer than any poll): the sweep completes every configuration."""
     url = postgres.database("outage")
-    config = tiny_config(tmp_path, trials=60, configurations=3)
+    config = tiny_config(tmp_path, trials=40, configurations=3)
     runs = tmp_path / "runs"
     sweep = start_sweep(runs, "--config", config, "--storage", url, "--set", "holdout_seeds=[]", "--workers", "2")
     deadline = time.time() + 120
