@@ -343,6 +343,12 @@ def readme_section(rows: list[dict[str, Any]], finished: int, jobs: int, cpu_hou
             if best_ours and best_ours is not fewest:
                 verdict += (f"; segctl's best, `{best_ours['method']}`, needs {best_ours['trials_to_balance']:g} "
                             f"({best_ours['trials_to_balance'] / max(fewest['trials_to_balance'], 1):.3g}x as many)")
+            beating = [r for r in balanced if r["method"] in PEERS and best_ours
+                       and r["trials_to_balance"] < best_ours["trials_to_balance"]]
+            if beating:
+                verdict += ("; deep-RL peers that need fewer trials than segctl's best: " + ", ".join(
+                    f"`{r['method']}` ({r['trials_to_balance']:g}, {r['balanced_seeds']}/{r['seeds']} seeds)"
+                    for r in sorted(beating, key=lambda r: r["trials_to_balance"])))
             lines += ["", verdict + "."]
         lines.append("")
     return "\n".join(lines)
