@@ -65,6 +65,7 @@ def test_report_over_every_kind_of_run(store: Path) -> None:
     collected = json.loads((run_dirs(store, "collect")[0] / "summary.json").read_text())
     assert f"{collected['tracking_rms']:.6g}" in text
     assert "group0-median.png" in images  # two train-ac runs share a config: a median curve
+    assert any(name.endswith("-validation-alpha.png") for name in images)  # the chirp's alpha, code and PCA-3
     assert "median and spread over 2 runs" in text
     assert "Figure 3.3" in text and "Figure 4.4" in text
 
