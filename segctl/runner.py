@@ -73,6 +73,18 @@ def open_for_resume(root: Path, reference: str, command: str) -> tuple[Run, RunL
     return run, lock, info
 
 
+@contextmanager
+def opened_for_resume(root: Path, reference: str, command: str) -> Iterator[tuple[Run, RunLock, dict[str, Any]]]:
+    """`open_for_resume` around the block that checks what a resume reads: if the block raises,
+    the lock is released (nothing was changed); otherwise the plan's run keeps holding it."""
+    run, lock, info = open_for_resume(root, reference, command)
+    try:
+        yield run, lock, info
+    except BaseException:
+        lock.release()
+        raise
+
+
 def refuse_completed(run: Run, info: dict[str, Any], extension: str | None = None) -> None:
     """A completed run is not resumed (`extension` says what would extend it, if anything)."""
     if info.get("status") == "completed":

@@ -24,7 +24,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from segctl.errors import InputError, SegctlError, StoreError, shorten
+from segctl.errors import InputError, StoreError, shorten
 from segctl.files import (
     append_line,
     describe_os_error,

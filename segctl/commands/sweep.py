@@ -42,8 +42,8 @@ from segctl.commands.sweep_storage import (
 )
 from segctl.commands.sweep_worker import (
     CONFIGURATIONS_FAIL,
-    STORE_FAULT,
     SEEDS_ATTR,
+    STORE_FAULT,
     WORKER_ATTR,
     WorkerSpec,
     failing_configurations,
@@ -64,7 +64,7 @@ from segctl.config import (
 )
 from segctl.errors import InputError, RunFailed, SegctlError, StoreError
 from segctl.files import path_exists, read_json, write_json_atomic
-from segctl.runner import Context, Plan, open_for_resume, refuse_completed
+from segctl.runner import Context, Plan, opened_for_resume, refuse_completed
 from segctl.runs import Run, is_stale, iter_run_dirs, load_run_info, process_alive
 from segctl.threads import cores_per_process, limited_threads
 
@@ -154,8 +154,7 @@ def prepare(
                            encoder_run=stored.get("encoder_run"), context=context)
         return Plan("sweep", config, function, parents=[join])
     if resume is not None:
-        run, lock, info = open_for_resume(context.root, resume, "sweep")
-        try:
+        with opened_for_resume(context.root, resume, "sweep") as (run, lock, info):
             refuse_completed(run, info)
             config = validate_config(SweepConfig, run.config())
             recorded = read_json(run.artifact("storage.json"), "storage.json") if path_exists(run.artifact("storage.json")) else {}
@@ -163,12 +162,9 @@ def prepare(
             stored_base = read_json(run.artifact(BASE), BASE) if path_exists(run.artifact(BASE)) else None
             base, encoder_run = checked_base(config, context, stored_base)
             _check_storage(storage)
-        except BaseException:
-            lock.release()
-            raise
-        plan = _plan(context, config, base, encoder_run, storage, workers)
-        plan.resume, plan.lock = run, lock
-        return plan
+            plan = _plan(context, config, base, encoder_run, storage, workers)
+            plan.resume, plan.lock = run, lock
+            return plan
     config = load_config(SweepConfig, config_path, overrides, seed)
     base, encoder_run = checked_base(config, context)
     _check_storage(storage)

@@ -24,7 +24,7 @@ from segctl.runner import (
     Context,
     Plan,
     check_interrupt,
-    open_for_resume,
+    opened_for_resume,
     refuse_completed,
 )
 from segctl.runs import Run
@@ -99,8 +99,7 @@ def prepare(
 def _prepare_resume(context: Context, reference: str, config_path: Path | None, overrides: list[str] | None,
                     seed: int | None) -> Plan:
     """Everything a resume reads is loaded and checked while holding the run's lock, before it changes."""
-    run, lock, info = open_for_resume(context.root, reference, "train-ac")
-    try:
+    with opened_for_resume(context.root, reference, "train-ac") as (run, lock, info):
         stored = validate_config(TrainAcConfig, run.config())
         config = stored
         if config_path is not None or overrides or seed is not None:
@@ -127,11 +126,8 @@ def _prepare_resume(context: Context, reference: str, config_path: Path | None, 
         if records < done:
             raise InputError(f"run {run.id}: metrics.jsonl holds {records} readable records but the checkpoint is at "
                              f"trial {done}; resuming would lose them")
-    except BaseException:
-        lock.release()
-        raise
-    function = partial(run_train_ac, checkpoint=checkpoint, encoder=arrays, code_ranges=ranges, encoder_run=encoder_run)
-    return Plan("train-ac", config, function, parents=parents, needs=_needs(config), resume=run, lock=lock)
+        function = partial(run_train_ac, checkpoint=checkpoint, encoder=arrays, code_ranges=ranges, encoder_run=encoder_run)
+        return Plan("train-ac", config, function, parents=parents, needs=_needs(config), resume=run, lock=lock)
 
 
 def _needs(config: TrainAcConfig) -> list[Need]:

@@ -23,7 +23,7 @@ from segctl.files import (
 )
 from segctl.memory import autoencoder_needs
 from segctl.progress import progress_bar
-from segctl.runner import Context, Plan, open_for_resume, refuse_completed
+from segctl.runner import Context, Plan, opened_for_resume, refuse_completed
 from segctl.runs import Run
 
 
@@ -77,8 +77,7 @@ def prepare(
     if resume is not None:
         if config_path is not None or overrides or seed is not None or data or validation:
             raise InputError(f"--resume {resume} takes the run's own config and data; drop the other options")
-        run, lock, info = open_for_resume(context.root, resume, "train-sae")
-        try:
+        with opened_for_resume(context.root, resume, "train-sae") as (run, lock, info):
             refuse_completed(run, info)
             config = validate_config(SaeConfig, run.config())
             train_path, validation_path = recorded_inputs(run)
@@ -86,11 +85,8 @@ def prepare(
             if len(run.metrics()) < checkpoint["records"]:
                 raise InputError(f"run {run.id}: metrics.jsonl holds fewer records than its checkpoint; resuming would lose them")
             plan = _plan(context, config, train_path, validation_path, info.get("parents", []), checkpoint)
-        except BaseException:
-            lock.release()
-            raise
-        plan.resume, plan.lock = run, lock
-        return plan
+            plan.resume, plan.lock = run, lock
+            return plan
     if data is None:
         raise InputError("train-sae needs --data <collect run>")
     config = load_config(SaeConfig, config_path, overrides, seed, preset)

@@ -13,7 +13,6 @@ from elsewhere cannot run code) and `model.json` the architecture and normalisat
 from __future__ import annotations
 
 import math
-
 from pathlib import Path
 from typing import Any
 
