@@ -12,6 +12,7 @@ benchmarks/results/sae_small_angles.json.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import tempfile
@@ -28,6 +29,7 @@ TARGETS = "chirp alpha R^2 >= 0.99, chirp beta_dot R^2 >= 0.99, chirp error <= P
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     runs = Path(tempfile.mkdtemp(prefix="segctl-small-angles-")) / "runs"
     segctl(runs, "collect", "--config", str(REPO / "configs" / "collect-wide.toml"))
     wide = newest(runs, "collect").name

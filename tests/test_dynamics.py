@@ -140,7 +140,9 @@ def test_parameters_reject_non_positive_mass() -> None:
 
 def test_the_dop853_tableau_is_scipys() -> None:
     """segctl holds Dormand and Prince's constants itself; they are the ones scipy's DOP853 uses."""
-    from scipy.integrate._ivp import dop853_coefficients  # the test may read scipy's private table
+    from scipy.integrate._ivp import (
+        dop853_coefficients,  # the test may read scipy's private table
+    )
 
     from segctl.segway import dop853_tableau
 

@@ -11,7 +11,12 @@ import torch
 from segctl.config import SaeConfig
 from segctl.sae.model import StackedAutoencoder, load_model, save_model
 from segctl.sae.train import train_sae
-from segctl.sae.transform import asinh_forward, asinh_forward_array, asinh_inverse, asinh_scalar
+from segctl.sae.transform import (
+    asinh_forward,
+    asinh_forward_array,
+    asinh_inverse,
+    asinh_scalar,
+)
 
 
 def test_hand_computed_values() -> None:
