@@ -249,8 +249,8 @@ def requeue_dead_trials(study: Any, dead: Any) -> int:
 def gone_from_this_host(worker: str) -> bool:
     """A worker of this machine whose process no longer exists (another machine's is not ours to
     judge, even under the same host name)."""
-    machine, _, pid = worker.rpartition(":")
-    return pid.isdigit() and worker == worker_id(int(pid)) and not process_alive(int(pid)) and bool(machine)
+    _, _, pid = worker.rpartition(":")
+    return pid.isdigit() and worker == worker_id(int(pid)) and not process_alive(int(pid))
 
 
 def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec]) -> set[str]:
