@@ -15,6 +15,7 @@ from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from segctl.errors import InputError, shorten
 from segctl.files import check_file
+from segctl.rl.learners import learner_for, learner_names
 from segctl.sae.activations import Activation
 from segctl.schema import Seed, StrictModel
 from segctl.segway.parameters import (
@@ -328,15 +329,16 @@ class LearningConfig(StrictModel):
         description="how Eq. 2.1.13 reaches theta: 'pending' keeps each trace entry's coefficient and adds it "
         "once it leaves the window (cheaper, same numbers); 'direct' adds every entry every step",
     )
-    algorithm: Literal["ac", "er-ac", "mlac"] = Field(
+    algorithm: str = Field(
         "ac",
-        description="'ac': Algorithm 1; 'er-ac': with experience replay (Adam et al. 2012, [replay]); "
-        "'mlac': model-learning actor-critic (Grondman et al. 2012, [model])",
+        description="a learner of the table in segctl.rl.learners: 'ac' (Algorithm 1), 'er-ac' (with experience "
+        "replay, Adam et al. 2012, [replay]), 'mlac' (model-learning actor-critic, Grondman et al. 2012, [model]), "
+        "or one registered there",
     )
 
 
 class ReplayConfig(StrictModel):
-    """Experience replay (er-ac; optional for mlac): transitions kept, replayed after each trial."""
+    """Experience replay (the learners that use it): transitions kept, replayed after each trial."""
 
     capacity: Annotated[int, Field(ge=0, le=100_000_000)] = Field(40_000, description="transitions kept (ring buffer)")
     updates: Annotated[int, Field(ge=0, le=10_000_000)] = Field(0, description="transitions replayed after each trial")
@@ -389,6 +391,9 @@ class TrainAcConfig(StrictModel):
     learning: LearningConfig = Field(default_factory=LearningConfig)
     replay: ReplayConfig = Field(default_factory=ReplayConfig)
     model: ModelConfig = Field(default_factory=ModelConfig)
+    learner: dict[str, Any] = Field(
+        default_factory=dict, description="the options of learning.algorithm's own learner (its table's `options`)"
+    )
     trial: TrialConfig = Field(default_factory=TrialConfig)
     balance: BalanceConfig = Field(default_factory=BalanceConfig)
     segway: SegwayParameters = Field(default_factory=SegwayParameters)
@@ -399,16 +404,24 @@ class TrainAcConfig(StrictModel):
 
     @model_validator(mode="after")
     def _consistent(self) -> "TrainAcConfig":
-        algorithm = self.learning.algorithm
-        if algorithm == "er-ac" and (self.replay.updates == 0 or self.replay.capacity == 0):
-            raise ValueError("learning.algorithm = 'er-ac' needs replay.updates > 0 and replay.capacity > 0")
-        if algorithm == "ac" and self.replay.updates > 0:
-            raise ValueError("replay.updates > 0 needs learning.algorithm = 'er-ac' or 'mlac'; 'ac' replays nothing")
+        learner = learner_for(self.learning.algorithm)
+        algorithm = learner.name
+        if learner.replay == "required" and (self.replay.updates == 0 or self.replay.capacity == 0):
+            raise ValueError(f"learning.algorithm = {algorithm!r} needs replay.updates > 0 and replay.capacity > 0")
+        if learner.replay == "never" and self.replay.updates > 0:
+            replaying = [name for name in learner_names() if learner_for(name).replay != "never"]
+            raise ValueError(f"replay.updates > 0 needs a learner that replays ({', '.join(map(repr, replaying))}); "
+                             f"{algorithm!r} replays nothing")
         if self.replay.updates > 0 and self.replay.capacity == 0:
             raise ValueError("replay.updates > 0 needs replay.capacity > 0")
-        if self.model.critic_rate > 0 and (algorithm != "mlac" or self.replay.updates == 0):
+        if self.model.critic_rate > 0 and (learner.online_actor != "model" or self.replay.updates == 0):
             raise ValueError("model.critic_rate > 0 needs learning.algorithm = 'mlac' and replay.updates > 0: "
                              "its updates run on replayed states")
+        if learner.options is None and self.learner:
+            raise ValueError(f"[learner] is for a learner's own options; {algorithm!r} has none")
+        learner.parsed_options(self)
+        if learner.check is not None:
+            learner.check(self)
         check_time_grid(self.trial.duration, self.trial.sample_time, self.max_substep, MAX_STEPS_PER_TRIAL, "trial.duration")
         unknown = [name for name in self.observed if name not in STATE_NAMES]
         if unknown:

@@ -73,12 +73,12 @@ FLOAT = 8
 
 
 def learner_needs(
-    features: int, steps: int, trials: int, model_outputs: int = 0, replay_capacity: int = 0, dims: int = 1,
+    features: int, steps: int, trials: int, replay_capacity: int = 0, dims: int = 1,
     trace_window: int = 1, active_features: int = 1,
 ) -> list[Need]:
     """Actor and critic weights, their checkpoint copies and a trial's trajectory (Algorithm 1);
     the eligibility trace's window (indices and values of each kept step's active features, Eq. 2.1.12);
-    MLAC's model (2 coefficients per feature and output) and the replay buffer, each with a checkpoint copy."""
+    the replay buffer with a checkpoint copy. A learner's own arrays are its table's `memory`."""
     needs = [
         Need("features.counts", 6.0 * features * FLOAT, f"{features:.3g} features x 6 weight arrays"),
         Need("trial.duration / trial.sample_time", 16.0 * steps * FLOAT, f"{steps:.3g} steps per trial"),
@@ -87,9 +87,6 @@ def learner_needs(
              2.0 * trace_window * (active_features + dims * 8) * FLOAT,
              f"a trace window of {trace_window:.3g} steps x {active_features:.3g} active features"),
     ]
-    if model_outputs:
-        needs.append(Need("features.counts (mlac's model)", 3.0 * 2 * model_outputs * features * FLOAT,
-                          f"{features:.3g} features x {model_outputs} outputs x 2"))
     if replay_capacity:
         needs.append(Need("replay.capacity", 3.0 * (2 * dims + 2) * replay_capacity * FLOAT,
                           f"{replay_capacity:.3g} transitions"))

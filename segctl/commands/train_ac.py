@@ -18,6 +18,7 @@ from segctl.memory import Need, learner_needs
 from segctl.progress import progress_bar
 from segctl.rl.actor_critic import trace_window
 from segctl.rl.features import RbfGrid
+from segctl.rl.learners import learner_for
 from segctl.rl.policy import save_policy
 from segctl.rl.training import Trainer, build_grid, check_extra_state, learner_settings
 from segctl.runner import (
@@ -134,10 +135,12 @@ def _needs(config: TrainAcConfig) -> list[Need]:
     steps = int(round(config.trial.duration / config.trial.sample_time))
     learning, dims = config.learning, len(config.features.counts)
     window = trace_window(learning.trace_decay, learning.discount, learning.trace_tolerance)
-    return learner_needs(config.features.size, steps, config.trials, model_outputs=(
-        dims + 1 if learning.algorithm == "mlac" else 0),
-        replay_capacity=config.replay.capacity if config.replay.updates else 0, dims=dims,
-        trace_window=window, active_features=min(config.features.active, max(config.features.counts)) ** dims)
+    learner = learner_for(learning.algorithm)
+    return learner_needs(
+        config.features.size, steps, config.trials,
+        replay_capacity=config.replay.capacity if config.replay.updates else 0, dims=dims, trace_window=window,
+        active_features=min(config.features.active, max(config.features.counts)) ** dims,
+    ) + (learner.memory(config) if learner.memory is not None else [])
 
 
 def _check_grid(config: TrainAcConfig, ranges: list[tuple[float, float]] | None) -> RbfGrid:

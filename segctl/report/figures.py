@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from segctl.files import write_bytes_atomic  # noqa: E402
+from segctl.rl.learners import learner_colour  # noqa: E402
 from segctl.runs import Run  # noqa: E402
 from segctl.segway.angles import wrap_angle  # noqa: E402
 from segctl.segway.parameters import STATE_NAMES, STATE_UNITS  # noqa: E402
@@ -103,9 +104,6 @@ def learning_curve_figure(runs: list[Run], folder: Path, prefix: str) -> Figure:
     return name, "Sum of rewards and mean |TD error| per trial; dots are greedy evaluations (thesis Figures 3.4, 3.8, 5.4, 5.7)."
 
 
-ALGORITHM_COLOURS = {"ac": "tab:blue", "er-ac": "tab:orange", "mlac": "tab:green"}
-
-
 def run_algorithm(run: Run) -> str:
     return str(run.config().get("learning", {}).get("algorithm", "ac"))
 
@@ -122,10 +120,10 @@ def algorithm_curve_figure(runs: list[Run], folder: Path, prefix: str) -> Figure
         trials, returns = zip(*greedy)
         first = (run.summary() or {}).get("first_balanced_trial")
         costs = [max(-r, 1e-3) for r in returns]  # returns are negative: their magnitude reads on a log axis
-        ax.plot(trials, costs, lw=1.2, alpha=0.8, color=ALGORITHM_COLOURS.get(algorithm, "tab:gray"),
+        ax.plot(trials, costs, lw=1.2, alpha=0.8, color=learner_colour(algorithm),
                 label=algorithm if algorithm not in labelled else None)
         if first is not None:
-            ax.axvline(first, color=ALGORITHM_COLOURS.get(algorithm, "tab:gray"), ls=":", lw=0.8)
+            ax.axvline(first, color=learner_colour(algorithm), ls=":", lw=0.8)
         labelled.add(algorithm)
     ax.set_yscale("log")
     ax.set_xscale("log")

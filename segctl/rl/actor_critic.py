@@ -1,4 +1,4 @@
-"""The learners of `learning.algorithm`: Algorithm 1 (and 3 with an encoder), ER-AC and MLAC.
+"""The real trial every learner shares: Algorithm 1 (and 3 with an encoder), with ER's and MLAC's steps.
 
 One trial runs in one compiled call (`run_trial`), over sparse RBF features, and reads as
 Algorithm 1's pseudo-code; its steps are the named functions of rl/updates.py:
@@ -7,11 +7,12 @@ Algorithm 1's pseudo-code; its steps are the named functions of rl/updates.py:
     delta_k = td_error(...)                                             (Eq. 2.1.10)
     trace and critic: push_trace, then accumulate_pending (default) or  (Eq. 2.1.12, 2.1.13)
                       critic_trace_update (learning.trace_update)
-    actor: "ac", "er-ac": actor_exploration_update                      (Eq. 2.1.16)
-           "mlac": model_update, actor_model_update                     (rl/process_model.py)
+    actor: online_actor "exploration": actor_exploration_update         (Eq. 2.1.16)
+           online_actor "model": model_update, actor_model_update       (rl/process_model.py)
     u_k = explore(pi(x_k), Delta u_k)                                   (Eq. 2.1.15)
 
-"er-ac" also stores every transition and replays some after each trial (rl/replay.py).
+Every transition is stored for replay when the config replays (rl/replay.py); what else a
+learner does between trials is its own (rl/learners/).
 Delta u_k is the exploration actually applied, sat(pi + Delta u) - sat(pi), so a
 saturated input teaches the actor nothing it cannot do.
 """
@@ -19,7 +20,7 @@ saturated input teaches the actor nothing it cannot do.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -32,6 +33,7 @@ from segctl.rl.features import (
     separable_features,
     window_sizes,
 )
+from segctl.rl.learners import learner_for
 from segctl.rl.process_model import (
     actor_model_update,
     model_targets,
@@ -61,10 +63,6 @@ from segctl.segway.angles import wrap_angle
 from segctl.segway.dynamics import INTEGRATORS, U_MAX_INDEX, integrate
 from segctl.segway.reward import observe, quadratic_reward, wrapped
 
-ALGORITHMS = ("ac", "er-ac", "mlac")
-MLAC = ALGORITHMS.index("mlac")
-
-
 def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
     """Steps kept in the truncated trace: the ages j with (lambda gamma)^j >= tolerance."""
     decay = trace_decay * discount
@@ -91,7 +89,7 @@ class PlantRecord(NamedTuple):
 class LearnerRecord(NamedTuple):
     """The learner's constants, packed for the compiled trial."""
 
-    algorithm: int  # index in ALGORITHMS
+    model_actor: bool  # the learner's online_actor is "model" (MLAC's lookahead), else "exploration"
     discount: float
     trace_decay: float
     critic_rate: float
@@ -134,6 +132,7 @@ class LearnerSettings:
     encoder: EncoderArrays
     algorithm: str = "ac"
     model_rate: float = 0.5
+    arrays: dict[str, tuple[int, ...]] = field(default_factory=dict)  # the learner's and replay's, by name
     replay_capacity: int = 0
     replay_updates: int = 0
     replay_critic_rate: float = 0.0
@@ -152,13 +151,12 @@ class LearnerSettings:
                            float(self.segway[U_MAX_INDEX]))
 
     def learner(self) -> LearnerRecord:
-        return LearnerRecord(ALGORITHMS.index(self.algorithm), self.discount, self.trace_decay, self.critic_rate,
+        return LearnerRecord(self.model_actor, self.discount, self.trace_decay, self.critic_rate,
                              self.actor_rate, self.trace_window, self.model_rate, self.trace_update == "pending")
 
     @property
-    def model_shape(self) -> tuple[int, int, int]:
-        """(features, outputs, 2) of the process model: the observation's change and r + P u^2."""
-        return (self.grid.size, self.grid.dimensions + 1, 2) if self.algorithm == "mlac" else (0, 0, 2)
+    def model_actor(self) -> bool:
+        return learner_for(self.algorithm).online_actor == "model"
 
 
 @dataclass
@@ -191,7 +189,7 @@ def run_trial(
     weights: Weights, grid: GridRecord, plant: PlantRecord, encoder: EncoderRecord, rates: LearnerRecord,
     buffer: ReplayBuffer, out: TrialArrays,
 ) -> int:
-    """One trial (Algorithm 1, or 3 with an encoder; MLAC's actor when rates.algorithm says so).
+    """One trial (Algorithm 1, or 3 with an encoder; MLAC's actor when rates.model_actor says so).
 
     Updates the weights in place if `learn`. Returns 0, or the 1-based step at which the TD
     error or the policy became non-finite (the trial stops there; the caller keeps its last
@@ -247,7 +245,7 @@ def run_trial(
                 accumulate_pending(trace, rates.critic_rate * delta, decay)
             else:
                 critic_trace_update(critic, trace, rates.critic_rate * delta, decay)
-            if rates.algorithm == MLAC:
+            if rates.model_actor:
                 model_targets(previous_observation, observation, reward, u, plant.input_weight, plant.periodic,
                               work.target)
                 model_update(weights.model, prev_indices, prev_values, n_prev, u, rates.model_rate, work)
@@ -279,8 +277,12 @@ class ActorCritic:
         self.actor = np.zeros(size) if actor is None else np.ascontiguousarray(actor, dtype=np.float64)
         if self.critic.shape != (size,) or self.actor.shape != (size,):
             raise ValueError(f"weights must have {size} entries, one per feature")
-        self.model = np.zeros(settings.model_shape)
-        self.buffer = empty_buffer(settings.replay_capacity, settings.grid.dimensions)
+        self.arrays = {name: np.zeros(shape) for name, shape in settings.arrays.items()}  # the checkpoint's extras
+        if "replay_counters" in self.arrays:
+            self.arrays["replay_counters"] = np.zeros(2, dtype=np.int64)
+        self.model = self.arrays.get("model", np.zeros((0, 0, 2)))
+        self.buffer = (ReplayBuffer(*(self.arrays[f"replay_{name}"] for name in ReplayBuffer._fields))
+                       if settings.replay_capacity else empty_buffer(0, settings.grid.dimensions))
         self._records = (settings.grid.record(), settings.plant(), settings.encoder.record(), settings.learner())
 
     def trial(
@@ -308,7 +310,7 @@ class ActorCritic:
         s = self.settings
         grid, plant, _, rates = self._records
         replay_updates(self.critic, self.actor, self.model, grid, self.buffer, np.asarray(picks, dtype=np.int64),
-                       s.algorithm == "mlac", s.discount, s.replay_critic_rate, s.replay_actor_rate, s.model_rate,
+                       s.model_actor, s.discount, s.replay_critic_rate, s.replay_actor_rate, s.model_rate,
                        plant.u_max, s.input_weight, plant.periodic, s.model_critic_rate)
 
     @property

@@ -49,6 +49,13 @@ class ReplayBuffer(NamedTuple):
     counters: np.ndarray  # int64[2]: transitions held, next slot
 
 
+def replay_shapes(capacity: int, dims: int) -> dict[str, tuple[int, ...]]:
+    """The buffer's arrays as the checkpoint names them (replay_<field>)."""
+    shapes = {"observations": (capacity, dims), "inputs": (capacity,), "rewards": (capacity,),
+              "next_observations": (capacity, dims), "counters": (2,)}
+    return {f"replay_{name}": shapes[name] for name in ReplayBuffer._fields}
+
+
 def empty_buffer(capacity: int, dims: int) -> ReplayBuffer:
     return ReplayBuffer(np.zeros((capacity, dims)), np.zeros(capacity), np.zeros(capacity), np.zeros((capacity, dims)),
                         np.zeros(2, dtype=np.int64))

@@ -23,6 +23,8 @@ from segctl.rl.actor_critic import (
     trace_window,
 )
 from segctl.rl.features import RbfGrid
+from segctl.rl.learners import BetweenTrials, learner_for
+from segctl.rl.replay import replay_shapes
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.dynamics import integrator_steps
 from segctl.segway.reward import observed_indices, weight_matrix
@@ -94,20 +96,16 @@ def learner_settings(
         replay_updates=config.replay.updates,
         replay_critic_rate=config.replay.critic_rate,
         replay_actor_rate=config.replay.actor_rate,
+        arrays=extra_state_shapes(config),
     )
 
 
 def extra_state_shapes(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
-    """Checkpoint arrays beyond actor and critic: MLAC's model, the replay buffer (and their shapes)."""
-    features, dims = config.features.size, len(config.features.counts)
+    """Checkpoint arrays beyond actor and critic: the replay buffer's and the learner's own (and their shapes)."""
     shapes: dict[str, tuple[int, ...]] = {}
-    if config.learning.algorithm == "mlac":
-        shapes["model"] = (features, dims + 1, 2)
     if config.replay.updates > 0:
-        capacity = config.replay.capacity
-        shapes.update({"replay_observations": (capacity, dims), "replay_inputs": (capacity,),
-                       "replay_rewards": (capacity,), "replay_next_observations": (capacity, dims),
-                       "replay_counters": (2,)})
+        shapes.update(replay_shapes(config.replay.capacity, len(config.features.counts)))
+    shapes.update(learner_for(config.learning.algorithm).array_shapes(config))
     return shapes
 
 
@@ -169,14 +167,21 @@ class Trainer:
         first_input = self.rng.uniform(-u_max, u_max) if self.config.trial.random_first_input else None
         started = time.perf_counter()
         result = self.learner.trial(self.start_state, exploration, first_input, learn=True)
-        if self.settings.replay_updates and not result.failed_step:
-            self.learner.replay(self.rng.integers(0, self.learner.transitions_held, self.settings.replay_updates))
+        extra_metrics: dict[str, Any] = {}
+        if not result.failed_step:
+            if self.settings.replay_updates:
+                self.learner.replay(self.rng.integers(0, self.learner.transitions_held, self.settings.replay_updates))
+            hook = learner_for(self.settings.algorithm).between_trials
+            if hook is not None:
+                extra_metrics = hook(BetweenTrials(self.learner, result, self.rng, self.config, self.trials_done + 1))
         seconds = time.perf_counter() - started
         self.learning_seconds += seconds
         self.trials_done += 1
         trial = self.trials_done
         if result.failed_step:
             raise FloatingPointError(f"non-finite values at trial {trial}, step {result.failed_step}")
+        if not all(np.isfinite(array).all() for array in self.learner.arrays.values()):
+            raise FloatingPointError(f"non-finite values in the learner's arrays after trial {trial}")
         n = self.settings.steps
         record: dict[str, Any] = {
             "trial": trial,
@@ -186,6 +191,7 @@ class Trainer:
             "final_state": result.states[-1].tolist(),
             "balanced": self.is_balanced(result),
             "seconds": seconds,
+            **extra_metrics,
         }
         if trial % self.config.eval_every == 0 or trial == self.config.trials:
             started = time.perf_counter()
@@ -230,10 +236,7 @@ class Trainer:
             "evaluation_seconds": self.evaluation_seconds,
         }
         state = {"critic": self.learner.critic, "actor": self.learner.actor, "meta": np.array(json.dumps(meta))}
-        if self.learner.model.size:
-            state["model"] = self.learner.model
-        if self.settings.replay_capacity:
-            state.update({f"replay_{name}": array for name, array in self.learner.buffer._asdict().items()})
+        state.update(self.learner.arrays)
         return state
 
     def restore(self, state: dict[str, np.ndarray]) -> None:
@@ -241,11 +244,8 @@ class Trainer:
         self.learner.critic[:] = state["critic"]
         self.learner.actor[:] = state["actor"]
         check_extra_state(state, self.config)
-        if self.learner.model.size:
-            self.learner.model[:] = state["model"]
-        if self.settings.replay_capacity:
-            for name, array in self.learner.buffer._asdict().items():
-                array[:] = state[f"replay_{name}"]
+        for name, array in self.learner.arrays.items():
+            array[:] = state[name]
         self.trials_done = int(meta["trials_done"])
         self.rng.bit_generator.state = meta["rng"]
         self.evaluations = [(int(t), bool(b), float(r)) for t, b, r in meta["evaluations"]]
