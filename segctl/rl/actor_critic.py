@@ -33,6 +33,7 @@ from segctl.rl.features import (
     separable_features,
     window_sizes,
 )
+from segctl.rl.learned_model import LearnedModel, model_features, model_scratch_sizes, no_model, predicted_change
 from segctl.rl.learners import learner_for
 from segctl.rl.process_model import (
     actor_model_update,
@@ -166,6 +167,7 @@ class TrialResult:
     rewards: np.ndarray  # (steps,), r_1 .. r_N
     td_errors: np.ndarray  # (steps,), delta_1 .. delta_N
     failed_step: int  # 0, or the first step whose values became non-finite
+    cut_step: int = 0  # an imagined trial: 0, or the step where it left the model's trust box (arrays end before)
 
     @property
     def total_reward(self) -> float:
@@ -183,18 +185,56 @@ def learner_observation(state: np.ndarray, observed: np.ndarray, encoder: Encode
         observe(state, observed, out)
 
 
+class ModelStepWork(NamedTuple):
+    observation: np.ndarray
+    change: np.ndarray
+    indices: np.ndarray
+    values: np.ndarray
+    scratch: np.ndarray
+
+
+@njit(cache=True)
+def model_step_work(plant: PlantRecord, model: LearnedModel) -> ModelStepWork:
+    dims = plant.observed.shape[0]
+    size, widest = model_scratch_sizes(model.grid, dims)
+    return ModelStepWork(np.empty(dims), np.empty(dims), np.empty(size, dtype=np.int64), np.empty(size),
+                         np.empty((dims, widest)))
+
+
+@njit(cache=True)
+def model_step(x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel, work: ModelStepWork) -> bool:
+    """x_{k+1} by the learned model instead of the simulator: its observed entries move by the predicted
+    change (alpha wrapped), the others stay. False where the prediction leaves the model's trust box."""
+    observe(x, plant.observed, work.observation)
+    n = model_features(work.observation, model.grid, work.indices, work.values, work.scratch)
+    predicted_change(model.weights, work.indices, work.values, n, u, work.change)
+    trusted = True
+    for j in range(plant.observed.shape[0]):
+        value = work.observation[j] + work.change[j]
+        if plant.observed[j] == 0:
+            value = wrapped(value)
+        x[plant.observed[j]] = value
+        if not (model.low[j] <= value <= model.high[j]):
+            trusted = False
+    return trusted
+
+
 @njit(cache=True)
 def run_trial(
     x0: np.ndarray, first_input: float, exploration: np.ndarray, learn: bool, random_first: bool,
     weights: Weights, grid: GridRecord, plant: PlantRecord, encoder: EncoderRecord, rates: LearnerRecord,
-    buffer: ReplayBuffer, out: TrialArrays,
+    buffer: ReplayBuffer, model: LearnedModel, out: TrialArrays,
 ) -> int:
     """One trial (Algorithm 1, or 3 with an encoder; MLAC's actor when rates.model_actor says so).
 
-    Updates the weights in place if `learn`. Returns 0, or the 1-based step at which the TD
-    error or the policy became non-finite (the trial stops there; the caller keeps its last
-    good checkpoint).
+    The simulator steps, or, when `model` has weights, the learned model (an imagined trial,
+    rl/learned_model.py). Updates the weights in place if `learn`. Returns 0; the 1-based
+    step at which the TD error or the policy became non-finite (the trial stops there; the
+    caller keeps its last good checkpoint); or minus the step at which an imagined trial left
+    the model's trust box (it is cut there, that step unlearned).
     """
+    imagined = model.weights.shape[0] > 0
+    step_work = model_step_work(plant, model)
     u_max = plant.u_max
     dims = grid.lows.shape[0]
     max_active, widest = window_sizes(grid)
@@ -224,7 +264,13 @@ def run_trial(
 
     for k in range(1, plant.steps + 1):
         out.inputs[k - 1] = u
-        x = integrate(x, u, plant.sample_time, plant.substeps, plant.integrator, plant.segway)
+        if imagined:
+            x = x.copy()
+            if not model_step(x, u, plant, model, step_work):
+                flush_trace(critic, trace)
+                return -k
+        else:
+            x = integrate(x, u, plant.sample_time, plant.substeps, plant.integrator, plant.segway)
         out.states[k] = x
         reward = quadratic_reward(x, u, plant.observed, plant.state_weights, plant.input_weight)
         out.rewards[k - 1] = reward
@@ -284,6 +330,7 @@ class ActorCritic:
         self.buffer = (ReplayBuffer(*(self.arrays[f"replay_{name}"] for name in ReplayBuffer._fields))
                        if settings.replay_capacity else empty_buffer(0, settings.grid.dimensions))
         self._records = (settings.grid.record(), settings.plant(), settings.encoder.record(), settings.learner())
+        self._no_model = no_model(len(settings.observed_indices))
 
     def trial(
         self,
@@ -301,9 +348,29 @@ class ActorCritic:
         failed = run_trial(
             np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
             exploration, learn, first_input is not None,
-            Weights(self.critic, self.actor, self.model), grid, plant, encoder, rates, self.buffer, out,
+            Weights(self.critic, self.actor, self.model), grid, plant, encoder, rates, self.buffer, self._no_model,
+            out,
         )
         return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, failed)
+
+    def imagined_trial(self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray) -> TrialResult:
+        """A learning trial of len(exploration) - 1 steps in the learned model (the simulator is not called);
+        cut where the model leaves its trust box. Costs seconds, no trials."""
+        steps = exploration.shape[0] - 1
+        grid, plant, encoder, rates = self._records
+        if encoder.shapes.shape[0] > 0:
+            raise ValueError("imagined trials run on the observed variables; this learner has an encoder")
+        out = TrialArrays(np.empty((steps + 1, 4)), np.empty(steps), np.zeros(steps), np.zeros(steps))
+        end = run_trial(
+            np.asarray(start_state, dtype=np.float64), 0.0, exploration, True, False,
+            Weights(self.critic, self.actor, self.model), grid, plant._replace(steps=steps), encoder, rates,
+            self.buffer, model, out,
+        )
+        if end >= 0:
+            return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, end)
+        cut = -end
+        return TrialResult(out.states[:cut], out.inputs[:cut - 1], out.rewards[:cut - 1], out.td_errors[:cut - 1], 0,
+                           cut)
 
     def replay(self, picks: np.ndarray) -> None:
         """Replay the stored transitions at `picks` (rl/replay.py); costs no trial."""

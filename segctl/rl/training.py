@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from segctl.config import TrainAcConfig
+from segctl.config import LearningConfig, TrainAcConfig
 from segctl.rl.actor_critic import (
     ActorCritic,
     LearnerSettings,
@@ -124,6 +124,20 @@ def check_extra_state(state: dict[str, np.ndarray], config: TrainAcConfig) -> No
             raise ValueError(f"its replay counters {held}, {slot} do not fit capacity {config.replay.capacity}")
 
 
+def exploration_sequence(
+    learning: LearningConfig, trials_done: int, steps: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Delta u_k: Gaussian with the (decaying) variance at every N-th step, zero otherwise."""
+    variance = max(
+        learning.exploration_variance * learning.exploration_decay**trials_done,
+        min(learning.min_exploration_variance, learning.exploration_variance),
+    )
+    noise = rng.normal(0.0, np.sqrt(variance), steps + 1)
+    mask = np.zeros(steps + 1)
+    mask[:: learning.exploration_every] = 1.0
+    return noise * mask
+
+
 class Trainer:
     """Runs trials one at a time and keeps what a checkpoint needs."""
 
@@ -144,17 +158,7 @@ class Trainer:
         return np.array(self.config.trial.start_state)
 
     def _exploration(self) -> np.ndarray:
-        """Delta u_k: Gaussian with the (decaying) variance at every N-th step, zero otherwise."""
-        learning = self.config.learning
-        steps = self.settings.steps
-        variance = max(
-            learning.exploration_variance * learning.exploration_decay**self.trials_done,
-            min(learning.min_exploration_variance, learning.exploration_variance),
-        )
-        noise = self.rng.normal(0.0, np.sqrt(variance), steps + 1)
-        mask = np.zeros(steps + 1)
-        mask[:: learning.exploration_every] = 1.0
-        return noise * mask
+        return exploration_sequence(self.config.learning, self.trials_done, self.settings.steps, self.rng)
 
     def is_balanced(self, result: TrialResult) -> bool:
         b = self.config.balance

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from segctl.rl.actor_critic import ActorCritic, TrialResult
 
 ONLINE_ACTORS = ("exploration", "model")  # Eq. 2.1.16; MLAC's lookahead through the process model
-BUILTIN_MODULES = ("ac", "er_ac", "mlac")
+BUILTIN_MODULES = ("ac", "er_ac", "mlac", "mbac")
 FALLBACK_COLOUR = "tab:gray"
 
 

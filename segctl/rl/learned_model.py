@@ -1,0 +1,130 @@
+"""A learned model of the plant for imagined trials (the 'mbac' learner), fitted by least squares.
+
+The model predicts the change of the observation over one sample, affine in the input,
+from features psi of the observation: a constant, the observation itself (the linear
+part a control engineer would identify) and a coarse grid of normalised RBFs (the
+nonlinearity of a falling link):
+
+    x_{k+1} - x_k = W_0' psi(x_k) + u_k W_1' psi(x_k),    psi(x) = (1, x, phi_model(x)),
+
+with alpha's change wrapped. W = (W_0; W_1) is the ridge least-squares solution over every
+real transition so far, kept as sufficient statistics (G = sum z z', B = sum z dx', with
+z = (psi, u psi)), so a refit costs one solve and the data need not be stored:
+
+    W = (G + ridge I)^-1 B.
+
+The model is trusted inside the box of the observations it was fitted on, widened by a
+margin; an imagined trial is cut where it leaves that box (see rl/actor_critic.py).
+It never calls the simulator.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from segctl.rl.features import GridRecord, RbfGrid, active_features, window_sizes
+from segctl.segway.reward import wrapped
+
+
+class LearnedModel(NamedTuple):
+    """The model as the compiled trial takes it; `weights` with no rows means "the simulator steps"."""
+
+    weights: np.ndarray  # (1 + dims + grid size, dims, 2): W_0 in [..., 0], W_1 in [..., 1]
+    grid: GridRecord  # the model's own (coarse) RBF grid
+    low: np.ndarray  # (dims,) the trust box
+    high: np.ndarray  # (dims,)
+
+
+def model_rows(dims: int, grid: RbfGrid) -> int:
+    """len(psi): a constant, the observation, the RBFs."""
+    return 1 + dims + grid.size
+
+
+def no_model(dims: int) -> LearnedModel:
+    """The record a real trial passes: the simulator steps."""
+    grid = RbfGrid.build([0.0] * dims, [1.0] * dims, [1] * dims, [1.0] * dims, [1] * dims).record()
+    return LearnedModel(np.zeros((0, dims, 2)), grid, np.zeros(dims), np.zeros(dims))
+
+
+@njit(cache=True)
+def model_features(
+    observation: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray, scratch: np.ndarray
+) -> int:
+    """psi(x) in sparse form: rows 0 .. dims of the constant and x, then the active RBFs; returns how many."""
+    dims = observation.shape[0]
+    indices[0] = 0
+    values[0] = 1.0
+    for d in range(dims):
+        indices[1 + d] = 1 + d
+        values[1 + d] = observation[d]
+    n = active_features(observation, grid, indices[1 + dims:], values[1 + dims:], scratch)
+    for j in range(n):
+        indices[1 + dims + j] += 1 + dims
+    return 1 + dims + n
+
+
+@njit(cache=True)
+def model_scratch_sizes(grid: GridRecord, dims: int) -> tuple[int, int]:
+    """(entries of sparse psi, widest window): the scratch a model step needs."""
+    max_active, widest = window_sizes(grid)
+    return 1 + dims + max_active, widest
+
+
+@njit(cache=True)
+def predicted_change(
+    weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, out: np.ndarray
+) -> None:
+    """out_o = sum_j psi_j (W_0[j, o] + u W_1[j, o]): the predicted change of each observed variable."""
+    for o in range(out.shape[0]):
+        total = 0.0
+        for j in range(n):
+            total += values[j] * (weights[indices[j], o, 0] + u * weights[indices[j], o, 1])
+        out[o] = total
+
+
+@njit(cache=True)
+def design_rows(
+    observations: np.ndarray, next_observations: np.ndarray, inputs: np.ndarray, periodic: np.ndarray,
+    grid: GridRecord, rows: np.ndarray, targets: np.ndarray,
+) -> None:
+    """Dense least-squares rows z_k = (psi(x_k), u_k psi(x_k)) and targets x_{k+1} - x_k (angles wrapped)."""
+    count, dims = observations.shape
+    m = rows.shape[1] // 2
+    size, widest = model_scratch_sizes(grid, dims)
+    indices = np.empty(size, dtype=np.int64)
+    values = np.empty(size)
+    scratch = np.empty((dims, widest))
+    rows[:] = 0.0
+    for k in range(count):
+        n = model_features(observations[k], grid, indices, values, scratch)
+        for j in range(n):
+            rows[k, indices[j]] += values[j]
+            rows[k, m + indices[j]] += inputs[k] * values[j]
+        for d in range(dims):
+            change = next_observations[k, d] - observations[k, d]
+            targets[k, d] = wrapped(change) if periodic[d] else change
+
+
+def accumulate(gram: np.ndarray, cross: np.ndarray, rows: np.ndarray, targets: np.ndarray) -> None:
+    """G += Z'Z, B += Z'dX: the sufficient statistics of least squares over every transition so far."""
+    gram += rows.T @ rows
+    cross += rows.T @ targets
+
+
+def least_squares_weights(gram: np.ndarray, cross: np.ndarray, ridge: float) -> np.ndarray:
+    """W = (G + ridge I)^-1 B as (rows, dims, 2); ValueError if ridge is not positive."""
+    if not ridge > 0.0:
+        raise ValueError(f"the model's ridge must be positive, got {ridge}")
+    solution = np.linalg.solve(gram + ridge * np.eye(gram.shape[0]), cross)
+    m = gram.shape[0] // 2
+    return np.stack([solution[:m], solution[m:]], axis=2)
+
+
+def one_step_error(weights: np.ndarray, rows: np.ndarray, targets: np.ndarray) -> float:
+    """RMS over steps and variables of the model's one-step prediction error on (rows, targets)."""
+    m = weights.shape[0]
+    predicted = rows[:, :m] @ weights[:, :, 0] + rows[:, m:] @ weights[:, :, 1]
+    return float(np.sqrt(np.mean((predicted - targets) ** 2)))

@@ -1,0 +1,163 @@
+"""'mbac': model-based actor-critic: Algorithm 1 on imagined trials in a model learned by least squares.
+
+After every real trial (which learns as Algorithm 1 does):
+1. The trial's transitions join the model's least-squares statistics and the model is
+   refitted (rl/learned_model.py: linear plus coarse RBF features of the observation,
+   affine in u). Before the refit, the old model's one-step error on this new trial is
+   recorded (`model_error`): a prediction error on data it has not seen.
+2. `imagined_trials` trials run in the model, from the task's start state or (a fraction
+   `visited_starts` of them) from a state of the last real trial, with Algorithm 1's own
+   updates and exploration; each is cut where the model leaves its trust box. The reward
+   is the task's reward of the predicted observation: without an encoder it is a known
+   function of what the model predicts, so no reward model is needed.
+
+Why Algorithm 1's updates rather than MLAC's actor in imagination: imagined trials are
+cheap, so the plain exploration gradient, which needs many trials but no model gradient,
+is affordable, and the same updates run in real and imagined trials (one kernel).
+
+Counting: every real trial is a trial; imagined trials cost seconds, reported as
+`imagined_trials` and `imagined_seconds` in each trial's metrics.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any
+
+from pydantic import Field
+
+from segctl.rl.learners import BetweenTrials, Learner, register
+from segctl.schema import StrictModel
+
+if TYPE_CHECKING:
+    from segctl.config import TrainAcConfig
+    from segctl.memory import Need
+    from segctl.rl.features import RbfGrid
+
+
+class MbacOptions(StrictModel):
+    """The `[learner]` table of learning.algorithm = 'mbac'."""
+
+    model_counts: int = Field(5, ge=1, le=50, description="RBF centres per observed variable in the model")
+    model_active: int = Field(3, ge=1, le=16, description="model RBF centres used per variable at each state")
+    ridge: float = Field(1e-3, gt=0, description="ridge of the least-squares fit")
+    trust_margin: float = Field(0.1, ge=0, le=10, description="the trust box: the data's range widened by this "
+                                "fraction of its span on each side")
+    imagined_trials: int = Field(100, ge=0, le=1_000_000, description="imagined trials after each real trial")
+    imagined_steps: int = Field(0, ge=0, le=1_000_000, description="steps of an imagined trial (0: a real trial's)")
+    visited_starts: float = Field(0.5, ge=0, le=1, description="fraction of imagined trials that start from a "
+                                  "state of the last real trial (the rest from trial.start_state)")
+
+
+def options(config: TrainAcConfig) -> MbacOptions:
+    return MbacOptions.model_validate(config.learner)
+
+
+def model_grid(config: TrainAcConfig) -> RbfGrid:
+    """The model's own coarse grid over the critic's feature ranges (std = one spacing)."""
+    from segctl.rl.features import RbfGrid
+    from segctl.rl.training import auto_widths
+
+    opts = options(config)
+    lows = [low for low, _ in config.features.ranges]
+    highs = [high for _, high in config.features.ranges]
+    counts = [opts.model_counts] * len(lows)
+    return RbfGrid.build(lows, highs, counts, auto_widths(lows, highs, counts, 1.0), [opts.model_active] * len(lows))
+
+
+def check(config: TrainAcConfig) -> None:
+    if config.features.ranges == "auto":
+        raise ValueError("learning.algorithm = 'mbac' models the observed variables; it does not run on a code "
+                         "(features.ranges = 'auto') yet")
+
+
+def model_size(config: TrainAcConfig) -> tuple[int, int]:
+    """(len(psi), observed variables)."""
+    dims = len(config.observed)
+    return 1 + dims + options(config).model_counts ** dims, dims
+
+
+def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
+    rows, dims = model_size(config)
+    return {"mbac_gram": (2 * rows, 2 * rows), "mbac_cross": (2 * rows, dims), "mbac_weights": (rows, dims, 2),
+            "mbac_low": (dims,), "mbac_high": (dims,), "mbac_transitions": (1,)}
+
+
+def memory(config: TrainAcConfig) -> list[Need]:
+    from segctl.memory import FLOAT, Need
+
+    rows, dims = model_size(config)
+    steps = int(round(config.trial.duration / config.trial.sample_time))
+    return [Need("learner.model_counts (mbac's least squares)", (3.0 * 4 * rows * rows + 2 * steps * 2 * rows) * FLOAT,
+                 f"{2 * rows:.3g} least-squares columns")]
+
+
+def between_trials(interval: BetweenTrials) -> dict[str, Any]:
+    """Refit the model on every real transition so far, then learn from imagined trials in it."""
+    import numpy as np
+
+    from segctl.rl.learned_model import (
+        LearnedModel,
+        accumulate,
+        design_rows,
+        least_squares_weights,
+        one_step_error,
+    )
+    from segctl.rl.training import exploration_sequence
+
+    started = time.perf_counter()
+    config, learner, trial = interval.config, interval.learner, interval.trial
+    opts = options(config)
+    store = learner.arrays
+    settings = learner.settings
+    observed = settings.observed_indices
+    observations = trial.states[:, observed].copy()
+    periodic = observed == 0
+    observations[:, periodic] = (observations[:, periodic] + np.pi) % (2 * np.pi) - np.pi
+    grid = model_grid(config)
+    rows = np.empty((trial.inputs.shape[0], store["mbac_gram"].shape[0]))
+    targets = np.empty((trial.inputs.shape[0], len(observed)))
+    design_rows(observations[:-1], observations[1:], trial.inputs, periodic, grid.record(), rows, targets)
+    metrics: dict[str, Any] = {}
+    if store["mbac_transitions"][0] > 0:
+        metrics["model_error"] = one_step_error(store["mbac_weights"], rows, targets)
+        store["mbac_low"][:] = np.minimum(store["mbac_low"], observations.min(axis=0))
+        store["mbac_high"][:] = np.maximum(store["mbac_high"], observations.max(axis=0))
+    else:
+        store["mbac_low"][:] = observations.min(axis=0)
+        store["mbac_high"][:] = observations.max(axis=0)
+    accumulate(store["mbac_gram"], store["mbac_cross"], rows, targets)
+    store["mbac_transitions"][0] += rows.shape[0]
+    store["mbac_weights"][:] = least_squares_weights(store["mbac_gram"], store["mbac_cross"], opts.ridge)
+    span = store["mbac_high"] - store["mbac_low"]
+    model = LearnedModel(store["mbac_weights"], grid.record(), store["mbac_low"] - opts.trust_margin * span,
+                         store["mbac_high"] + opts.trust_margin * span)
+
+    steps = opts.imagined_steps or settings.steps
+    start_state = np.array(config.trial.start_state)
+    imagined_returns, imagined_steps = [], 0
+    for _ in range(opts.imagined_trials):
+        start = trial.states[interval.rng.integers(0, trial.states.shape[0])] \
+            if interval.rng.random() < opts.visited_starts else start_state
+        exploration = exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
+        imagined = learner.imagined_trial(model, start, exploration)
+        if imagined.failed_step:
+            raise FloatingPointError(f"non-finite values in an imagined trial after trial {interval.trials_done}")
+        imagined_returns.append(imagined.total_reward)
+        imagined_steps += imagined.rewards.shape[0]
+    metrics.update({"imagined_trials": opts.imagined_trials, "imagined_steps": imagined_steps,
+                    "imagined_return": float(np.mean(imagined_returns)) if imagined_returns else None,
+                    "imagined_seconds": time.perf_counter() - started})
+    return metrics
+
+
+LEARNER = register(Learner(
+    name="mbac",
+    description="model-based actor-critic: Algorithm 1 on imagined trials in a least-squares model ([learner])",
+    colour="tab:red",
+    options=MbacOptions,
+    check=check,
+    arrays=arrays,
+    memory=memory,
+    between_trials=between_trials,
+))
