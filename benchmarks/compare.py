@@ -8,7 +8,7 @@ TQC, PPO), the saturated discrete LQR, and the thesis (quoted), on every task of
 
 Tasks are the thesis presets ac-link.toml, ac-link-wheel.toml and ac-full.toml: observed
 variables, reward Q and P, start state, 8 s trials at 0.02 s. segctl's learners run from their
-own presets of each task (SEGCTL_PRESETS: ac-, er-ac- and mlac-), which share all of that.
+own presets of each task (SEGCTL_PRESETS: ac-, er-ac-, mlac- and mbac-), which share all of that.
 `sysid-lqr` is segctl.rl.sysid's recipe. Every method is evaluated greedily after every trial
 through segctl's one rollout path (`segctl.rl.policy.rollout`), and "balanced" is train-ac's
 definition. A run ends at its budget or once its last `--stop-after` evaluations all balanced
@@ -51,6 +51,7 @@ SEGCTL_PRESETS = {  # method -> task -> preset; every preset of a task shares it
     "segctl": TASKS,
     "segctl-er-ac": {"link": "er-ac-link.toml", "link-wheel": "er-ac-link-wheel.toml", "full": "er-ac-full.toml"},
     "segctl-mlac": {"link": "mlac-link.toml", "link-wheel": "mlac-link-wheel.toml", "full": "mlac-full.toml"},
+    "segctl-mbac": {"link": "mbac-link.toml", "link-wheel": "mbac-link-wheel.toml", "full": "mbac-full.toml"},
 }
 SYSID = "sysid-lqr"
 METHODS = [*SEGCTL_PRESETS, SYSID, *PEERS]
@@ -241,7 +242,7 @@ def summarise(results: list[tuple[str, str, int, dict[str, Any]]], lqr: dict[str
 COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread", "steps_to_balance",
            "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return", "return_ratio_to_lqr",
            "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial", "us_per_step", "peak_mb"]
-COLOURS = {"segctl": "tab:blue", "segctl-er-ac": "tab:purple", "segctl-mlac": "tab:red", SYSID: "black",
+COLOURS = {"segctl": "tab:blue", "segctl-er-ac": "tab:purple", "segctl-mlac": "tab:red", "segctl-mbac": "tab:pink", SYSID: "black",
            "sb3-sac": "tab:orange", "sb3-sac-hr": "tab:brown", "sb3-crossq": "tab:green", "sb3-tqc": "tab:olive",
            "sb3-ppo": "tab:gray"}
 

@@ -44,10 +44,13 @@ def train_one(preset: str, overrides: list[str], seed: int, encoder: str | None 
         settings = learner_settings(config)
     trainer = Trainer(config, settings)
     started = time.perf_counter()
+    learning_seconds = []  # per real trial, with the learner's work between trials (imagined trials, replay)
     while trainer.trials_done < config.trials:
-        trainer.next_trial()
+        learning_seconds.append(trainer.next_trial()["seconds"])
     summary = trainer.summary()
     summary["seed"] = seed
+    first = summary["first_balanced_trial"]
+    summary["seconds_to_balance"] = None if first is None else float(sum(learning_seconds[:first]))
     summary["wall_seconds"] = time.perf_counter() - started
     return summary
 
@@ -76,7 +79,8 @@ def main() -> None:
     firsts = [r["first_balanced_trial"] for r in results]
     for r in results:
         print(f"seed {r['seed']}: first balanced {r['first_balanced_trial']}, final greedy return "
-              f"{r['final_greedy_return']:.1f}, {r['ms_per_trial']:.2f} ms/trial, {r['wall_seconds']:.1f} s")
+              f"{r['final_greedy_return']:.1f}, {r['ms_per_trial']:.2f} ms/trial, {r['wall_seconds']:.1f} s, "
+              f"{r['seconds_to_balance']} s to balance")
     balanced_firsts = sorted(f if f is not None else float("inf") for f in firsts)
     median = statistics.median(balanced_firsts)
     finals = [r["final_greedy_return"] for r in results]
@@ -91,6 +95,10 @@ def main() -> None:
         print(f"  {name}: median {figures['median']:.4g}, IQM {figures['iqm']:.4g}, "
               f"95 % CI of the IQM {figures['iqm_ci95']}, seeds {seeds[0]}..{seeds[-1]}")
     print(f"  ms per trial: median {statistics.median(r['ms_per_trial'] for r in results):.2f} (jobs={args.jobs})")
+    to_balance = sorted(r["seconds_to_balance"] for r in results if r["seconds_to_balance"] is not None)
+    if to_balance:
+        print(f"  learning seconds to the first balanced trial: median {statistics.median(to_balance):.1f}, "
+              f"largest {to_balance[-1]:.1f} (jobs={args.jobs})")
     if args.encoder:  # name the run the reference meant, so the figures stay attributable
         from segctl.commands.common import usable_run
         from segctl.runs import runs_root

@@ -20,6 +20,7 @@ from segctl.errors import InputError
 from segctl.runner import Context
 
 MODELS = {"collect": CollectConfig, "sae": SaeConfig, "ac": TrainAcConfig, "er": TrainAcConfig, "mlac": TrainAcConfig,
+          "mbac": TrainAcConfig,
           "drl": TrainAcConfig, "sweep": SweepConfig}
 
 

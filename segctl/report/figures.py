@@ -209,8 +209,36 @@ def _final_trial(run: Run, folder: Path, prefix: str) -> list[Figure]:
              "Link and wheel angles and velocities in the final greedy trial (thesis Figures 3.5, 3.6, 3.9, 3.10, 5.5).")]
 
 
+def _imagination(run: Run, folder: Path, prefix: str) -> list[Figure]:
+    """A learner with a learned model (mbac): its one-step error on each new real trial, imagined against real returns."""
+    records = [r for r in run.metrics() if r.get("imagined_return") is not None]
+    if not records:
+        return []
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    errors = [(r["trial"], r["model_error"]) for r in records if r.get("model_error") is not None]
+    if errors:
+        axes[0].plot(*zip(*errors), marker=".", lw=1.0)
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("one-step error (RMS)\non the new real trial")
+    trials = [r["trial"] for r in records]
+    axes[1].plot(trials, [max(-r["return"], 1e-3) for r in records], marker=".", lw=1.0, label="real trial (exploring)")
+    axes[1].plot(trials, [max(-r["imagined_return"], 1e-3) for r in records], marker=".", lw=1.0,
+                 label="imagined trials after it (mean)")
+    greedy = [(r["trial"], max(-r["greedy_return"], 1e-3)) for r in records if "greedy_return" in r]
+    if greedy:
+        axes[1].plot(*zip(*greedy), marker="o", ls=":", lw=1.0, label="greedy evaluation (real)")
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("|sum of rewards|")
+    axes[1].set_xlabel("real trial")
+    axes[1].legend(fontsize=8)
+    name = _save(fig, folder, f"{prefix}-imagination.png")
+    return [(name, "The learned model: its one-step prediction error on each real trial before it was fitted on it, "
+                   "and the returns of the imagined trials that followed against the real ones (imagined trials "
+                   "are cut where the model leaves its data, so their sums cover fewer steps).")]
+
+
 def train_ac_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
-    figures = [learning_curve_figure([run], folder, prefix)]
+    figures = [learning_curve_figure([run], folder, prefix)] + _imagination(run, folder, prefix)
     if run.artifact("policy.npz").exists():
         figures += _policy_maps(run, folder, prefix)
     return figures + _final_trial(run, folder, prefix)

@@ -187,6 +187,7 @@ def learner_observation(state: np.ndarray, observed: np.ndarray, encoder: Encode
 
 class ModelStepWork(NamedTuple):
     observation: np.ndarray
+    hidden: np.ndarray  # the model's input filters, h
     change: np.ndarray
     indices: np.ndarray
     values: np.ndarray
@@ -196,18 +197,21 @@ class ModelStepWork(NamedTuple):
 @njit(cache=True)
 def model_step_work(plant: PlantRecord, model: LearnedModel) -> ModelStepWork:
     dims = plant.observed.shape[0]
-    size, widest = model_scratch_sizes(model.grid, dims)
-    return ModelStepWork(np.empty(dims), np.empty(dims), np.empty(size, dtype=np.int64), np.empty(size),
-                         np.empty((dims, widest)))
+    size, widest = model_scratch_sizes(model.grid, dims, model.poles.shape[0])
+    return ModelStepWork(np.empty(dims), model.hidden_start.copy(), np.empty(dims), np.empty(size, dtype=np.int64),
+                         np.empty(size), np.empty((dims, widest)))
 
 
 @njit(cache=True)
 def model_step(x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel, work: ModelStepWork) -> bool:
     """x_{k+1} by the learned model instead of the simulator: its observed entries move by the predicted
-    change (alpha wrapped), the others stay. False where the prediction leaves the model's trust box."""
+    change (alpha wrapped), the others stay, the model's input filters advance. False where the
+    prediction leaves the model's trust box."""
     observe(x, plant.observed, work.observation)
-    n = model_features(work.observation, model.grid, work.indices, work.values, work.scratch)
+    n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch)
     predicted_change(model.weights, work.indices, work.values, n, u, work.change)
+    for i in range(model.poles.shape[0]):
+        work.hidden[i] = model.poles[i] * work.hidden[i] + (1.0 - model.poles[i]) * u
     trusted = True
     for j in range(plant.observed.shape[0]):
         value = work.observation[j] + work.change[j]

@@ -5,9 +5,11 @@ from features psi of the observation: a constant, the observation itself (the li
 part a control engineer would identify) and a coarse grid of normalised RBFs (the
 nonlinearity of a falling link):
 
-    x_{k+1} - x_k = W_0' psi(x_k) + u_k W_1' psi(x_k),    psi(x) = (1, x, phi_model(x)),
+    x_{k+1} - x_k = W_0' psi(x_k, h_k) + u_k W_1' psi(x_k, h_k),    psi(x, h) = (1, x, h, phi_model(x)),
 
-with alpha's change wrapped. W = (W_0; W_1) is the ridge least-squares solution over every
+with alpha's change wrapped. h holds optional input filters, h_{i,k+1} = rho_i h_{i,k} +
+(1 - rho_i) u_k (zero at a trial's start from rest): what the model may know of a variable it
+does not observe that the inputs drive (on link-only, the wheel's velocity). W = (W_0; W_1) is the ridge least-squares solution over every
 real transition so far, kept as sufficient statistics (G = sum z z', B = sum z dx', with
 z = (psi, u psi)), so a refit costs one solve and the data need not be stored:
 
@@ -32,45 +34,62 @@ from segctl.segway.reward import wrapped
 class LearnedModel(NamedTuple):
     """The model as the compiled trial takes it; `weights` with no rows means "the simulator steps"."""
 
-    weights: np.ndarray  # (1 + dims + grid size, dims, 2): W_0 in [..., 0], W_1 in [..., 1]
+    weights: np.ndarray  # (1 + dims + filters + grid size, dims, 2): W_0 in [..., 0], W_1 in [..., 1]
     grid: GridRecord  # the model's own (coarse) RBF grid
     low: np.ndarray  # (dims,) the trust box
     high: np.ndarray  # (dims,)
+    poles: np.ndarray  # (filters,) rho_i of the input filters
+    hidden_start: np.ndarray  # (filters,) h at the imagined trial's start
 
 
-def model_rows(dims: int, grid: RbfGrid) -> int:
-    """len(psi): a constant, the observation, the RBFs."""
-    return 1 + dims + grid.size
+def model_rows(dims: int, filters: int, grid_size: int) -> int:
+    """len(psi): a constant, the observation, the input filters, the RBFs."""
+    return 1 + dims + filters + grid_size
 
 
 def no_model(dims: int) -> LearnedModel:
     """The record a real trial passes: the simulator steps."""
     grid = RbfGrid.build([0.0] * dims, [1.0] * dims, [1] * dims, [1.0] * dims, [1] * dims).record()
-    return LearnedModel(np.zeros((0, dims, 2)), grid, np.zeros(dims), np.zeros(dims))
+    return LearnedModel(np.zeros((0, dims, 2)), grid, np.zeros(dims), np.zeros(dims), np.zeros(0), np.zeros(0))
+
+
+def filtered_inputs(inputs: np.ndarray, poles: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """h_0 .. h_N of the input filters over a trial's inputs u_0 .. u_{N-1} (h_0 = start, or zero)."""
+    hidden = np.zeros((inputs.shape[0] + 1, poles.shape[0]))
+    if start is not None:
+        hidden[0] = start
+    for k, u in enumerate(inputs):
+        hidden[k + 1] = poles * hidden[k] + (1.0 - poles) * u
+    return hidden
 
 
 @njit(cache=True)
 def model_features(
-    observation: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray, scratch: np.ndarray
+    observation: np.ndarray, hidden: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray,
+    scratch: np.ndarray,
 ) -> int:
-    """psi(x) in sparse form: rows 0 .. dims of the constant and x, then the active RBFs; returns how many."""
-    dims = observation.shape[0]
+    """psi(x, h) in sparse form: the constant, x and h, then the active RBFs; returns how many."""
+    dims, filters = observation.shape[0], hidden.shape[0]
     indices[0] = 0
     values[0] = 1.0
     for d in range(dims):
         indices[1 + d] = 1 + d
         values[1 + d] = observation[d]
-    n = active_features(observation, grid, indices[1 + dims:], values[1 + dims:], scratch)
+    for i in range(filters):
+        indices[1 + dims + i] = 1 + dims + i
+        values[1 + dims + i] = hidden[i]
+    head = 1 + dims + filters
+    n = active_features(observation, grid, indices[head:], values[head:], scratch)
     for j in range(n):
-        indices[1 + dims + j] += 1 + dims
-    return 1 + dims + n
+        indices[head + j] += head
+    return head + n
 
 
 @njit(cache=True)
-def model_scratch_sizes(grid: GridRecord, dims: int) -> tuple[int, int]:
+def model_scratch_sizes(grid: GridRecord, dims: int, filters: int) -> tuple[int, int]:
     """(entries of sparse psi, widest window): the scratch a model step needs."""
     max_active, widest = window_sizes(grid)
-    return 1 + dims + max_active, widest
+    return 1 + dims + filters + max_active, widest
 
 
 @njit(cache=True)
@@ -87,19 +106,19 @@ def predicted_change(
 
 @njit(cache=True)
 def design_rows(
-    observations: np.ndarray, next_observations: np.ndarray, inputs: np.ndarray, periodic: np.ndarray,
-    grid: GridRecord, rows: np.ndarray, targets: np.ndarray,
+    observations: np.ndarray, next_observations: np.ndarray, inputs: np.ndarray, hidden: np.ndarray,
+    periodic: np.ndarray, grid: GridRecord, rows: np.ndarray, targets: np.ndarray,
 ) -> None:
-    """Dense least-squares rows z_k = (psi(x_k), u_k psi(x_k)) and targets x_{k+1} - x_k (angles wrapped)."""
+    """Dense least-squares rows z_k = (psi(x_k, h_k), u_k psi(x_k, h_k)) and targets x_{k+1} - x_k (angles wrapped)."""
     count, dims = observations.shape
     m = rows.shape[1] // 2
-    size, widest = model_scratch_sizes(grid, dims)
+    size, widest = model_scratch_sizes(grid, dims, hidden.shape[1])
     indices = np.empty(size, dtype=np.int64)
     values = np.empty(size)
     scratch = np.empty((dims, widest))
     rows[:] = 0.0
     for k in range(count):
-        n = model_features(observations[k], grid, indices, values, scratch)
+        n = model_features(observations[k], hidden[k], grid, indices, values, scratch)
         for j in range(n):
             rows[k, indices[j]] += values[j]
             rows[k, m + indices[j]] += inputs[k] * values[j]

@@ -24,7 +24,7 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING, Any
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from segctl.rl.learners import BetweenTrials, Learner, register
 from segctl.schema import StrictModel
@@ -47,6 +47,16 @@ class MbacOptions(StrictModel):
     imagined_steps: int = Field(0, ge=0, le=1_000_000, description="steps of an imagined trial (0: a real trial's)")
     visited_starts: float = Field(0.5, ge=0, le=1, description="fraction of imagined trials that start from a "
                                   "state of the last real trial (the rest from trial.start_state)")
+    input_filters: list[float] = Field(default_factory=list, max_length=16,
+                                       description="poles rho of first-order filters of u the model also reads "
+                                       "(h+ = rho h + (1 - rho) u): a memory of what the inputs drove unobserved")
+
+    @field_validator("input_filters")
+    @classmethod
+    def _stable(cls, poles: list[float]) -> list[float]:
+        if not all(0.0 <= rho < 1.0 for rho in poles):
+            raise ValueError(f"input_filters must lie in [0, 1), got {poles}")
+        return poles
 
 
 def options(config: TrainAcConfig) -> MbacOptions:
@@ -73,8 +83,10 @@ def check(config: TrainAcConfig) -> None:
 
 def model_size(config: TrainAcConfig) -> tuple[int, int]:
     """(len(psi), observed variables)."""
-    dims = len(config.observed)
-    return 1 + dims + options(config).model_counts ** dims, dims
+    from segctl.rl.learned_model import model_rows
+
+    dims, opts = len(config.observed), options(config)
+    return model_rows(dims, len(opts.input_filters), opts.model_counts ** dims), dims
 
 
 def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
@@ -100,6 +112,7 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         LearnedModel,
         accumulate,
         design_rows,
+        filtered_inputs,
         least_squares_weights,
         one_step_error,
     )
@@ -117,7 +130,9 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     grid = model_grid(config)
     rows = np.empty((trial.inputs.shape[0], store["mbac_gram"].shape[0]))
     targets = np.empty((trial.inputs.shape[0], len(observed)))
-    design_rows(observations[:-1], observations[1:], trial.inputs, periodic, grid.record(), rows, targets)
+    poles = np.array(opts.input_filters, dtype=np.float64)
+    hidden = filtered_inputs(trial.inputs, poles)  # a real trial starts from rest: no input before it
+    design_rows(observations[:-1], observations[1:], trial.inputs, hidden, periodic, grid.record(), rows, targets)
     metrics: dict[str, Any] = {}
     if store["mbac_transitions"][0] > 0:
         metrics["model_error"] = one_step_error(store["mbac_weights"], rows, targets)
@@ -131,16 +146,19 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     store["mbac_weights"][:] = least_squares_weights(store["mbac_gram"], store["mbac_cross"], opts.ridge)
     span = store["mbac_high"] - store["mbac_low"]
     model = LearnedModel(store["mbac_weights"], grid.record(), store["mbac_low"] - opts.trust_margin * span,
-                         store["mbac_high"] + opts.trust_margin * span)
+                         store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(len(poles)))
 
     steps = opts.imagined_steps or settings.steps
     start_state = np.array(config.trial.start_state)
     imagined_returns, imagined_steps = [], 0
     for _ in range(opts.imagined_trials):
-        start = trial.states[interval.rng.integers(0, trial.states.shape[0])] \
-            if interval.rng.random() < opts.visited_starts else start_state
+        if interval.rng.random() < opts.visited_starts:
+            k = interval.rng.integers(0, trial.states.shape[0])
+            start, started_model = trial.states[k], model._replace(hidden_start=hidden[k])
+        else:
+            start, started_model = start_state, model
         exploration = exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
-        imagined = learner.imagined_trial(model, start, exploration)
+        imagined = learner.imagined_trial(started_model, start, exploration)
         if imagined.failed_step:
             raise FloatingPointError(f"non-finite values in an imagined trial after trial {interval.trials_done}")
         imagined_returns.append(imagined.total_reward)

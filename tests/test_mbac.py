@@ -1,0 +1,186 @@
+"""The 'mbac' learner: its least-squares model, imagined trials that never call the simulator,
+resume and determinism through the CLI, and a short run that balances link + wheel."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import CONFIGS, assert_input_error, in_process, run_dirs
+
+from segctl.config import TrainAcConfig, load_config
+from segctl.rl.actor_critic import ActorCritic
+from segctl.rl.features import RbfGrid
+from segctl.rl.learned_model import (
+    LearnedModel,
+    accumulate,
+    design_rows,
+    filtered_inputs,
+    least_squares_weights,
+    one_step_error,
+)
+from segctl.rl.learners.mbac import model_grid
+from segctl.rl.training import Trainer, learner_settings
+from segctl.segway.dynamics import U_MAX_INDEX
+
+LINK_WHEEL = CONFIGS / "mbac-link-wheel.toml"
+
+
+def fit(observations, next_observations, inputs, periodic, grid, ridge, batches=1):
+    m2 = 2 * (1 + observations.shape[1] + grid.size)
+    gram, cross = np.zeros((m2, m2)), np.zeros((m2, observations.shape[1]))
+    for part in np.array_split(np.arange(len(inputs)), batches):
+        rows = np.empty((len(part), m2))
+        targets = np.empty((len(part), observations.shape[1]))
+        design_rows(observations[part], next_observations[part], inputs[part], np.zeros((len(part), 0)), periodic, grid.record(), rows, targets)
+        accumulate(gram, cross, rows, targets)
+    return least_squares_weights(gram, cross, ridge)
+
+
+def test_fit_equals_direct_least_squares_on_a_known_linear_system() -> None:
+    rng = np.random.default_rng(3)
+    a = np.array([[0.0, 0.02], [0.4, -0.01]])  # x' - x = A x + b u: inside the model's linear part
+    b = np.array([0.001, -0.05])
+    observations = rng.uniform(-1, 1, (500, 2))
+    inputs = rng.uniform(-2, 2, 500)
+    next_observations = observations + observations @ a.T + np.outer(inputs, b)
+    grid = RbfGrid.build([-1.0, -1.0], [1.0, 1.0], [4, 4], [0.3, 0.3], [3, 3])
+    periodic = np.array([False, False])
+
+    weights = fit(observations, next_observations, inputs, periodic, grid, ridge=1e-10, batches=3)
+    rows = np.empty((500, weights.shape[0] * 2))
+    targets = np.empty((500, 2))
+    design_rows(observations, next_observations, inputs, np.zeros((500, 0)), periodic, grid.record(), rows, targets)
+    np.testing.assert_allclose(targets, observations @ a.T + np.outer(inputs, b), atol=1e-15)
+    direct, *_ = np.linalg.lstsq(rows, targets, rcond=None)  # the same problem, solved in one go
+    m = weights.shape[0]
+    np.testing.assert_allclose(rows[:, :m] @ weights[:, :, 0] + rows[:, m:] @ weights[:, :, 1], rows @ direct,
+                               atol=1e-7)
+    assert one_step_error(weights, rows, targets) < 1e-7  # the linear system is inside the model class
+    # the statistics of three batches are those of one (the weights themselves are not unique: the
+    # normalised RBFs sum to the constant, so only predictions are compared)
+    single = fit(observations, next_observations, inputs, periodic, grid, 1e-10, batches=1)
+    np.testing.assert_allclose(rows[:, :m] @ single[:, :, 0] + rows[:, m:] @ single[:, :, 1],
+                               rows[:, :m] @ weights[:, :, 0] + rows[:, m:] @ weights[:, :, 1], atol=1e-7)
+    with pytest.raises(ValueError, match="ridge must be positive"):
+        least_squares_weights(np.eye(4), np.zeros((4, 1)), 0.0)
+
+
+def test_design_rows_wrap_the_angle() -> None:
+    grid = RbfGrid.build([-np.pi], [np.pi], [3], [1.0], [3])
+    rows, targets = np.empty((1, 2 * 5)), np.empty((1, 1))
+    design_rows(np.array([[3.1]]), np.array([[-3.1]]), np.array([0.0]), np.zeros((1, 0)), np.array([True]), grid.record(), rows, targets)
+    assert targets[0, 0] == pytest.approx(2 * np.pi - 6.2)
+
+
+def small_config(*sets: str) -> TrainAcConfig:
+    return load_config(TrainAcConfig, LINK_WHEEL, ["learner.imagined_trials=3", *sets])
+
+
+def fitted_model(config: TrainAcConfig, trial) -> LearnedModel:
+    settings = learner_settings(config)
+    grid = model_grid(config)
+    observations = trial.states[:, settings.observed_indices].copy()
+    weights = fit(observations[:-1], observations[1:], trial.inputs, settings.observed_indices == 0, grid, 1e-3)
+    return LearnedModel(weights, grid.record(), observations.min(axis=0) - 1.0, observations.max(axis=0) + 1.0,
+                        np.zeros(0), np.zeros(0))
+
+
+def test_imagined_trials_never_call_the_simulator() -> None:
+    """With every physical parameter NaN, a real trial fails at its first step and an imagined one runs."""
+    config = small_config()
+    exploration = np.random.default_rng(0).normal(0, 1, 401)
+    real = ActorCritic(learner_settings(config)).trial(np.array(config.trial.start_state), exploration, 0.5, True)
+    model = fitted_model(config, real)._replace(low=np.full(3, -1e9), high=np.full(3, 1e9))  # never cut
+
+    settings = learner_settings(config)
+    broken = np.full_like(settings.segway, np.nan)
+    broken[U_MAX_INDEX] = settings.segway[U_MAX_INDEX]
+    no_plant = ActorCritic(dataclasses.replace(settings, segway=broken))
+    assert no_plant.trial(np.array(config.trial.start_state), exploration, 0.5, True).failed_step == 1
+    imagined = no_plant.imagined_trial(model, np.array(config.trial.start_state), exploration)
+    assert imagined.failed_step == 0 and imagined.cut_step == 0 and np.isfinite(imagined.states).all()
+    assert len(imagined.rewards) == 400
+    assert np.abs(no_plant.critic).sum() > 0  # it learned from what it imagined
+
+
+def test_an_imagined_trial_is_cut_where_the_model_leaves_its_data() -> None:
+    config = small_config()
+    learner = ActorCritic(learner_settings(config))
+    real = learner.trial(np.array(config.trial.start_state), np.zeros(401), 0.5, True)
+    model = fitted_model(config, real)._replace(low=np.array([-0.5, -50.0, -50.0]), high=np.array([0.5, 50.0, 50.0]))
+    imagined = learner.imagined_trial(model, np.array(config.trial.start_state), np.full(401, 1.0))  # pushed over
+    assert 0 < imagined.cut_step < 401
+    assert len(imagined.rewards) == imagined.cut_step - 1 and len(imagined.states) == imagined.cut_step
+    assert np.all(np.abs(imagined.states[:, 0]) <= 0.5)
+
+
+def records(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_mbac_resumes_bit_for_bit_and_repeats(runs_dir: Path) -> None:
+    arguments = ["--config", LINK_WHEEL, "--set", "learner.imagined_trials=20", "--set", "checkpoint_every=2"]
+    assert in_process(runs_dir, "train-ac", *arguments, "--set", "trials=2").returncode == 0
+    (extended,) = run_dirs(runs_dir, "train-ac")
+    result = in_process(runs_dir, "train-ac", "--resume", extended.name, "--set", "trials=4")
+    assert result.returncode == 0, result.stderr
+    assert in_process(runs_dir, "train-ac", *arguments, "--set", "trials=4").returncode == 0
+    straight = next(p for p in run_dirs(runs_dir, "train-ac") if p != extended)
+    timing = {"seconds", "imagined_seconds"}
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in timing} for r in rs]
+    assert strip(records(extended)) == strip(records(straight))
+    assert all(r["imagined_trials"] == 20 and r["imagined_steps"] > 0 for r in records(straight))
+    assert "model_error" not in records(straight)[0] and records(straight)[1]["model_error"] > 0
+    checkpoints = [np.load(p / "checkpoint.npz", allow_pickle=False) for p in (extended, straight)]
+    for name in ("actor", "critic", "mbac_gram", "mbac_weights", "mbac_low", "mbac_high"):
+        np.testing.assert_array_equal(checkpoints[0][name], checkpoints[1][name])
+    assert int(checkpoints[1]["mbac_transitions"][0]) == 4 * 400  # every real transition, no imagined one
+
+    assert in_process(runs_dir, "evaluate", straight.name, "--set", "random_starts=2").returncode == 0
+    report = in_process(runs_dir, "report", straight.name)
+    assert report.returncode == 0, report.stderr
+    (page,) = run_dirs(runs_dir, "report")
+    assert (page / "run0-imagination.png").stat().st_size > 10_000
+
+
+def test_mbac_balances_link_and_wheel_in_a_few_trials() -> None:
+    config = load_config(TrainAcConfig, LINK_WHEEL, ["trials=4", "learner.imagined_trials=200"])
+    trainer = Trainer(config, learner_settings(config))
+    for _ in range(config.trials):
+        trainer.next_trial()
+    assert trainer.first_balanced_trial() is not None and trainer.first_balanced_trial() <= 4
+    assert trainer.evaluations[-1][2] > -200  # the LQR's return on this task is -116
+
+
+def test_mbac_refuses_bad_options(runs_dir: Path) -> None:
+    result = in_process(runs_dir, "train-ac", "--config", LINK_WHEEL, "--set", "learner.ridge=0")
+    assert_input_error(result, "learner.ridge: Input should be greater than 0")
+    result = in_process(runs_dir, "train-ac", "--config", LINK_WHEEL, "--set", "learner.imagined=5")
+    assert_input_error(result, "learner.imagined: Extra inputs are not permitted")
+    assert not run_dirs(runs_dir, "train-ac")
+
+
+def test_input_filters_let_the_model_see_what_the_inputs_drove() -> None:
+    """x' - x = 0.3 w with an unobserved w+ = 0.9 w + 0.1 u: exact with the filter rho = 0.9, not without."""
+    rng = np.random.default_rng(5)
+    inputs = rng.uniform(-1, 1, 400)
+    poles = np.array([0.9])
+    hidden = filtered_inputs(inputs, poles)
+    np.testing.assert_allclose(hidden[:4, 0], [0.0, 0.1 * inputs[0], 0.09 * inputs[0] + 0.1 * inputs[1],
+                                               0.081 * inputs[0] + 0.09 * inputs[1] + 0.1 * inputs[2]])
+    x = np.concatenate([[0.0], np.cumsum(0.3 * hidden[:-1, 0])])[:, None]
+    grid = RbfGrid.build([-2.0], [2.0], [3], [1.0], [3])
+    periodic = np.array([False])
+    errors = []
+    for h in (hidden[:-1], np.zeros((400, 0))):
+        m2 = 2 * (2 + h.shape[1] + 3)
+        rows, targets = np.empty((400, m2)), np.empty((400, 1))
+        design_rows(x[:-1], x[1:], inputs, h, periodic, grid.record(), rows, targets)
+        gram, cross = np.zeros((m2, m2)), np.zeros((m2, 1))
+        accumulate(gram, cross, rows, targets)
+        errors.append(one_step_error(least_squares_weights(gram, cross, 1e-9), rows, targets))
+    assert errors[0] < 1e-6 < 1e-3 < errors[1]
