@@ -82,7 +82,6 @@ class Learner:
 
 
 _TABLE: dict[str, Learner] = {}
-_builtins_loaded = False
 
 
 def register(learner: Learner) -> Learner:
@@ -95,22 +94,12 @@ def unregister(name: str) -> None:
     _TABLE.pop(name, None)
 
 
-def _load_builtins() -> None:
-    global _builtins_loaded
-    if not _builtins_loaded:
-        _builtins_loaded = True
-        for module in BUILTIN_MODULES:
-            importlib.import_module(f"segctl.rl.learners.{module}")
-
-
 def learner_names() -> list[str]:
-    _load_builtins()
     return list(_TABLE)
 
 
 def learner_for(name: str) -> Learner:
     """The registered learner called `name`; ValueError naming the choices otherwise."""
-    _load_builtins()
     if name not in _TABLE:
         raise ValueError(f"learning.algorithm = {name!r} is not a learner; choose from {learner_names()}")
     return _TABLE[name]
@@ -118,5 +107,9 @@ def learner_for(name: str) -> Learner:
 
 def learner_colour(name: str) -> str:
     """The report's colour for a run of `name` (grey for a learner this installation does not know)."""
-    _load_builtins()
     return _TABLE[name].colour if name in _TABLE else FALLBACK_COLOUR
+
+
+# The built-in learners register themselves, in this order (after the table exists: they import it).
+for _module in BUILTIN_MODULES:
+    importlib.import_module(f"segctl.rl.learners.{_module}")
