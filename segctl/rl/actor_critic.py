@@ -35,21 +35,20 @@ from segctl.rl.features import (
 )
 from segctl.rl.learned_model import LearnedModel, model_features, model_scratch_sizes, no_model, predicted_change
 from segctl.rl.learners import learner_for
-from segctl.rl.process_model import (
-    actor_model_update,
-    model_targets,
-    model_update,
-    model_work,
+from segctl.rl.learning_step import actor_step
+from segctl.rl.process_model import model_work
+from segctl.rl.records import (
+    LearnerRecord,
+    PlantRecord,
+    SparseFeatures,
+    TrialStart,
+    Transition,
+    Weights,
 )
-from segctl.rl.replay import (
-    ReplayBuffer,
-    empty_buffer,
-    replay_updates,
-    store_transition,
-)
+from segctl.rl.replay import empty_buffer, replay_updates, store_transition
+from segctl.rl.replay_buffer import ReplayBuffer
 from segctl.rl.updates import (
     accumulate_pending,
-    actor_exploration_update,
     critic_trace_update,
     critic_value,
     empty_trace,
@@ -70,40 +69,6 @@ def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
     if decay <= 0.0:
         return 1
     return max(1, int(math.floor(math.log(tolerance) / math.log(decay))) + 1)
-
-
-class PlantRecord(NamedTuple):
-    """The simulated segway, the sampling and the reward, packed for the compiled trial."""
-
-    segway: np.ndarray  # SegwayParameters.as_array()
-    sample_time: float
-    substeps: int
-    steps: int
-    observed: np.ndarray  # indices of the observed variables in the full state
-    state_weights: np.ndarray  # Q
-    input_weight: float  # P
-    periodic: np.ndarray  # bool per learner dimension: an angle, whose differences wrap
-    integrator: int  # index in segway.dynamics.INTEGRATORS
-    u_max: float  # the input's bound
-
-
-class LearnerRecord(NamedTuple):
-    """The learner's constants, packed for the compiled trial."""
-
-    model_actor: bool  # the learner's online_actor is "model" (MLAC's lookahead), else "exploration"
-    discount: float
-    trace_decay: float
-    critic_rate: float
-    actor_rate: float
-    window: int
-    model_rate: float
-    pending_trace: bool  # learning.trace_update = "pending" (see rl/updates.py)
-
-
-class Weights(NamedTuple):
-    critic: np.ndarray  # theta
-    actor: np.ndarray  # vartheta
-    model: np.ndarray  # (features, outputs, 2) for mlac, else (0, 0, 2)
 
 
 class TrialArrays(NamedTuple):
@@ -152,8 +117,14 @@ class LearnerSettings:
                            float(self.segway[U_MAX_INDEX]))
 
     def learner(self) -> LearnerRecord:
+        """The real trial's rates (no Dyna-style critic steps there)."""
         return LearnerRecord(self.model_actor, self.discount, self.trace_decay, self.critic_rate,
-                             self.actor_rate, self.trace_window, self.model_rate, self.trace_update == "pending")
+                             self.actor_rate, self.trace_window, self.model_rate, self.trace_update == "pending", 0.0)
+
+    def replay_rates(self) -> LearnerRecord:
+        """Replay's rates: its own critic and actor rates, no trace."""
+        return LearnerRecord(self.model_actor, self.discount, 0.0, self.replay_critic_rate, self.replay_actor_rate, 1,
+                             self.model_rate, False, self.model_critic_rate)
 
     @property
     def model_actor(self) -> bool:
@@ -225,14 +196,13 @@ def model_step(x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel,
 
 @njit(cache=True)
 def run_trial(
-    x0: np.ndarray, first_input: float, exploration: np.ndarray, learn: bool, random_first: bool,
-    weights: Weights, grid: GridRecord, plant: PlantRecord, encoder: EncoderRecord, rates: LearnerRecord,
-    buffer: ReplayBuffer, model: LearnedModel, out: TrialArrays,
+    start: TrialStart, weights: Weights, grid: GridRecord, plant: PlantRecord, encoder: EncoderRecord,
+    rates: LearnerRecord, model: LearnedModel, out: TrialArrays,
 ) -> int:
     """One trial (Algorithm 1, or 3 with an encoder; MLAC's actor when rates.model_actor says so).
 
     The simulator steps, or, when `model` has weights, the learned model (an imagined trial,
-    rl/learned_model.py). Updates the weights in place if `learn`. Returns 0; the 1-based
+    rl/learned_model.py). Updates the weights in place if `start.learn`. Returns 0; the 1-based
     step at which the TD error or the policy became non-finite (the trial stops there; the
     caller keeps its last good checkpoint); or minus the step at which an imagined trial left
     the model's trust box (it is cut there, that step unlearned).
@@ -258,12 +228,13 @@ def run_trial(
     factors = np.empty((dims, widest))
     starts = np.empty(dims, dtype=np.int64)
 
-    x = x0.copy()
+    exploration = start.exploration
+    x = start.state.copy()
     out.states[0] = x
     learner_observation(x, plant.observed, encoder, previous_observation)
     n_prev = separable_features(previous_observation, grid, prev_indices, prev_values, prev_factors, prev_starts)
     policy = saturate(linear_value(actor, prev_indices, prev_values, n_prev), u_max)
-    u = saturate(first_input, u_max) if random_first else policy
+    u = saturate(start.first_input, u_max) if start.random_first else policy
     applied_exploration = u - policy  # Delta u_0: the random first input is exploration too
 
     for k in range(1, plant.steps + 1):
@@ -289,23 +260,15 @@ def run_trial(
         if not (math.isfinite(delta) and math.isfinite(raw_policy)):
             flush_trace(critic, trace)
             return k
-        if learn:
+        if start.learn:
             push_trace(trace, prev_indices, prev_values, n_prev, prev_starts, prev_factors, critic)
             if pending:
                 accumulate_pending(trace, rates.critic_rate * delta, decay)
             else:
                 critic_trace_update(critic, trace, rates.critic_rate * delta, decay)
-            if rates.model_actor:
-                model_targets(previous_observation, observation, reward, u, plant.input_weight, plant.periodic,
-                              work.target)
-                model_update(weights.model, prev_indices, prev_values, n_prev, u, rates.model_rate, work)
-                actor_model_update(critic, actor, weights.model, grid, prev_indices, prev_values, n_prev,
-                                   previous_observation, u_max, plant.input_weight, rates.discount,
-                                   rates.actor_rate, plant.periodic, work, trace, pending)
-            else:
-                actor_exploration_update(actor, prev_indices, prev_values, n_prev,
-                                         rates.actor_rate * delta * applied_exploration)
-            store_transition(buffer, previous_observation, u, reward, observation)
+            step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
+            actor_step(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant, rates, work, trace)
+            store_transition(weights.buffer, previous_observation, u, reward, observation)
         u, applied_exploration = explore(saturate(raw_policy, u_max), exploration[k], u_max)
         prev_indices, indices = indices, prev_indices
         prev_values, values = values, prev_values
@@ -349,12 +312,9 @@ class ActorCritic:
         if exploration.shape != (s.steps + 1,):
             raise ValueError(f"exploration must have {s.steps + 1} entries")
         grid, plant, encoder, rates = self._records
-        failed = run_trial(
-            np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
-            exploration, learn, first_input is not None,
-            Weights(self.critic, self.actor, self.model), grid, plant, encoder, rates, self.buffer, self._no_model,
-            out,
-        )
+        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
+                           exploration, learn, first_input is not None)
+        failed = run_trial(start, self._weights(), grid, plant, encoder, rates, self._no_model, out)
         return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, failed)
 
     def imagined_trial(self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray) -> TrialResult:
@@ -365,11 +325,8 @@ class ActorCritic:
         if encoder.shapes.shape[0] > 0:
             raise ValueError("imagined trials run on the observed variables; this learner has an encoder")
         out = TrialArrays(np.empty((steps + 1, 4)), np.empty(steps), np.zeros(steps), np.zeros(steps))
-        end = run_trial(
-            np.asarray(start_state, dtype=np.float64), 0.0, exploration, True, False,
-            Weights(self.critic, self.actor, self.model), grid, plant._replace(steps=steps), encoder, rates,
-            self.buffer, model, out,
-        )
+        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, True, False)
+        end = run_trial(start, self._weights(), grid, plant._replace(steps=steps), encoder, rates, model, out)
         if end >= 0:
             return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, end)
         cut = -end
@@ -378,11 +335,11 @@ class ActorCritic:
 
     def replay(self, picks: np.ndarray) -> None:
         """Replay the stored transitions at `picks` (rl/replay.py); costs no trial."""
-        s = self.settings
-        grid, plant, _, rates = self._records
-        replay_updates(self.critic, self.actor, self.model, grid, self.buffer, np.asarray(picks, dtype=np.int64),
-                       s.model_actor, s.discount, s.replay_critic_rate, s.replay_actor_rate, s.model_rate,
-                       plant.u_max, s.input_weight, plant.periodic, s.model_critic_rate)
+        grid, plant, _, _ = self._records
+        replay_updates(self._weights(), grid, np.asarray(picks, dtype=np.int64), plant, self.settings.replay_rates())
+
+    def _weights(self) -> Weights:
+        return Weights(self.critic, self.actor, self.model, self.buffer)
 
     @property
     def transitions_held(self) -> int:

@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit
 
 from segctl.rl.features import GridRecord, linear_value, value_gradient
+from segctl.rl.records import LearnerRecord, PlantRecord, SparseFeatures, Weights
 from segctl.rl.updates import Trace, add_features, pending_gradient, saturate
 from segctl.segway.reward import wrapped
 
@@ -112,59 +113,54 @@ def predict_next(
 
 @njit(cache=True)
 def lookahead_gradient(
-    critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord,
-    indices: np.ndarray, values: np.ndarray, n: int, observation: np.ndarray,
-    u_max: float, input_weight: float, discount: float, periodic: np.ndarray, work: ModelWork,
-    trace: Trace, pending: bool,
+    weights: Weights, grid: GridRecord, phi: SparseFeatures, observation: np.ndarray, plant: PlantRecord,
+    rates: LearnerRecord, work: ModelWork, trace: Trace,
 ) -> float:
     """dQ/du at u = pi(x) through the learned model; 0 where the saturated policy cannot follow it.
 
     With pending trace updates, dV/dx' includes the trace's pending part of theta."""
-    raw = linear_value(actor, indices, values, n)
-    u = saturate(raw, u_max)
+    raw = linear_value(weights.actor, phi.indices, phi.values, phi.size)
+    u = saturate(raw, plant.u_max)
     dims = observation.shape[0]
-    predict_next(model, indices, values, n, u, observation, periodic, work)
-    value_gradient(critic, work.next_observation, grid, work.gradient, work.scratch, work.starts)
-    if pending:
+    predict_next(weights.model, phi.indices, phi.values, phi.size, u, observation, plant.periodic, work)
+    value_gradient(weights.critic, work.next_observation, grid, work.gradient, work.scratch, work.starts)
+    if rates.pending_trace:
         pending_gradient(trace, work.starts, work.scratch[:dims], work.scratch[dims:], grid.active, work.gradient)
-    model_input_slope(model, indices, values, n, work.slope)
-    gradient = work.slope[dims] - 2.0 * input_weight * u
+    model_input_slope(weights.model, phi.indices, phi.values, phi.size, work.slope)
+    gradient = work.slope[dims] - 2.0 * plant.input_weight * u
     for d in range(dims):
-        gradient += discount * work.gradient[d] * work.slope[d]
-    if (raw >= u_max and gradient > 0.0) or (raw <= -u_max and gradient < 0.0):
+        gradient += rates.discount * work.gradient[d] * work.slope[d]
+    if (raw >= plant.u_max and gradient > 0.0) or (raw <= -plant.u_max and gradient < 0.0):
         return 0.0
     return gradient
 
 
 @njit(cache=True)
 def critic_model_update(
-    critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord,
-    indices: np.ndarray, values: np.ndarray, n: int, observation: np.ndarray,
-    u_max: float, input_weight: float, discount: float, rate: float, periodic: np.ndarray, work: ModelWork,
+    weights: Weights, grid: GridRecord, phi: SparseFeatures, observation: np.ndarray, plant: PlantRecord,
+    rates: LearnerRecord, work: ModelWork,
 ) -> None:
     """A TD(0) update of the critic on the model's transition under the current policy (Dyna-style):
 
     u = sat(pi(x)), x' = f^(x, u), r = r^_x(x, u) - P u^2, delta = r + gamma V(x') - V(x),
-    theta <- theta + alpha delta phi(x). The critic then learns the value of the policy itself,
-    not of the exploring behaviour, at no cost in trials.
+    theta <- theta + alpha delta phi(x), alpha = rates.model_critic_rate. The critic then learns
+    the value of the policy itself, not of the exploring behaviour, at no cost in trials.
     """
-    u = saturate(linear_value(actor, indices, values, n), u_max)
+    u = saturate(linear_value(weights.actor, phi.indices, phi.values, phi.size), plant.u_max)
     dims = observation.shape[0]
-    predict_next(model, indices, values, n, u, observation, periodic, work)
-    following_value = value_gradient(critic, work.next_observation, grid, work.gradient, work.scratch, work.starts)
-    reward = work.prediction[dims] - input_weight * u * u
-    delta = reward + discount * following_value - linear_value(critic, indices, values, n)
-    add_features(critic, indices, values, n, rate * delta)
+    predict_next(weights.model, phi.indices, phi.values, phi.size, u, observation, plant.periodic, work)
+    following_value = value_gradient(weights.critic, work.next_observation, grid, work.gradient, work.scratch,
+                                     work.starts)
+    reward = work.prediction[dims] - plant.input_weight * u * u
+    delta = reward + rates.discount * following_value - linear_value(weights.critic, phi.indices, phi.values, phi.size)
+    add_features(weights.critic, phi.indices, phi.values, phi.size, rates.model_critic_rate * delta)
 
 
 @njit(cache=True)
 def actor_model_update(
-    critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord,
-    indices: np.ndarray, values: np.ndarray, n: int, observation: np.ndarray,
-    u_max: float, input_weight: float, discount: float, rate: float, periodic: np.ndarray, work: ModelWork,
-    trace: Trace, pending: bool,
+    weights: Weights, grid: GridRecord, phi: SparseFeatures, observation: np.ndarray, plant: PlantRecord,
+    rates: LearnerRecord, work: ModelWork, trace: Trace,
 ) -> None:
     """vartheta <- vartheta + alpha_a dQ/du phi(x): MLAC's actor step."""
-    gradient = lookahead_gradient(critic, actor, model, grid, indices, values, n, observation, u_max, input_weight,
-                                  discount, periodic, work, trace, pending)
-    add_features(actor, indices, values, n, rate * gradient)
+    gradient = lookahead_gradient(weights, grid, phi, observation, plant, rates, work, trace)
+    add_features(weights.actor, phi.indices, phi.values, phi.size, rates.actor_rate * gradient)

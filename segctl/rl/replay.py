@@ -18,35 +18,15 @@ seconds, no trials: the simulator is never called.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 from numba import njit
 
 from segctl.rl.features import GridRecord, active_features, linear_value, window_sizes
-from segctl.rl.process_model import (
-    ModelWork,
-    actor_model_update,
-    critic_model_update,
-    model_targets,
-    model_update,
-    model_work,
-)
-from segctl.rl.updates import (
-    actor_exploration_update,
-    critic_td0_update,
-    empty_trace,
-    saturate,
-    td_error,
-)
-
-
-class ReplayBuffer(NamedTuple):
-    observations: np.ndarray  # (capacity, dims)
-    inputs: np.ndarray  # (capacity,)
-    rewards: np.ndarray  # (capacity,)
-    next_observations: np.ndarray  # (capacity, dims)
-    counters: np.ndarray  # int64[2]: transitions held, next slot
+from segctl.rl.learning_step import actor_step
+from segctl.rl.process_model import ModelWork, model_work
+from segctl.rl.records import LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
+from segctl.rl.replay_buffer import ReplayBuffer
+from segctl.rl.updates import critic_td0_update, empty_trace, saturate, td_error
 
 
 def replay_shapes(capacity: int, dims: int) -> dict[str, tuple[int, ...]]:
@@ -80,11 +60,11 @@ def store_transition(
 
 @njit(cache=True)
 def replay_updates(
-    critic: np.ndarray, actor: np.ndarray, model: np.ndarray, grid: GridRecord, buffer: ReplayBuffer,
-    picks: np.ndarray, model_learner: bool, discount: float, critic_rate: float, actor_rate: float,
-    model_rate: float, u_max: float, input_weight: float, periodic: np.ndarray, model_critic_rate: float,
+    weights: Weights, grid: GridRecord, picks: np.ndarray, plant: PlantRecord, rates: LearnerRecord
 ) -> None:
-    """Replay the transitions at `picks`, in that order (see the module docstring)."""
+    """Replay the transitions of weights.buffer at `picks`, in that order (see the module docstring);
+    `rates` holds replay's rates and no pending trace."""
+    buffer = weights.buffer
     dims = buffer.observations.shape[1]
     max_active, widest = window_sizes(grid)
     scratch = np.empty((dims, widest))
@@ -99,18 +79,10 @@ def replay_updates(
         u = buffer.inputs[pick]
         n = active_features(observation, grid, indices, values, scratch)
         n_next = active_features(buffer.next_observations[pick], grid, next_indices, next_values, scratch)
-        delta = td_error(buffer.rewards[pick], discount, linear_value(critic, next_indices, next_values, n_next),
-                         linear_value(critic, indices, values, n))
-        critic_td0_update(critic, indices, values, n, critic_rate * delta)
-        if model_learner:
-            model_targets(observation, buffer.next_observations[pick], buffer.rewards[pick], u, input_weight,
-                          periodic, work.target)
-            model_update(model, indices, values, n, u, model_rate, work)
-            if model_critic_rate > 0.0:
-                critic_model_update(critic, actor, model, grid, indices, values, n, observation, u_max, input_weight,
-                                    discount, model_critic_rate, periodic, work)
-            actor_model_update(critic, actor, model, grid, indices, values, n, observation, u_max, input_weight,
-                               discount, actor_rate, periodic, work, no_trace, False)
-        else:
-            policy = saturate(linear_value(actor, indices, values, n), u_max)
-            actor_exploration_update(actor, indices, values, n, actor_rate * delta * (u - policy))
+        delta = td_error(buffer.rewards[pick], rates.discount,
+                         linear_value(weights.critic, next_indices, next_values, n_next),
+                         linear_value(weights.critic, indices, values, n))
+        critic_td0_update(weights.critic, indices, values, n, rates.critic_rate * delta)
+        exploration = u - saturate(linear_value(weights.actor, indices, values, n), plant.u_max)
+        step = Transition(observation, buffer.next_observations[pick], buffer.rewards[pick], u, exploration, delta)
+        actor_step(weights, grid, SparseFeatures(indices, values, n), step, plant, rates, work, no_trace)
