@@ -104,11 +104,11 @@ def _launch(prepare: Callable[..., Any], *args: Any, **options: Any) -> tuple[An
     return execute(plan, context)
 
 
-def _print_summary(run: Any, summary: dict[str, Any]) -> None:
+def _print_summary(run: Any, summary: dict[str, Any], prefix: str = "") -> None:
     from rich.console import Console
 
     console = Console()
-    console.print(f"[bold green]completed[/] {run.command} run [bold]{run.id}[/]  ({run.path})")
+    console.print(f"{prefix}[bold green]completed[/] {run.command} run [bold]{run.id}[/]  ({run.path})")
     flat = {k: v for k, v in summary.items() if not isinstance(v, (dict, list))}
     for key, value in flat.items():
         console.print(f"  {key}: {value:.6g}" if isinstance(value, float) else f"  {key}: {value}")
@@ -163,28 +163,33 @@ def train_ac(
 
 def _train_seeds(config: Path | None, overrides: list[str] | None, seeds: str, encoder: str | None,
                  jobs: int | None) -> None:
+    """Each seed prepared once and run through the runner (in workers); each completed run printed as
+    a single-seed command prints it; a failed seed fails the command."""
     from rich.console import Console
 
-    from segctl.commands.train_ac_seeds import parse_seeds, run_seeds
+    from segctl.commands.train_ac_seeds import SeedResult, parse_seeds, prepare_seeds, run_seeds
     from segctl.errors import RunFailed
     from segctl.progress import progress_bar
+    from segctl.runs import Run
 
     chosen = parse_seeds(seeds)
-    console = Console()
+    context = _context()
+    plans, workers = prepare_seeds(context, config, overrides, chosen, encoder, jobs)
     with progress_bar("train-ac seeds", len(chosen)) as advance:
-        def done(seed: int, run_id: str, summary: dict | None, error: str | None) -> None:
-            advance(status=f"seed {seed}: " + (f"first balanced {summary['first_balanced_trial']}" if summary else "failed"))
+        def done(result: SeedResult) -> None:
+            summary = result.summary
+            advance(status=f"seed {result.seed}: "
+                    + (f"first balanced {summary['first_balanced_trial']}" if summary else "failed"))
 
-        results = run_seeds(_context(), config, overrides, chosen, encoder, jobs, done)
-    failed = [(seed, error) for seed, _, _, error in results if error]
-    for seed, run_id, summary, error in results:
-        if summary is not None:
-            console.print(f"seed {seed}: [bold]{run_id}[/]  first_balanced_trial {summary['first_balanced_trial']}"
-                          f"  final_greedy_return {summary['final_greedy_return']:.6g}")
+        results = run_seeds(context, chosen, plans, workers, done)
+    for result in results:
+        if result.summary is not None:
+            _print_summary(Run(context.root / "train-ac" / result.run_id), result.summary, f"seed {result.seed}: ")
         else:
-            console.print(f"seed {seed}: [red]{error}[/]")
+            Console(stderr=True).print(f"seed {result.seed}: [red]{result.error}[/]")
+    failed = [result for result in results if result.error]
     if failed:
-        raise RunFailed(f"{len(failed)} of {len(results)} seeds failed (seed {failed[0][0]}: {failed[0][1]})")
+        raise RunFailed(f"{len(failed)} of {len(results)} seeds failed (seed {failed[0].seed}: {failed[0].error})")
 
 
 DataOption = Annotated[Optional[str], typer.Option("--data", help="A collect run (or a data.h5 path).")]

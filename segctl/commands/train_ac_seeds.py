@@ -1,9 +1,9 @@
 """`segctl train-ac --seeds 0-9`: several seeds of one config on all cores, each its own run.
 
-Every seed is prepared here first (so a bad config or encoder is one error, exit 2, before
-anything runs), then run by a pool of worker processes through the same `train_ac.prepare`
-and `runner.execute` as the single-seed command: each seed is an ordinary train-ac run,
-bit for bit the run `segctl train-ac --seed N` makes. Workers share numba's on-disk cache,
+Every seed is prepared once, here, by the single-seed command's `train_ac.prepare` (so a bad
+config or encoder is one error, exit 2, before anything runs); each Plan then goes to a pool of
+worker processes, which run it through the same `runner.execute`: each seed is an ordinary
+train-ac run, bit for bit the run `segctl train-ac --seed N` makes. Workers share numba's on-disk cache,
 so only the first compiles. Ctrl-C reaches the workers with the command (one process
 group): their runs end `interrupted` and can be resumed one by one.
 """
@@ -13,13 +13,12 @@ from __future__ import annotations
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from segctl.errors import InputError, RunInterrupted, SegctlError
 from segctl.memory import check_memory
-from segctl.runner import Context
+from segctl.runner import Context, Plan
 from segctl.threads import cores_per_process, limited_threads
 
 MAX_SEEDS = 10_000
@@ -46,38 +45,31 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-@dataclass(frozen=True)
-class SeedJob:
-    root: str
-    memory_budget: float
-    config_path: str | None
-    overrides: list[str]
+class SeedResult(NamedTuple):
     seed: int
-    encoder: str | None
+    run_id: str  # '' when the seed failed before its run was claimed
+    summary: dict[str, Any] | None
+    error: str | None
 
 
-def _run_seed(job: SeedJob) -> tuple[int, str, dict[str, Any] | None, str | None]:
-    """One seed in a worker: (seed, run id or '', summary or None, error or None)."""
-    from segctl.commands import train_ac
+def _run_plan(seed: int, plan: Plan, context: Context) -> SeedResult:
+    """One seed's prepared plan, in a worker, through the runner like any command."""
     from segctl.progress import show_progress
     from segctl.runner import execute
 
     show_progress(False)
-    context = Context(Path(job.root), job.memory_budget)
     try:
-        plan = train_ac.prepare(context, Path(job.config_path) if job.config_path else None, job.overrides, job.seed,
-                                encoder=job.encoder)
         run, summary = execute(plan, context)
-        return job.seed, run.id, summary, None
+        return SeedResult(seed, run.id, summary, None)
     except (SegctlError, KeyboardInterrupt) as error:
-        return job.seed, "", None, str(error) or type(error).__name__
+        return SeedResult(seed, "", None, str(error) or type(error).__name__)
 
 
-def run_seeds(
-    context: Context, config_path: Path | None, overrides: list[str] | None, seeds: list[int],
-    encoder: str | None, jobs: int | None, on_done: Any = None,
-) -> list[tuple[int, str, dict[str, Any] | None, str | None]]:
-    """Run `seeds` of one config on `jobs` processes (default: every core); one result per seed, in seed order."""
+def prepare_seeds(
+    context: Context, config_path: Path | None, overrides: list[str] | None, seeds: list[int], encoder: str | None,
+    jobs: int | None,
+) -> tuple[list[Plan], int]:
+    """One plan per seed and the number of worker processes; every input checked, nothing written."""
     from segctl.commands import train_ac
 
     jobs = (os.cpu_count() or 1) if jobs is None else jobs
@@ -86,18 +78,23 @@ def run_seeds(
     plans = [train_ac.prepare(context, config_path, overrides, seed, encoder=encoder) for seed in seeds]
     workers = min(jobs, len(seeds))
     check_memory([need for plan in plans[:workers] for need in plan.needs], context.memory_budget)
-    specs = [SeedJob(str(context.root), context.memory_budget, str(config_path) if config_path else None,
-                     list(overrides or []), seed, encoder) for seed in seeds]
+    return plans, workers
+
+
+def run_seeds(
+    context: Context, seeds: list[int], plans: list[Plan], workers: int, on_done: Any = None
+) -> list[SeedResult]:
+    """Run each seed's plan on `workers` processes; one result per seed, in seed order."""
     results = {}
     with limited_threads(cores_per_process(workers)):  # the spawned interpreters read it before torch loads
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
     try:
-        futures = [pool.submit(_run_seed, spec) for spec in specs]
+        futures = [pool.submit(_run_plan, seed, plan, context) for seed, plan in zip(seeds, plans)]
         for future in as_completed(futures):
-            seed, run_id, summary, error = future.result()
-            results[seed] = (seed, run_id, summary, error)
+            result = future.result()
+            results[result.seed] = result
             if on_done is not None:
-                on_done(seed, run_id, summary, error)
+                on_done(result)
     except KeyboardInterrupt:
         pool.shutdown(wait=True, cancel_futures=True)  # the workers got the same Ctrl-C and end their runs
         raise RunInterrupted("interrupted: the seeds that were running end `interrupted` (resume each with --resume)")
