@@ -21,7 +21,7 @@ import numpy as np
 
 from segctl.config import TrainAcConfig, load_config
 from segctl.rl.actor_critic import ActorCritic
-from segctl.rl.learned_model import LearnedModel, accumulate, design_rows, least_squares_weights
+from segctl.rl.learned_model import LearnedModel, accumulate, least_squares_weights, trial_rows
 from segctl.rl.learners.mbac import model_grid
 from segctl.rl.training import learner_settings
 
@@ -45,13 +45,10 @@ def main() -> None:
     real = learner.trial(start, rng.normal(0, 1, settings.steps + 1), 0.5, True)
     grid = model_grid(config)
     observed = settings.observed_indices
-    observations = real.states[:, observed].copy()
-    m2 = 2 * (1 + len(observed) + grid.size)
-    rows, targets = np.empty((settings.steps, m2)), np.empty((settings.steps, len(observed)))
-    design_rows(observations[:-1], observations[1:], real.inputs, np.zeros((settings.steps, 0)), observed == 0,
-                grid.record(), rows, targets)
+    data = trial_rows(real.states, real.inputs, observed, grid, np.zeros(0))
+    m2 = data.rows.shape[1]
     gram, cross = np.zeros((m2, m2)), np.zeros((m2, len(observed)))
-    accumulate(gram, cross, rows, targets)
+    accumulate(gram, cross, data.rows, data.targets)
     model = LearnedModel(least_squares_weights(gram, cross, 1e-3), grid.record(), np.full(len(observed), -1e9),
                          np.full(len(observed), 1e9), np.zeros(0), np.zeros(0))
     learner.imagined_trial(model, start, np.zeros(settings.steps + 1))  # compile or load outside the timings

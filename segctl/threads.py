@@ -55,3 +55,15 @@ def limited_threads(threads: int) -> Iterator[None]:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
+
+
+@contextmanager
+def single_blas_thread() -> Iterator[None]:
+    """BLAS and LAPACK on one thread inside the block: their sums are then the same whatever the
+    machine's thread settings, so a result (a least-squares fit) depends only on its inputs. With
+    OpenBLAS's threads the last bits of a solve change with the thread count, and a learner that
+    feeds on the fit diverges from there."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +24,7 @@ from segctl.rl.learned_model import (
     filtered_inputs,
     least_squares_weights,
     one_step_error,
+    trial_rows,
 )
 from segctl.rl.learners.mbac import model_grid
 from segctl.rl.training import Trainer, learner_settings
@@ -81,12 +85,12 @@ def small_config(*sets: str) -> TrainAcConfig:
 
 
 def fitted_model(config: TrainAcConfig, trial) -> LearnedModel:
-    settings = learner_settings(config)
     grid = model_grid(config)
-    observations = trial.states[:, settings.observed_indices].copy()
-    weights = fit(observations[:-1], observations[1:], trial.inputs, settings.observed_indices == 0, grid, 1e-3)
-    return LearnedModel(weights, grid.record(), observations.min(axis=0) - 1.0, observations.max(axis=0) + 1.0,
-                        np.zeros(0), np.zeros(0))
+    data = trial_rows(trial.states, trial.inputs, learner_settings(config).observed_indices, grid, np.zeros(0))
+    gram, cross = np.zeros((data.rows.shape[1],) * 2), np.zeros((data.rows.shape[1], data.targets.shape[1]))
+    accumulate(gram, cross, data.rows, data.targets)
+    low, high = data.observations.min(axis=0) - 1.0, data.observations.max(axis=0) + 1.0
+    return LearnedModel(least_squares_weights(gram, cross, 1e-3), grid.record(), low, high, np.zeros(0), np.zeros(0))
 
 
 def test_imagined_trials_never_call_the_simulator() -> None:
@@ -184,3 +188,24 @@ def test_input_filters_let_the_model_see_what_the_inputs_drove() -> None:
         accumulate(gram, cross, rows, targets)
         errors.append(one_step_error(least_squares_weights(gram, cross, 1e-9), rows, targets))
     assert errors[0] < 1e-6 < 1e-3 < errors[1]
+
+
+def test_mbac_gives_the_same_numbers_whatever_the_blas_threads(tmp_path: Path) -> None:
+    """The least-squares fit runs on one BLAS thread: alone (every core) or in a sweep's worker (one
+    thread), the same config and seed give the same numbers (OpenBLAS's threads change the solve's last bits)."""
+    script = tmp_path / "run.py"
+    script.write_text(
+        "from pathlib import Path\n"
+        "from segctl.config import TrainAcConfig, load_config\n"
+        "from segctl.rl.training import Trainer, learner_settings\n"
+        f"config = load_config(TrainAcConfig, Path({str(LINK_WHEEL)!r}), "
+        "['trials=3', 'learner.imagined_trials=40'], seed=1000)\n"
+        "trainer = Trainer(config, learner_settings(config))\n"
+        "print([repr(trainer.next_trial()['greedy_return']) for _ in range(3)])\n")
+    outputs = []
+    for threads in ("1", "2"):
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
+        done = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        outputs.append(done.stdout)
+    assert outputs[0] == outputs[1]

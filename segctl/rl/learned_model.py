@@ -127,6 +127,30 @@ def design_rows(
             targets[k, d] = wrapped(change) if periodic[d] else change
 
 
+class TrialRows(NamedTuple):
+    """A real trial as least-squares data."""
+
+    observations: np.ndarray  # (steps + 1, dims), alpha wrapped
+    hidden: np.ndarray  # (steps + 1, filters): the input filters along the trial
+    rows: np.ndarray  # (steps, 2 len(psi))
+    targets: np.ndarray  # (steps, dims)
+
+
+def trial_rows(
+    states: np.ndarray, inputs: np.ndarray, observed: np.ndarray, grid: RbfGrid, poles: np.ndarray
+) -> TrialRows:
+    """The design rows and targets of one trial of full states x_0 .. x_N and inputs u_0 .. u_{N-1},
+    started from rest (no input before it, so the filters start at zero)."""
+    observations = states[:, observed].copy()
+    periodic = observed == 0
+    observations[:, periodic] = (observations[:, periodic] + np.pi) % (2 * np.pi) - np.pi
+    hidden = filtered_inputs(inputs, poles)
+    columns = 2 * model_rows(len(observed), len(poles), grid.size)
+    rows, targets = np.empty((inputs.shape[0], columns)), np.empty((inputs.shape[0], len(observed)))
+    design_rows(observations[:-1], observations[1:], inputs, hidden, periodic, grid.record(), rows, targets)
+    return TrialRows(observations, hidden, rows, targets)
+
+
 def accumulate(gram: np.ndarray, cross: np.ndarray, rows: np.ndarray, targets: np.ndarray) -> None:
     """G += Z'Z, B += Z'dX: the sufficient statistics of least squares over every transition so far."""
     gram += rows.T @ rows

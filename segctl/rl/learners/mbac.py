@@ -104,35 +104,13 @@ def memory(config: TrainAcConfig) -> list[Need]:
                  f"{2 * rows:.3g} least-squares columns")]
 
 
-def between_trials(interval: BetweenTrials) -> dict[str, Any]:
-    """Refit the model on every real transition so far, then learn from imagined trials in it."""
+def refit(store: dict[str, Any], rows: Any, targets: Any, observations: Any, ridge: float) -> dict[str, Any]:
+    """Add a real trial to the least-squares statistics and the trust box, and solve again; the old
+    model's one-step error on the trial (before it has seen it) as the metric `model_error`."""
     import numpy as np
 
-    from segctl.rl.learned_model import (
-        LearnedModel,
-        accumulate,
-        design_rows,
-        filtered_inputs,
-        least_squares_weights,
-        one_step_error,
-    )
-    from segctl.rl.training import exploration_sequence
+    from segctl.rl.learned_model import accumulate, least_squares_weights, one_step_error
 
-    started = time.perf_counter()
-    config, learner, trial = interval.config, interval.learner, interval.trial
-    opts = options(config)
-    store = learner.arrays
-    settings = learner.settings
-    observed = settings.observed_indices
-    observations = trial.states[:, observed].copy()
-    periodic = observed == 0
-    observations[:, periodic] = (observations[:, periodic] + np.pi) % (2 * np.pi) - np.pi
-    grid = model_grid(config)
-    rows = np.empty((trial.inputs.shape[0], store["mbac_gram"].shape[0]))
-    targets = np.empty((trial.inputs.shape[0], len(observed)))
-    poles = np.array(opts.input_filters, dtype=np.float64)
-    hidden = filtered_inputs(trial.inputs, poles)  # a real trial starts from rest: no input before it
-    design_rows(observations[:-1], observations[1:], trial.inputs, hidden, periodic, grid.record(), rows, targets)
     metrics: dict[str, Any] = {}
     if store["mbac_transitions"][0] > 0:
         metrics["model_error"] = one_step_error(store["mbac_weights"], rows, targets)
@@ -143,7 +121,28 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         store["mbac_high"][:] = observations.max(axis=0)
     accumulate(store["mbac_gram"], store["mbac_cross"], rows, targets)
     store["mbac_transitions"][0] += rows.shape[0]
-    store["mbac_weights"][:] = least_squares_weights(store["mbac_gram"], store["mbac_cross"], opts.ridge)
+    store["mbac_weights"][:] = least_squares_weights(store["mbac_gram"], store["mbac_cross"], ridge)
+    return metrics
+
+
+def between_trials(interval: BetweenTrials) -> dict[str, Any]:
+    """Refit the model on every real transition so far, then learn from imagined trials in it."""
+    import numpy as np
+
+    from segctl.rl.learned_model import LearnedModel, trial_rows
+    from segctl.rl.training import exploration_sequence
+    from segctl.threads import single_blas_thread
+
+    started = time.perf_counter()
+    config, learner, trial = interval.config, interval.learner, interval.trial
+    opts = options(config)
+    store = learner.arrays
+    settings = learner.settings
+    grid = model_grid(config)
+    poles = np.array(opts.input_filters, dtype=np.float64)
+    observations, hidden, rows, targets = trial_rows(trial.states, trial.inputs, settings.observed_indices, grid, poles)
+    with single_blas_thread():  # the same numbers under a sweep's worker as alone (segctl/threads.py)
+        metrics = refit(store, rows, targets, observations, opts.ridge)
     span = store["mbac_high"] - store["mbac_low"]
     model = LearnedModel(store["mbac_weights"], grid.record(), store["mbac_low"] - opts.trust_margin * span,
                          store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(len(poles)))
