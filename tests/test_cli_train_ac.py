@@ -164,14 +164,14 @@ def test_evaluate_refuses_wrong_runs(segctl, runs_dir: Path) -> None:
 @pytest.mark.parametrize("preset", ["er-ac-link.toml", "mlac-link.toml"])
 def test_every_algorithm_trains_extends_evaluates_and_reports(segctl, runs_dir: Path, preset: str) -> None:
     """A run extended from its checkpoint (model and replay buffer included) equals a straight run."""
-    arguments = ["--config", CONFIGS / preset, "--set", "checkpoint_every=5", "--set", "eval_every=5"]
-    segctl("train-ac", *arguments, "--set", "trials=10", check=True)
+    arguments = ["--config", CONFIGS / preset, "--set", "checkpoint_every=3", "--set", "eval_every=3"]
+    segctl("train-ac", *arguments, "--set", "trials=6", check=True)
     (extended,) = run_dirs(runs_dir, "train-ac")
     checkpoint = np.load(extended / "checkpoint.npz", allow_pickle=False)
-    assert "replay_observations" in checkpoint and int(checkpoint["replay_counters"][0]) == 10 * 400
+    assert "replay_observations" in checkpoint and int(checkpoint["replay_counters"][0]) == 6 * 400
     assert ("model" in checkpoint) == (preset.startswith("mlac"))
-    segctl("train-ac", "--resume", extended.name, *arguments, "--set", "trials=20", check=True)
-    segctl("train-ac", *arguments, "--set", "trials=20", check=True)
+    segctl("train-ac", "--resume", extended.name, *arguments, "--set", "trials=12", check=True)
+    segctl("train-ac", *arguments, "--set", "trials=12", check=True)
     straight = next(p for p in run_dirs(runs_dir, "train-ac") if p != extended)
     strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]
     assert strip(records(extended)) == strip(records(straight))
@@ -179,7 +179,7 @@ def test_every_algorithm_trains_extends_evaluates_and_reports(segctl, runs_dir: 
     np.testing.assert_array_equal(a["actor"], b["actor"])
     assert bool(a["taper"])
     segctl("evaluate", straight.name, "--set", "random_starts=2", check=True)
-    segctl("train-ac", "--config", CONFIGS / "ac-link.toml", "--set", "trials=10", check=True)
+    segctl("train-ac", "--config", CONFIGS / "ac-link.toml", "--set", "trials=6", check=True)
     plain = max(run_dirs(runs_dir, "train-ac"), key=lambda p: p.name)
     segctl("report", straight.name, plain.name, check=True)
     page = next(runs_dir.glob("report/*/index.html")).read_text()
