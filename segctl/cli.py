@@ -170,7 +170,6 @@ def _train_seeds(config: Path | None, overrides: list[str] | None, seeds: str, e
     from segctl.commands.train_ac_seeds import SeedResult, parse_seeds, prepare_seeds, run_seeds
     from segctl.errors import RunFailed
     from segctl.progress import progress_bar
-    from segctl.runs import Run
 
     chosen = parse_seeds(seeds)
     context = _context()
@@ -183,8 +182,8 @@ def _train_seeds(config: Path | None, overrides: list[str] | None, seeds: str, e
 
         results = run_seeds(context, chosen, plans, workers, done)
     for result in results:
-        if result.summary is not None:
-            _print_summary(Run(context.root / "train-ac" / result.run_id), result.summary, f"seed {result.seed}: ")
+        if result.run is not None and result.summary is not None:
+            _print_summary(result.run, result.summary, f"seed {result.seed}: ")
         else:
             Console(stderr=True).print(f"seed {result.seed}: [red]{result.error}[/]")
     failed = [result for result in results if result.error]

@@ -12,6 +12,7 @@ from conftest import CONFIGS, assert_input_error, in_process, run_dirs
 from pydantic import BaseModel, ConfigDict, Field
 
 from segctl.config import TrainAcConfig, validate_config
+from segctl.errors import InputError
 from segctl.memory import Need
 from segctl.rl.learners import BetweenTrials, Learner, learner_colour, learner_for, register, unregister
 from segctl.rl.training import Trainer, learner_settings
@@ -99,9 +100,9 @@ def test_toy_learner_is_refused_with_its_own_messages(toy_learner, runs_dir: Pat
 
 
 def test_unknown_learner_names_the_table() -> None:
-    with pytest.raises(Exception, match=r"'nope' is not a learner; choose from \['ac', 'er-ac', 'mlac'"):
+    with pytest.raises(InputError, match=r"'nope' is not a learner; choose from \['ac', 'er-ac', 'mlac'"):
         validate_config(TrainAcConfig, {"learning": {"algorithm": "nope"}})
-    with pytest.raises(Exception, match=r"\[learner\] is for a learner's own options; 'ac' has none"):
+    with pytest.raises(InputError, match=r"\[learner\] is for a learner's own options; 'ac' has none"):
         validate_config(TrainAcConfig, {"learner": {"average_rate": 0.1}})
 
 

@@ -19,6 +19,7 @@ from typing import Any, NamedTuple
 from segctl.errors import InputError, RunInterrupted, SegctlError
 from segctl.memory import check_memory
 from segctl.runner import Context, Plan
+from segctl.runs import Run
 from segctl.threads import cores_per_process, limited_threads
 
 MAX_SEEDS = 10_000
@@ -47,7 +48,7 @@ def parse_seeds(text: str) -> list[int]:
 
 class SeedResult(NamedTuple):
     seed: int
-    run_id: str  # '' when the seed failed before its run was claimed
+    run: Run | None  # None when the seed failed before its run was claimed
     summary: dict[str, Any] | None
     error: str | None
 
@@ -60,9 +61,9 @@ def _run_plan(seed: int, plan: Plan, context: Context) -> SeedResult:
     show_progress(False)
     try:
         run, summary = execute(plan, context)
-        return SeedResult(seed, run.id, summary, None)
+        return SeedResult(seed, run, summary, None)
     except (SegctlError, KeyboardInterrupt) as error:
-        return SeedResult(seed, "", None, str(error) or type(error).__name__)
+        return SeedResult(seed, None, None, str(error) or type(error).__name__)
 
 
 def prepare_seeds(

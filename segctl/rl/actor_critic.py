@@ -239,14 +239,15 @@ def run_trial(
 
     for k in range(1, plant.steps + 1):
         out.inputs[k - 1] = u
-        if imagined:
-            x = x.copy()
+        if imagined:  # the model moves x_{k-1}'s copy in out.states[k] in place: no array per step
+            out.states[k] = x
+            x = out.states[k]
             if not model_step(x, u, plant, model, step_work):
                 flush_trace(critic, trace)
                 return -k
         else:
             x = integrate(x, u, plant.sample_time, plant.substeps, plant.integrator, plant.segway)
-        out.states[k] = x
+            out.states[k] = x
         reward = quadratic_reward(x, u, plant.observed, plant.state_weights, plant.input_weight)
         out.rewards[k - 1] = reward
         learner_observation(x, plant.observed, encoder, observation)

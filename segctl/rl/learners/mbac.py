@@ -60,7 +60,9 @@ class MbacOptions(StrictModel):
 
 
 def options(config: TrainAcConfig) -> MbacOptions:
-    return MbacOptions.model_validate(config.learner)
+    parsed = LEARNER.parsed_options(config)
+    assert isinstance(parsed, MbacOptions)
+    return parsed
 
 
 def model_grid(config: TrainAcConfig) -> RbfGrid:
