@@ -16,6 +16,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
 from segctl.files import write_bytes_atomic  # noqa: E402
@@ -230,6 +231,7 @@ def _imagination(run: Run, folder: Path, prefix: str) -> list[Figure]:
     axes[1].set_yscale("log")
     axes[1].set_ylabel("|sum of rewards|")
     axes[1].set_xlabel("real trial")
+    axes[1].xaxis.set_major_locator(MaxNLocator(integer=True))  # trials are whole numbers
     axes[1].legend(fontsize=8)
     name = _save(fig, folder, f"{prefix}-imagination.png")
     return [(name, "The learned model: its one-step prediction error on each real trial before it was fitted on it, "
