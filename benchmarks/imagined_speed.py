@@ -21,7 +21,7 @@ import numpy as np
 
 from segctl.config import TrainAcConfig, load_config
 from segctl.rl.actor_critic import ActorCritic
-from segctl.rl.learned_model import LearnedModel, accumulate, least_squares_weights, trial_rows
+from segctl.rl.learned_model import LearnedModel, accumulate, least_squares_weights, observed_variables, trial_rows
 from segctl.rl.learners.mbac import model_grid
 from segctl.rl.training import learner_settings
 
@@ -43,14 +43,14 @@ def main() -> None:
     rng = np.random.default_rng(0)
     start = np.array(config.trial.start_state)
     real = learner.trial(start, rng.normal(0, 1, settings.steps + 1), 0.5, True)
-    grid = model_grid(config)
+    grid = model_grid(config, settings.grid)
     observed = settings.observed_indices
-    data = trial_rows(real.states, real.inputs, observed, grid, np.zeros(0))
+    data = trial_rows(observed_variables(real.states, observed), real.inputs, observed == 0, grid, np.zeros(0))
     m2 = data.rows.shape[1]
     gram, cross = np.zeros((m2, m2)), np.zeros((m2, len(observed)))
     accumulate(gram, cross, data.rows, data.targets)
     model = LearnedModel(least_squares_weights(gram, cross, 1e-3), grid.record(), np.full(len(observed), -1e9),
-                         np.full(len(observed), 1e9), np.zeros(0), np.zeros(0))
+                         np.full(len(observed), 1e9), np.zeros(0), np.zeros(0), np.zeros((0, len(observed))))
     learner.imagined_trial(model, start, np.zeros(settings.steps + 1))  # compile or load outside the timings
 
     imagined_ms, real_ms = [], []

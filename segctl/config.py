@@ -225,7 +225,9 @@ def format_validation_error(error: ValidationError) -> str:
             lines.append(f"{location}: unknown key")
         else:
             message = shorten(item["msg"].removeprefix("Value error, "), 300, quote=False)
-            lines.append(f"{location}: {message} (got {shorten(item.get('input'))})")
+            # a check of the whole config has the whole config as its input: nothing to quote
+            got = f" (got {shorten(item.get('input'))})" if item["loc"] else ""
+            lines.append(f"{location}: {message}{got}")
     return "\n".join(lines)
 
 

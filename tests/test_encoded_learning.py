@@ -15,6 +15,7 @@ from segctl.rl.actor_critic import ActorCritic, learner_observation
 from segctl.rl.training import Trainer, build_grid, learner_settings
 from segctl.sae.metrics import code_ranges
 from segctl.sae.model import StackedAutoencoder, save_model
+from segctl.sae.encoder_kernel import encoder_work
 from segctl.sae.train import train_sae
 from segctl.segway.reward import quadratic_reward
 
@@ -51,7 +52,7 @@ def test_encoded_observation_is_the_encoder_of_the_true_state(encoder) -> None:
     for _ in range(5):
         state = rng.uniform(-1, 1, 4) * np.array([6.0, 3.0, 8.0, 20.0])  # alpha beyond pi too
         out = np.empty(3)
-        learner_observation(state, np.zeros(0, dtype=np.int64), arrays.record(), out)
+        learner_observation(state, np.zeros(0, dtype=np.int64), arrays.record(), out, encoder_work(arrays.record(), 4))
         wrapped = state.copy()
         wrapped[0] = (wrapped[0] + np.pi) % (2 * np.pi) - np.pi
         np.testing.assert_allclose(out, model.encode(wrapped[None])[0], rtol=1e-5, atol=1e-5)

@@ -15,19 +15,22 @@ import pytest
 from conftest import CONFIGS, assert_input_error, in_process, run_dirs
 
 from segctl.config import TrainAcConfig, load_config
-from segctl.rl.actor_critic import ActorCritic
+from segctl.rl.actor_critic import ActorCritic, learner_observations
 from segctl.rl.features import RbfGrid
 from segctl.rl.learned_model import (
     LearnedModel,
     accumulate,
+    decoder_weights,
     design_rows,
     filtered_inputs,
     least_squares_weights,
+    observed_variables,
     one_step_error,
     trial_rows,
 )
-from segctl.rl.learners.mbac import model_grid
+from segctl.rl.learners.mbac import model_grid, options
 from segctl.rl.training import Trainer, learner_settings
+from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.dynamics import U_MAX_INDEX
 
 LINK_WHEEL = CONFIGS / "mbac-link-wheel.toml"
@@ -85,12 +88,15 @@ def small_config(*sets: str) -> TrainAcConfig:
 
 
 def fitted_model(config: TrainAcConfig, trial) -> LearnedModel:
-    grid = model_grid(config)
-    data = trial_rows(trial.states, trial.inputs, learner_settings(config).observed_indices, grid, np.zeros(0))
+    settings = learner_settings(config)
+    grid = model_grid(config, settings.grid)
+    observed = settings.observed_indices
+    data = trial_rows(observed_variables(trial.states, observed), trial.inputs, observed == 0, grid, np.zeros(0))
     gram, cross = np.zeros((data.rows.shape[1],) * 2), np.zeros((data.rows.shape[1], data.targets.shape[1]))
     accumulate(gram, cross, data.rows, data.targets)
     low, high = data.observations.min(axis=0) - 1.0, data.observations.max(axis=0) + 1.0
-    return LearnedModel(least_squares_weights(gram, cross, 1e-3), grid.record(), low, high, np.zeros(0), np.zeros(0))
+    return LearnedModel(least_squares_weights(gram, cross, 1e-3), grid.record(), low, high, np.zeros(0), np.zeros(0),
+                        np.zeros((0, 3)))
 
 
 def test_imagined_trials_never_call_the_simulator() -> None:
@@ -209,3 +215,70 @@ def test_mbac_gives_the_same_numbers_whatever_the_blas_threads(tmp_path: Path) -
         assert done.returncode == 0, done.stderr
         outputs.append(done.stdout)
     assert outputs[0] == outputs[1]
+
+
+def test_the_decoder_is_the_least_squares_readout_of_the_reward_variables() -> None:
+    """y = A c + b is inside the decoder's class: decoder_weights reproduces it from the model's Gram matrix."""
+    rng = np.random.default_rng(7)
+    codes = rng.uniform(-1, 1, (301, 2))
+    y = codes @ np.array([[0.5, -2.0], [1.5, 0.25]]) + np.array([0.1, -0.3])
+    grid = RbfGrid.build([-1.0, -1.0], [1.0, 1.0], [3, 3], [0.5, 0.5], [3, 3])
+    data = trial_rows(codes, rng.uniform(-1, 1, 300), np.array([False, False]), grid, np.zeros(0))
+    gram = np.zeros((data.rows.shape[1],) * 2)
+    accumulate(gram, np.zeros((data.rows.shape[1], 2)), data.rows, data.targets)
+    m = data.rows.shape[1] // 2
+    decoder = decoder_weights(gram, data.rows[:, :m].T @ y[:-1], 1e-10)
+    np.testing.assert_allclose(data.rows[:, :m] @ decoder, y[:-1], atol=1e-6)
+
+
+def linear_code_learner(config: TrainAcConfig, segway: np.ndarray | None = None) -> ActorCritic:
+    """A learner on the code (alpha, alpha_dot / 5, beta_dot / 5) of a one-layer linear encoder."""
+    weights = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.2, 0.0], [0.0, 0.0, 0.0, 0.2]])
+    encoder = EncoderArrays.from_layers([(weights, np.zeros(3))], "tanh", np.zeros(4), np.ones(4))
+    grid = RbfGrid.build([-np.pi, -5.0, -5.0], [np.pi, 5.0, 5.0], [12, 12, 12], [0.1, 0.5, 0.5], [3, 3, 3])
+    settings = learner_settings(config, encoder, grid)
+    return ActorCritic(settings if segway is None else dataclasses.replace(settings, segway=segway))
+
+
+def test_a_model_of_the_code_decodes_the_reward_and_never_calls_the_simulator() -> None:
+    """model_space = 'code': the model carries the code, the reward is the task's of the decoded variables;
+    with every physical parameter NaN the imagined trial still runs."""
+    config = small_config()
+    learner = linear_code_learner(config)
+    real = learner.trial(np.array(config.trial.start_state), np.random.default_rng(0).normal(0, 1, 401), 0.5, True)
+    codes = learner_observations(real.states, learner.settings)
+    np.testing.assert_allclose(codes[:, 1:], real.states[:, 2:] / 5)  # the encoder, as the real trial saw it
+    grid = model_grid(config, learner.settings.grid)
+    data = trial_rows(codes, real.inputs, np.zeros(3, dtype=np.bool_), grid, np.zeros(0))
+    gram, cross = np.zeros((data.rows.shape[1],) * 2), np.zeros((data.rows.shape[1], 3))
+    accumulate(gram, cross, data.rows, data.targets)
+    m = data.rows.shape[1] // 2
+    observed = observed_variables(real.states, learner.settings.observed_indices)
+    decoder = decoder_weights(gram, data.rows[:, :m].T @ observed[:-1], 1e-3)
+    model = LearnedModel(least_squares_weights(gram, cross, 1e-3), grid.record(), np.full(3, -1e9), np.full(3, 1e9),
+                         np.zeros(0), np.zeros(0), decoder)
+
+    broken = np.full_like(learner.settings.segway, np.nan)
+    broken[U_MAX_INDEX] = learner.settings.segway[U_MAX_INDEX]
+    no_plant = linear_code_learner(config, broken)
+    imagined = no_plant.imagined_trial(model, np.array(config.trial.start_state), np.zeros(401))
+    assert imagined.failed_step == 0 and len(imagined.rewards) == 400 and np.isfinite(imagined.states).all()
+    # the reward of each imagined step is the task's reward of the decoded variables, which the
+    # decoder reads from the code the model carries: alpha and the velocities are the code's, rescaled
+    assert imagined.rewards[0] < 0 and not np.allclose(imagined.states[1:, 2], imagined.states[0, 2])
+    with pytest.raises(ValueError, match="needs a learner on that code"):
+        ActorCritic(learner_settings(config)).imagined_trial(model, np.array(config.trial.start_state), np.zeros(401))
+
+
+def test_a_model_of_the_observed_variables_on_a_code_needs_their_ranges(runs_dir: Path) -> None:
+    preset = CONFIGS / "drl-mbac.toml"
+    config = load_config(TrainAcConfig, preset)
+    assert options(config).model_space == "observed"
+    result = in_process(runs_dir, "train-ac", "--config", preset, "--set", "learner.model_ranges=null")
+    assert_input_error(result, "learner.model_ranges: Input should be a valid list (got 'null')")
+    without = preset.read_text().replace("model_ranges =", "# model_ranges =")
+    (runs_dir / "no-ranges.toml").write_text(without)
+    result = in_process(runs_dir, "train-ac", "--config", runs_dir / "no-ranges.toml")
+    assert_input_error(result, "learner.model_space = 'observed' on a code needs learner.model_ranges")
+    result = in_process(runs_dir, "train-ac", "--config", preset, "--set", "learner.model_ranges=[[-1, 1]]")
+    assert_input_error(result, "learner.model_ranges needs 3 [low, high] pairs")

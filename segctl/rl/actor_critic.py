@@ -33,7 +33,14 @@ from segctl.rl.features import (
     separable_features,
     window_sizes,
 )
-from segctl.rl.learned_model import LearnedModel, model_features, model_scratch_sizes, no_model, predicted_change
+from segctl.rl.learned_model import (
+    LearnedModel,
+    decoded_observation,
+    model_features,
+    model_scratch_sizes,
+    no_model,
+    predicted_change,
+)
 from segctl.rl.learners import learner_for
 from segctl.rl.learning_step import actor_step
 from segctl.rl.process_model import model_work
@@ -58,10 +65,10 @@ from segctl.rl.updates import (
     saturate,
     td_error,
 )
-from segctl.sae.encoder_kernel import EncoderArrays, EncoderRecord, encode_state
+from segctl.sae.encoder_kernel import EncoderArrays, EncoderRecord, EncoderWork, encode_state_into, encoder_work
 from segctl.segway.angles import wrap_angle
-from segctl.segway.dynamics import INTEGRATORS, U_MAX_INDEX, integrate
-from segctl.segway.reward import observe, quadratic_reward, wrapped
+from segctl.segway.dynamics import INTEGRATORS, U_MAX_INDEX, integrate_into
+from segctl.segway.reward import observe, quadratic_reward_into, wrapped
 
 def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
     """Steps kept in the truncated trace: the ages j with (lambda gamma)^j >= tolerance."""
@@ -146,51 +153,82 @@ class TrialResult:
 
 
 @njit(cache=True)
-def learner_observation(state: np.ndarray, observed: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> None:
+def learner_observation(
+    state: np.ndarray, observed: np.ndarray, encoder: EncoderRecord, out: np.ndarray, work: EncoderWork
+) -> None:
     """What the learner sees: the observed variables (alpha wrapped), or the code of the full state."""
     if encoder.shapes.shape[0] > 0:
-        full = state.copy()
+        full = work.state
+        full[:] = state
         full[0] = wrapped(full[0])
-        encode_state(full, encoder, out)
+        encode_state_into(full, encoder, out, work)
     else:
         observe(state, observed, out)
 
 
+@njit(cache=True)
+def learner_observations_of(states: np.ndarray, observed: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> None:
+    work = encoder_work(encoder, states.shape[1])
+    for k in range(states.shape[0]):
+        learner_observation(states[k], observed, encoder, out[k], work)
+
+
+def learner_observations(states: np.ndarray, settings: LearnerSettings) -> np.ndarray:
+    """What the learner saw at each of a trial's states (the code, with an encoder), as in run_trial."""
+    out = np.empty((states.shape[0], settings.grid.dimensions))
+    learner_observations_of(np.ascontiguousarray(states), settings.observed_indices, settings.encoder.record(), out)
+    return out
+
+
 class ModelStepWork(NamedTuple):
-    observation: np.ndarray
+    observation: np.ndarray  # the model's variables: the observed ones, or (on a code) the code it carries
     hidden: np.ndarray  # the model's input filters, h
     change: np.ndarray
+    decoded: np.ndarray  # on a code: the reward's variables read from it
     indices: np.ndarray
     values: np.ndarray
     scratch: np.ndarray
+    starts: np.ndarray
 
 
 @njit(cache=True)
 def model_step_work(plant: PlantRecord, model: LearnedModel) -> ModelStepWork:
-    dims = plant.observed.shape[0]
+    dims = model.low.shape[0]
     size, widest = model_scratch_sizes(model.grid, dims, model.poles.shape[0])
-    return ModelStepWork(np.empty(dims), model.hidden_start.copy(), np.empty(dims), np.empty(size, dtype=np.int64),
-                         np.empty(size), np.empty((dims, widest)))
+    return ModelStepWork(np.empty(dims), model.hidden_start.copy(), np.empty(dims), np.empty(plant.observed.shape[0]),
+                         np.empty(size, dtype=np.int64), np.empty(size), np.empty((dims, widest)),
+                         np.empty(dims, dtype=np.int64))
 
 
 @njit(cache=True)
 def model_step(x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel, work: ModelStepWork) -> bool:
     """x_{k+1} by the learned model instead of the simulator: its observed entries move by the predicted
-    change (alpha wrapped), the others stay, the model's input filters advance. False where the
-    prediction leaves the model's trust box."""
-    observe(x, plant.observed, work.observation)
-    n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch)
+    change (alpha wrapped), or on a code the code moves and the observed entries are decoded from it;
+    the others stay, the model's input filters advance. False where the prediction leaves the model's
+    trust box."""
+    coded = model.decoder.shape[0] > 0
+    if not coded:
+        observe(x, plant.observed, work.observation)
+    n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch, work.starts)
     predicted_change(model.weights, work.indices, work.values, n, u, work.change)
     for i in range(model.poles.shape[0]):
         work.hidden[i] = model.poles[i] * work.hidden[i] + (1.0 - model.poles[i]) * u
     trusted = True
-    for j in range(plant.observed.shape[0]):
+    for j in range(work.observation.shape[0]):
         value = work.observation[j] + work.change[j]
-        if plant.observed[j] == 0:
+        if not coded and plant.observed[j] == 0:
             value = wrapped(value)
-        x[plant.observed[j]] = value
+        work.observation[j] = value
         if not (model.low[j] <= value <= model.high[j]):
             trusted = False
+    if coded:
+        n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch, work.starts)
+        decoded_observation(model.decoder, work.indices, work.values, n, work.decoded)
+        for j in range(plant.observed.shape[0]):
+            x[plant.observed[j]] = work.decoded[j]
+    else:
+        for j in range(plant.observed.shape[0]):
+            x[plant.observed[j]] = work.observation[j]
     return trusted
 
 
@@ -228,10 +266,17 @@ def run_trial(
     factors = np.empty((dims, widest))
     starts = np.empty(dims, dtype=np.int64)
 
+    stages = np.empty((13, 4))  # the integrator's, the reward's and the encoder's scratch: nothing per step
+    reward_scratch = np.empty(plant.observed.shape[0])
+    encoding = encoder_work(encoder, 4)
+
     exploration = start.exploration
-    x = start.state.copy()
-    out.states[0] = x
-    learner_observation(x, plant.observed, encoder, previous_observation)
+    out.states[0] = start.state
+    x = out.states[0]
+    learner_observation(x, plant.observed, encoder, previous_observation, encoding)
+    coded_model = imagined and model.decoder.shape[0] > 0  # the model carries the code itself
+    if coded_model:
+        step_work.observation[:] = previous_observation
     n_prev = separable_features(previous_observation, grid, prev_indices, prev_values, prev_factors, prev_starts)
     policy = saturate(linear_value(actor, prev_indices, prev_values, n_prev), u_max)
     u = saturate(start.first_input, u_max) if start.random_first else policy
@@ -246,11 +291,15 @@ def run_trial(
                 flush_trace(critic, trace)
                 return -k
         else:
-            x = integrate(x, u, plant.sample_time, plant.substeps, plant.integrator, plant.segway)
-            out.states[k] = x
-        reward = quadratic_reward(x, u, plant.observed, plant.state_weights, plant.input_weight)
+            integrate_into(x, u, plant.sample_time, plant.substeps, plant.integrator, plant.segway, stages,
+                           out.states[k])
+            x = out.states[k]
+        reward = quadratic_reward_into(x, u, plant.observed, plant.state_weights, plant.input_weight, reward_scratch)
         out.rewards[k - 1] = reward
-        learner_observation(x, plant.observed, encoder, observation)
+        if coded_model:
+            observation[:] = step_work.observation
+        else:
+            learner_observation(x, plant.observed, encoder, observation, encoding)
         n = separable_features(observation, grid, indices, values, factors, starts)
         delta = td_error(reward, rates.discount,
                          critic_value(critic, indices, values, n, trace, starts, factors, grid.active, pending),
@@ -323,8 +372,8 @@ class ActorCritic:
         cut where the model leaves its trust box. Costs seconds, no trials."""
         steps = exploration.shape[0] - 1
         grid, plant, encoder, rates = self._records
-        if encoder.shapes.shape[0] > 0:
-            raise ValueError("imagined trials run on the observed variables; this learner has an encoder")
+        if model.decoder.shape[0] > 0 and encoder.shapes.shape[0] == 0:
+            raise ValueError("a model of a code (with a decoder) needs a learner on that code")
         out = TrialArrays(np.empty((steps + 1, 4)), np.empty(steps), np.zeros(steps), np.zeros(steps))
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, True, False)
         end = run_trial(start, self._weights(), grid, plant._replace(steps=steps), encoder, rates, model, out)

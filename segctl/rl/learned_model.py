@@ -18,6 +18,13 @@ z = (psi, u psi)), so a refit costs one solve and the data need not be stored:
 The model is trusted inside the box of the observations it was fitted on, widened by a
 margin; an imagined trial is cut where it leaves that box (see rl/actor_critic.py).
 It never calls the simulator.
+
+On a code (train-ac --encoder) the model lives in the code's space: x above is the code,
+which the model carries from step to step, and the reward's variables y (the observed
+true-state variables, alpha wrapped) are read from it by a least-squares decoder on the
+same features, y_k = D' psi(x_k, h_k), fitted on the real trials' (code, state) pairs. Its
+statistics need only sum psi y' beside G: G's psi-block is the decoder's Gram matrix.
+The reward of an imagined step is the task's reward of the decoded variables.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from segctl.rl.features import GridRecord, RbfGrid, active_features, window_sizes
+from segctl.rl.features import GridRecord, RbfGrid, separable_features, window_sizes
 from segctl.segway.reward import wrapped
 
 
@@ -40,6 +47,7 @@ class LearnedModel(NamedTuple):
     high: np.ndarray  # (dims,)
     poles: np.ndarray  # (filters,) rho_i of the input filters
     hidden_start: np.ndarray  # (filters,) h at the imagined trial's start
+    decoder: np.ndarray  # (len(psi), observed) D on a code; no rows: the model's variables are the observed ones
 
 
 def model_rows(dims: int, filters: int, grid_size: int) -> int:
@@ -50,7 +58,8 @@ def model_rows(dims: int, filters: int, grid_size: int) -> int:
 def no_model(dims: int) -> LearnedModel:
     """The record a real trial passes: the simulator steps."""
     grid = RbfGrid.build([0.0] * dims, [1.0] * dims, [1] * dims, [1.0] * dims, [1] * dims).record()
-    return LearnedModel(np.zeros((0, dims, 2)), grid, np.zeros(dims), np.zeros(dims), np.zeros(0), np.zeros(0))
+    return LearnedModel(np.zeros((0, dims, 2)), grid, np.zeros(dims), np.zeros(dims), np.zeros(0), np.zeros(0),
+                        np.zeros((0, dims)))
 
 
 def filtered_inputs(inputs: np.ndarray, poles: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
@@ -66,9 +75,10 @@ def filtered_inputs(inputs: np.ndarray, poles: np.ndarray, start: np.ndarray | N
 @njit(cache=True)
 def model_features(
     observation: np.ndarray, hidden: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray,
-    scratch: np.ndarray,
+    scratch: np.ndarray, starts: np.ndarray,
 ) -> int:
-    """psi(x, h) in sparse form: the constant, x and h, then the active RBFs; returns how many."""
+    """psi(x, h) in sparse form: the constant, x and h, then the active RBFs; returns how many.
+    `scratch` and `starts` are the RBF windows' scratch (nothing is allocated)."""
     dims, filters = observation.shape[0], hidden.shape[0]
     indices[0] = 0
     values[0] = 1.0
@@ -79,7 +89,7 @@ def model_features(
         indices[1 + dims + i] = 1 + dims + i
         values[1 + dims + i] = hidden[i]
     head = 1 + dims + filters
-    n = active_features(observation, grid, indices[head:], values[head:], scratch)
+    n = separable_features(observation, grid, indices[head:], values[head:], scratch, starts)
     for j in range(n):
         indices[head + j] += head
     return head + n
@@ -105,6 +115,16 @@ def predicted_change(
 
 
 @njit(cache=True)
+def decoded_observation(decoder: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, out: np.ndarray) -> None:
+    """out_o = sum_j psi_j D[j, o]: the reward's variables read from a code."""
+    for o in range(out.shape[0]):
+        total = 0.0
+        for j in range(n):
+            total += values[j] * decoder[indices[j], o]
+        out[o] = total
+
+
+@njit(cache=True)
 def design_rows(
     observations: np.ndarray, next_observations: np.ndarray, inputs: np.ndarray, hidden: np.ndarray,
     periodic: np.ndarray, grid: GridRecord, rows: np.ndarray, targets: np.ndarray,
@@ -116,9 +136,10 @@ def design_rows(
     indices = np.empty(size, dtype=np.int64)
     values = np.empty(size)
     scratch = np.empty((dims, widest))
+    starts = np.empty(dims, dtype=np.int64)
     rows[:] = 0.0
     for k in range(count):
-        n = model_features(observations[k], hidden[k], grid, indices, values, scratch)
+        n = model_features(observations[k], hidden[k], grid, indices, values, scratch, starts)
         for j in range(n):
             rows[k, indices[j]] += values[j]
             rows[k, m + indices[j]] += inputs[k] * values[j]
@@ -130,23 +151,28 @@ def design_rows(
 class TrialRows(NamedTuple):
     """A real trial as least-squares data."""
 
-    observations: np.ndarray  # (steps + 1, dims), alpha wrapped
+    observations: np.ndarray  # (steps + 1, dims): the model's variables, alpha wrapped (or the code)
     hidden: np.ndarray  # (steps + 1, filters): the input filters along the trial
     rows: np.ndarray  # (steps, 2 len(psi))
     targets: np.ndarray  # (steps, dims)
 
 
-def trial_rows(
-    states: np.ndarray, inputs: np.ndarray, observed: np.ndarray, grid: RbfGrid, poles: np.ndarray
-) -> TrialRows:
-    """The design rows and targets of one trial of full states x_0 .. x_N and inputs u_0 .. u_{N-1},
-    started from rest (no input before it, so the filters start at zero)."""
+def observed_variables(states: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """The observed columns of full states x_0 .. x_N, alpha wrapped to [-pi, pi)."""
     observations = states[:, observed].copy()
     periodic = observed == 0
     observations[:, periodic] = (observations[:, periodic] + np.pi) % (2 * np.pi) - np.pi
+    return observations
+
+
+def trial_rows(
+    observations: np.ndarray, inputs: np.ndarray, periodic: np.ndarray, grid: RbfGrid, poles: np.ndarray
+) -> TrialRows:
+    """The design rows and targets of one trial of the model's variables x_0 .. x_N (alpha wrapped where
+    `periodic`) and inputs u_0 .. u_{N-1}, started from rest (no input before it, so the filters start at zero)."""
     hidden = filtered_inputs(inputs, poles)
-    columns = 2 * model_rows(len(observed), len(poles), grid.size)
-    rows, targets = np.empty((inputs.shape[0], columns)), np.empty((inputs.shape[0], len(observed)))
+    columns = 2 * model_rows(observations.shape[1], len(poles), grid.size)
+    rows, targets = np.empty((inputs.shape[0], columns)), np.empty((inputs.shape[0], observations.shape[1]))
     design_rows(observations[:-1], observations[1:], inputs, hidden, periodic, grid.record(), rows, targets)
     return TrialRows(observations, hidden, rows, targets)
 
@@ -164,6 +190,14 @@ def least_squares_weights(gram: np.ndarray, cross: np.ndarray, ridge: float) -> 
     solution = np.linalg.solve(gram + ridge * np.eye(gram.shape[0]), cross)
     m = gram.shape[0] // 2
     return np.stack([solution[:m], solution[m:]], axis=2)
+
+
+def decoder_weights(gram: np.ndarray, decoder_cross: np.ndarray, ridge: float) -> np.ndarray:
+    """D = (G_psi + ridge I)^-1 sum psi y', G_psi the psi-block of the model's Gram matrix."""
+    if not ridge > 0.0:
+        raise ValueError(f"the model's ridge must be positive, got {ridge}")
+    m = decoder_cross.shape[0]
+    return np.linalg.solve(gram[:m, :m] + ridge * np.eye(m), decoder_cross)
 
 
 def one_step_error(weights: np.ndarray, rows: np.ndarray, targets: np.ndarray) -> float:

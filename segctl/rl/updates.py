@@ -47,6 +47,12 @@ class Trace(NamedTuple):
 
 
 @njit(cache=True)
+def older_slot(slot: int, window: int) -> int:
+    """The ring's slot one step older than `slot` (a branch, not a modulo: this runs every entry every step)."""
+    return slot - 1 if slot > 0 else window - 1
+
+
+@njit(cache=True)
 def empty_trace(window: int, max_active: int, dims: int, widest: int) -> Trace:
     return Trace(
         np.empty((window, max_active), dtype=np.int64), np.empty((window, max_active)),
@@ -77,9 +83,10 @@ def pending_gradient(
     dims = starts.shape[0]
     dots = np.empty(dims)
     slope_dots = np.empty(dims)
-    for age in range(trace.cursor[1]):
-        slot = (trace.cursor[0] - age) % window
+    slot = trace.cursor[0]
+    for _ in range(trace.cursor[1]):
         if trace.pending[slot] == 0.0:
+            slot = older_slot(slot, window)
             continue
         for d in range(dims):
             offset = starts[d] - trace.starts[slot, d]
@@ -94,6 +101,7 @@ def pending_gradient(
                 if e != d:
                     term *= dots[e]
             gradient[d] += term
+        slot = older_slot(slot, window)
 
 
 @njit(cache=True)
@@ -112,7 +120,7 @@ def push_trace(
     The entry it replaces has left the window: its pending coefficient goes into theta now.
     """
     window = trace.sizes.shape[0]
-    head = (trace.cursor[0] + 1) % window
+    head = trace.cursor[0] + 1 if trace.cursor[0] + 1 < window else 0
     if trace.cursor[1] == window:
         apply_entry(critic, trace, head)
     trace.cursor[0] = head
@@ -139,8 +147,10 @@ def apply_entry(critic: np.ndarray, trace: Trace, slot: int) -> None:
 def flush_trace(critic: np.ndarray, trace: Trace) -> None:
     """Every pending coefficient into theta (at the end of a trial): theta is then complete."""
     window = trace.sizes.shape[0]
-    for age in range(trace.cursor[1]):
-        apply_entry(critic, trace, (trace.cursor[0] - age) % window)
+    slot = trace.cursor[0]
+    for _ in range(trace.cursor[1]):
+        apply_entry(critic, trace, slot)
+        slot = older_slot(slot, window)
 
 
 @njit(cache=True)
@@ -148,9 +158,11 @@ def accumulate_pending(trace: Trace, step: float, decay: float) -> None:
     """Eq. 2.1.13 without touching theta: c_j += alpha_c delta_k (lambda gamma)^age_j."""
     window = trace.sizes.shape[0]
     weight = step
-    for age in range(trace.cursor[1]):
-        trace.pending[(trace.cursor[0] - age) % window] += weight
+    slot = trace.cursor[0]
+    for _ in range(trace.cursor[1]):
+        trace.pending[slot] += weight
         weight *= decay
+        slot = older_slot(slot, window)
 
 
 @njit(cache=True)
@@ -173,10 +185,11 @@ def pending_value(trace: Trace, starts: np.ndarray, factors: np.ndarray, active:
     """sum_j c_j phi_j' phi(x): what the pending coefficients add to V(x)."""
     window = trace.sizes.shape[0]
     total = 0.0
-    for age in range(trace.cursor[1]):
-        slot = (trace.cursor[0] - age) % window
+    slot = trace.cursor[0]
+    for _ in range(trace.cursor[1]):
         if trace.pending[slot] != 0.0:
             total += trace.pending[slot] * separable_dot(trace, slot, starts, factors, active)
+        slot = older_slot(slot, window)
     return total
 
 
@@ -184,13 +197,13 @@ def pending_value(trace: Trace, starts: np.ndarray, factors: np.ndarray, active:
 def critic_trace_update(critic: np.ndarray, trace: Trace, step: float, decay: float) -> None:
     """theta_k = theta_{k-1} + alpha_c delta_k e_k (Eq. 2.1.13); `step` is alpha_c delta_k, decay lambda gamma."""
     window = trace.sizes.shape[0]
-    head = trace.cursor[0]
+    slot = trace.cursor[0]
     weight = step
-    for age in range(trace.cursor[1]):
-        slot = (head - age) % window
+    for _ in range(trace.cursor[1]):
         for j in range(trace.sizes[slot]):
             critic[trace.indices[slot, j]] += weight * trace.values[slot, j]
         weight *= decay
+        slot = older_slot(slot, window)
 
 
 @njit(cache=True)

@@ -101,18 +101,38 @@ def _activate(value: float, activation: int) -> float:
     return value
 
 
+class EncoderWork(NamedTuple):
+    """Scratch of one encoding, made once per trial (the learner's step allocates nothing)."""
+
+    state: np.ndarray  # the state as the encoder takes it (alpha wrapped)
+    current: np.ndarray
+    following: np.ndarray
+    standardised: np.ndarray
+
+
+@njit(cache=True)
+def encoder_work(encoder: EncoderRecord, inputs: int) -> EncoderWork:
+    width = inputs
+    for i in range(encoder.shapes.shape[0]):
+        width = max(width, encoder.shapes[i, 0])
+    return EncoderWork(np.empty(inputs), np.empty(width), np.empty(width), np.empty(inputs))
+
+
 @njit(cache=True)
 def encode_state(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> None:
     """out = encoder(state): transform (if any) and standardise, then each layer act(W x + b), the last linear."""
+    encode_state_into(state, encoder, out, encoder_work(encoder, state.shape[0]))
+
+
+@njit(cache=True)
+def encode_state_into(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray, work: EncoderWork) -> None:
+    """`encode_state` in `work`'s scratch."""
     weights, biases, shapes, activation = encoder.weights, encoder.biases, encoder.shapes, encoder.activation
     input_mean, input_scale = encoder.input_mean, encoder.input_scale
-    width = state.shape[0]
-    for i in range(shapes.shape[0]):
-        width = max(width, shapes[i, 0])
-    current = np.empty(width)
-    following = np.empty(width)
+    current = work.current
+    following = work.following
     n_in = state.shape[0]
-    standardised = np.empty(n_in)
+    standardised = work.standardised
     scales = encoder.transform_scales
     for j in range(n_in):
         value = asinh_scalar(state[j], scales[j]) if scales.shape[0] > 0 else state[j]

@@ -76,14 +76,15 @@ def accelerations(
 
 @njit(cache=True)
 def state_derivative(state: np.ndarray, u: float, p: np.ndarray) -> np.ndarray:
-    """x_dot = f(x, u) for x = [alpha, beta, alpha_dot, beta_dot] (Eq. 3.1.4 as a first-order system)."""
+    """x_dot = f(x, u) for x = [alpha, beta, alpha_dot, beta_dot] (Eq. 3.1.4 as a first-order system).
+    For linearisation and tests; the integrators call `accelerations` and allocate nothing per stage."""
     alpha_dd, beta_dd = accelerations(state[0], state[2], state[3], u, p)
     return np.array([state[2], state[3], alpha_dd, beta_dd])
 
 
 @njit(cache=True)
-def rk4_step(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarray) -> np.ndarray:
-    """Advance one sample time dt with `substeps` classic RK4 steps, input held (zero-order hold)."""
+def rk4_step_into(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarray, out: np.ndarray) -> None:
+    """Advance one sample time dt with `substeps` classic RK4 steps, input held (zero-order hold), into `out`."""
     h = dt / substeps
     a, b, ad, bd = state[0], state[1], state[2], state[3]
     for _ in range(substeps):
@@ -98,26 +99,37 @@ def rk4_step(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarra
         b += h / 6.0 * (bd + 2.0 * bd2 + 2.0 * bd3 + bd4)
         ad += h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
         bd += h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
-    return np.array([a, b, ad, bd])
+    out[0], out[1], out[2], out[3] = a, b, ad, bd
 
 
 @njit(cache=True)
-def dop853_step(state: np.ndarray, u: float, dt: float, steps: int, p: np.ndarray) -> np.ndarray:
-    """Advance one sample time dt with `steps` fixed 8th-order Dormand-Prince steps (12 stages each), input held."""
+def rk4_step(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarray) -> np.ndarray:
+    """`rk4_step_into` returning a new state."""
+    out = np.empty(4)
+    rk4_step_into(state, u, dt, substeps, p, out)
+    return out
+
+
+@njit(cache=True)
+def dop853_step_into(
+    state: np.ndarray, u: float, dt: float, steps: int, p: np.ndarray, stages: np.ndarray, out: np.ndarray
+) -> None:
+    """Advance one sample time dt with `steps` fixed 8th-order Dormand-Prince steps (12 stages each), input
+    held, into `out` (not `state`'s memory); `stages` is (13, 4) scratch: the stages and the stage state."""
     h = dt / steps
-    x = state.copy()
-    stages = np.empty((12, 4))
-    stage_state = np.empty(4)
+    for j in range(4):
+        out[j] = state[j]
+    x = out
     for _ in range(steps):
         for i in range(12):
             for j in range(4):
                 total = x[j]
                 for k in range(i):
                     total += h * _DOP_A[i, k] * stages[k, j]
-                stage_state[j] = total
-            alpha_dd, beta_dd = accelerations(stage_state[0], stage_state[2], stage_state[3], u, p)
-            stages[i, 0] = stage_state[2]
-            stages[i, 1] = stage_state[3]
+                stages[12, j] = total
+            alpha_dd, beta_dd = accelerations(stages[12, 0], stages[12, 2], stages[12, 3], u, p)
+            stages[i, 0] = stages[12, 2]
+            stages[i, 1] = stages[12, 3]
             stages[i, 2] = alpha_dd
             stages[i, 3] = beta_dd
         for j in range(4):
@@ -125,15 +137,34 @@ def dop853_step(state: np.ndarray, u: float, dt: float, steps: int, p: np.ndarra
             for i in range(12):
                 total += _DOP_B[i] * stages[i, j]
             x[j] += h * total
-    return x
+
+
+@njit(cache=True)
+def dop853_step(state: np.ndarray, u: float, dt: float, steps: int, p: np.ndarray) -> np.ndarray:
+    """`dop853_step_into` returning a new state."""
+    out = np.empty(4)
+    dop853_step_into(state, u, dt, steps, p, np.empty((13, 4)), out)
+    return out
+
+
+@njit(cache=True)
+def integrate_into(
+    state: np.ndarray, u: float, dt: float, steps: int, integrator: int, p: np.ndarray, stages: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """x_{k+1} = F(x_k, u_k) into `out`, allocating nothing: `stages` is DOP853's (13, 4) scratch."""
+    if integrator == 1:
+        rk4_step_into(state, u, dt, steps, p, out)
+    else:
+        dop853_step_into(state, u, dt, steps, p, stages, out)
 
 
 @njit(cache=True)
 def integrate(state: np.ndarray, u: float, dt: float, steps: int, integrator: int, p: np.ndarray) -> np.ndarray:
     """x_{k+1} = F(x_k, u_k): one sample with the integrator INTEGRATORS[integrator] and its step count."""
-    if integrator == 1:
-        return rk4_step(state, u, dt, steps, p)
-    return dop853_step(state, u, dt, steps, p)
+    out = np.empty(4)
+    integrate_into(state, u, dt, steps, integrator, p, np.empty((13, 4)), out)
+    return out
 
 
 def integrator_steps(dt: float, integrator: str, max_substep: float = DEFAULT_MAX_SUBSTEP) -> int:

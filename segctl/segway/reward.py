@@ -38,8 +38,15 @@ def observe(state: np.ndarray, indices: np.ndarray, out: np.ndarray) -> None:
 @njit(cache=True)
 def quadratic_reward(next_state: np.ndarray, u: float, indices: np.ndarray, q: np.ndarray, p: float) -> float:
     """r(x_{k+1}, u_k) = -x_{k+1}' Q x_{k+1} - P u_k^2 (Eq. 3.1.6) on the observed, wrapped state."""
+    return quadratic_reward_into(next_state, u, indices, q, p, np.empty(indices.shape[0]))
+
+
+@njit(cache=True)
+def quadratic_reward_into(
+    next_state: np.ndarray, u: float, indices: np.ndarray, q: np.ndarray, p: float, observed: np.ndarray
+) -> float:
+    """`quadratic_reward` with `observed` as its scratch (the learner's step allocates nothing)."""
     n = indices.shape[0]
-    observed = np.empty(n)
     observe(next_state, indices, observed)
     cost = 0.0
     for i in range(n):

@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 from pydantic import BaseModel, ValidationError
 
+from segctl.errors import shorten
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -74,7 +76,8 @@ class Learner:
         try:
             return self.options.model_validate(config.learner)
         except ValidationError as error:
-            problems = "; ".join(f"learner.{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in error.errors())
+            problems = "; ".join(f"learner.{'.'.join(map(str, e['loc']))}: {e['msg'].removeprefix('Value error, ')} "
+                                 f"(got {shorten(e.get('input'))})" for e in error.errors())
             raise ValueError(f"[learner] options of {self.name!r}: {problems}") from None
 
     def array_shapes(self, config: TrainAcConfig) -> dict[str, tuple[int, ...]]:

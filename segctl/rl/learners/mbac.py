@@ -11,6 +11,13 @@ After every real trial (which learns as Algorithm 1 does):
    is the task's reward of the predicted observation: without an encoder it is a known
    function of what the model predicts, so no reward model is needed.
 
+On a code (train-ac --encoder) the model lives in the code's space (it predicts the code's
+change), and the reward's true-state variables are read from the predicted code by a
+least-squares decoder on the model's own features, fitted on the real trials' (code, state)
+pairs (rl/learned_model.py). Why a learned decoder rather than the auto-encoder's: it is
+fitted on exactly the states the learner visits, costs one more solve, and runs in the
+compiled trial without the network.
+
 Why Algorithm 1's updates rather than MLAC's actor in imagination: imagined trials are
 cheap, so the plain exploration gradient, which needs many trials but no model gradient,
 is affordable, and the same updates run in real and imagined trials (one kernel).
@@ -22,7 +29,7 @@ Counting: every real trial is a trial; imagined trials cost seconds, reported as
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import Field, field_validator
 
@@ -47,6 +54,12 @@ class MbacOptions(StrictModel):
     imagined_steps: int = Field(0, ge=0, le=1_000_000, description="steps of an imagined trial (0: a real trial's)")
     visited_starts: float = Field(0.5, ge=0, le=1, description="fraction of imagined trials that start from a "
                                   "state of the last real trial (the rest from trial.start_state)")
+    model_space: Literal["code", "observed"] = Field(
+        "code", description="with an encoder: model the code's change (and decode the reward's variables from it), "
+        "or model the observed variables and encode the imagined state as a real one; without, the observed either way")
+    model_ranges: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | None = Field(
+        None, description="[low, high] of the model's grid per modelled variable (default: the learner's feature "
+        "ranges; needed for model_space = 'observed' with an encoder)")
     input_filters: list[float] = Field(default_factory=list, max_length=16,
                                        description="poles rho of first-order filters of u the model also reads "
                                        "(h+ = rho h + (1 - rho) u): a memory of what the inputs drove unobserved")
@@ -65,36 +78,50 @@ def options(config: TrainAcConfig) -> MbacOptions:
     return parsed
 
 
-def model_grid(config: TrainAcConfig) -> RbfGrid:
-    """The model's own coarse grid over the critic's feature ranges (std = one spacing)."""
+def model_grid(config: TrainAcConfig, learner_grid: RbfGrid) -> RbfGrid:
+    """The model's own coarse grid over `model_ranges` or the learner's feature ranges (std = one spacing)."""
     from segctl.rl.features import RbfGrid
     from segctl.rl.training import auto_widths
 
     opts = options(config)
-    lows = [low for low, _ in config.features.ranges]
-    highs = [high for _, high in config.features.ranges]
+    if opts.model_ranges is not None:
+        lows, highs = [low for low, _ in opts.model_ranges], [high for _, high in opts.model_ranges]
+    else:
+        lows, highs = [float(low) for low in learner_grid.lows], [float(high) for high in learner_grid.highs]
     counts = [opts.model_counts] * len(lows)
     return RbfGrid.build(lows, highs, counts, auto_widths(lows, highs, counts, 1.0), [opts.model_active] * len(lows))
 
 
-def check(config: TrainAcConfig) -> None:
-    if config.features.ranges == "auto":
-        raise ValueError("learning.algorithm = 'mbac' models the observed variables; it does not run on a code "
-                         "(features.ranges = 'auto') yet")
-
-
 def model_size(config: TrainAcConfig) -> tuple[int, int]:
-    """(len(psi), observed variables)."""
+    """(len(psi), the model's variables: the observed ones, or the code's)."""
     from segctl.rl.learned_model import model_rows
 
-    dims, opts = len(config.observed), options(config)
+    opts = options(config)
+    dims = len(config.observed) if opts.model_space == "observed" else len(config.features.counts)
     return model_rows(dims, len(opts.input_filters), opts.model_counts ** dims), dims
 
 
 def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
     rows, dims = model_size(config)
+    observed = len(config.observed)
     return {"mbac_gram": (2 * rows, 2 * rows), "mbac_cross": (2 * rows, dims), "mbac_weights": (rows, dims, 2),
-            "mbac_low": (dims,), "mbac_high": (dims,), "mbac_transitions": (1,)}
+            "mbac_low": (dims,), "mbac_high": (dims,), "mbac_transitions": (1,),
+            # on a code only: the decoder of the reward's variables (zeros and unused otherwise)
+            "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed)}
+
+
+def check(config: TrainAcConfig) -> None:
+    opts = options(config)
+    dims = len(config.observed) if opts.model_space == "observed" else len(config.features.counts)
+    if opts.model_ranges is not None:
+        if len(opts.model_ranges) != dims:
+            raise ValueError(f"learner.model_ranges needs {dims} [low, high] pairs, one per modelled variable; "
+                             f"got {len(opts.model_ranges)}")
+        if not all(low < high for low, high in opts.model_ranges):
+            raise ValueError(f"learner.model_ranges must have low < high, got {opts.model_ranges}")
+    elif opts.model_space == "observed" and config.features.ranges == "auto":
+        raise ValueError("learner.model_space = 'observed' on a code needs learner.model_ranges (the observed "
+                         "variables' ranges; the features' ranges are the code's)")
 
 
 def memory(config: TrainAcConfig) -> list[Need]:
@@ -106,12 +133,15 @@ def memory(config: TrainAcConfig) -> list[Need]:
                  f"{2 * rows:.3g} least-squares columns")]
 
 
-def refit(store: dict[str, Any], rows: Any, targets: Any, observations: Any, ridge: float) -> dict[str, Any]:
+def refit(
+    store: dict[str, Any], rows: Any, targets: Any, observations: Any, ridge: float, decoded: Any = None
+) -> dict[str, Any]:
     """Add a real trial to the least-squares statistics and the trust box, and solve again; the old
-    model's one-step error on the trial (before it has seen it) as the metric `model_error`."""
+    model's one-step error on the trial (before it has seen it) as the metric `model_error`. On a
+    code, `decoded` holds the reward's variables of the trial's states x_0 .. x_{N-1}, for the decoder."""
     import numpy as np
 
-    from segctl.rl.learned_model import accumulate, least_squares_weights, one_step_error
+    from segctl.rl.learned_model import accumulate, decoder_weights, least_squares_weights, one_step_error
 
     metrics: dict[str, Any] = {}
     if store["mbac_transitions"][0] > 0:
@@ -124,6 +154,10 @@ def refit(store: dict[str, Any], rows: Any, targets: Any, observations: Any, rid
     accumulate(store["mbac_gram"], store["mbac_cross"], rows, targets)
     store["mbac_transitions"][0] += rows.shape[0]
     store["mbac_weights"][:] = least_squares_weights(store["mbac_gram"], store["mbac_cross"], ridge)
+    if decoded is not None:
+        m = store["mbac_decoder"].shape[0]
+        store["mbac_decoder_cross"] += rows[:, :m].T @ decoded
+        store["mbac_decoder"][:] = decoder_weights(store["mbac_gram"], store["mbac_decoder_cross"], ridge)
     return metrics
 
 
@@ -131,7 +165,8 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     """Refit the model on every real transition so far, then learn from imagined trials in it."""
     import numpy as np
 
-    from segctl.rl.learned_model import LearnedModel, trial_rows
+    from segctl.rl.actor_critic import learner_observations
+    from segctl.rl.learned_model import LearnedModel, observed_variables, trial_rows
     from segctl.rl.training import exploration_sequence
     from segctl.threads import single_blas_thread
 
@@ -140,14 +175,21 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     opts = options(config)
     store = learner.arrays
     settings = learner.settings
-    grid = model_grid(config)
+    grid = model_grid(config, settings.grid)
     poles = np.array(opts.input_filters, dtype=np.float64)
-    observations, hidden, rows, targets = trial_rows(trial.states, trial.inputs, settings.observed_indices, grid, poles)
+    observed = observed_variables(trial.states, settings.observed_indices)
+    coded = settings.encoder.enabled and opts.model_space == "code"
+    if coded:  # the model lives in the code's space; the decoder reads the reward's variables from it
+        variables, periodic = learner_observations(trial.states, settings), np.zeros(grid.dimensions, dtype=np.bool_)
+    else:
+        variables, periodic = observed, settings.observed_indices == 0
+    observations, hidden, rows, targets = trial_rows(variables, trial.inputs, periodic, grid, poles)
     with single_blas_thread():  # the same numbers under a sweep's worker as alone (segctl/threads.py)
-        metrics = refit(store, rows, targets, observations, opts.ridge)
+        metrics = refit(store, rows, targets, observations, opts.ridge, observed[:-1] if coded else None)
     span = store["mbac_high"] - store["mbac_low"]
+    decoder = store["mbac_decoder"] if coded else np.zeros((0, len(settings.observed_indices)))
     model = LearnedModel(store["mbac_weights"], grid.record(), store["mbac_low"] - opts.trust_margin * span,
-                         store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(len(poles)))
+                         store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(len(poles)), decoder)
 
     steps = opts.imagined_steps or settings.steps
     start_state = np.array(config.trial.start_state)
@@ -175,8 +217,8 @@ LEARNER = register(Learner(
     description="model-based actor-critic: Algorithm 1 on imagined trials in a least-squares model ([learner])",
     colour="tab:red",
     options=MbacOptions,
-    check=check,
     arrays=arrays,
+    check=check,
     memory=memory,
     between_trials=between_trials,
 ))
