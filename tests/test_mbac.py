@@ -23,6 +23,7 @@ from segctl.rl.learned_model import (
     decoder_weights,
     design_rows,
     filtered_inputs,
+    last_changes,
     least_squares_weights,
     observed_variables,
     one_step_error,
@@ -282,3 +283,22 @@ def test_a_model_of_the_observed_variables_on_a_code_needs_their_ranges(runs_dir
     assert_input_error(result, "learner.model_space = 'observed' on a code needs learner.model_ranges")
     result = in_process(runs_dir, "train-ac", "--config", preset, "--set", "learner.model_ranges=[[-1, 1]]")
     assert_input_error(result, "learner.model_ranges needs 3 [low, high] pairs")
+
+
+def test_the_history_lets_the_model_see_the_last_change() -> None:
+    """x_{k+1} - x_k = 0.5 (x_k - x_{k-1}) + 0.1 u_k (second order): exact with the history, not without."""
+    rng = np.random.default_rng(11)
+    inputs = rng.uniform(-1, 1, 400)
+    x = np.zeros(401)
+    for k in range(400):
+        x[k + 1] = x[k] + 0.5 * (x[k] - (x[k - 1] if k > 0 else 0.0)) + 0.1 * inputs[k]
+    observations = x[:, None]
+    np.testing.assert_allclose(last_changes(observations, np.array([False]))[:3, 0], [0.0, x[1], x[2] - x[1]])
+    grid = RbfGrid.build([-3.0], [3.0], [3], [1.0], [3])
+    errors = []
+    for history in (True, False):
+        data = trial_rows(observations, inputs, np.array([False]), grid, np.zeros(0), history)
+        gram, cross = np.zeros((data.rows.shape[1],) * 2), np.zeros((data.rows.shape[1], 1))
+        accumulate(gram, cross, data.rows, data.targets)
+        errors.append(one_step_error(least_squares_weights(gram, cross, 1e-9), data.rows, data.targets))
+    assert errors[0] < 1e-6 < 1e-3 < errors[1]

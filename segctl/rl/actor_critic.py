@@ -194,7 +194,7 @@ class ModelStepWork(NamedTuple):
 @njit(cache=True)
 def model_step_work(plant: PlantRecord, model: LearnedModel) -> ModelStepWork:
     dims = model.low.shape[0]
-    size, widest = model_scratch_sizes(model.grid, dims, model.poles.shape[0])
+    size, widest = model_scratch_sizes(model.grid, dims, model.hidden_start.shape[0])
     return ModelStepWork(np.empty(dims), model.hidden_start.copy(), np.empty(dims), np.empty(plant.observed.shape[0]),
                          np.empty(size, dtype=np.int64), np.empty(size), np.empty((dims, widest)),
                          np.empty(dims, dtype=np.int64))
@@ -204,15 +204,18 @@ def model_step_work(plant: PlantRecord, model: LearnedModel) -> ModelStepWork:
 def model_step(x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel, work: ModelStepWork) -> bool:
     """x_{k+1} by the learned model instead of the simulator: its observed entries move by the predicted
     change (alpha wrapped), or on a code the code moves and the observed entries are decoded from it;
-    the others stay, the model's input filters advance. False where the prediction leaves the model's
+    the others stay, the model's input filters and history advance. False where the prediction leaves the model's
     trust box."""
     coded = model.decoder.shape[0] > 0
     if not coded:
         observe(x, plant.observed, work.observation)
     n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch, work.starts)
     predicted_change(model.weights, work.indices, work.values, n, u, work.change)
-    for i in range(model.poles.shape[0]):
+    filters = model.poles.shape[0]
+    for i in range(filters):
         work.hidden[i] = model.poles[i] * work.hidden[i] + (1.0 - model.poles[i]) * u
+    for j in range(work.hidden.shape[0] - filters):  # the history: the change just predicted
+        work.hidden[filters + j] = work.change[j]
     trusted = True
     for j in range(work.observation.shape[0]):
         value = work.observation[j] + work.change[j]

@@ -9,7 +9,9 @@ nonlinearity of a falling link):
 
 with alpha's change wrapped. h holds optional input filters, h_{i,k+1} = rho_i h_{i,k} +
 (1 - rho_i) u_k (zero at a trial's start from rest): what the model may know of a variable it
-does not observe that the inputs drive (on link-only, the wheel's velocity). W = (W_0; W_1) is the ridge least-squares solution over every
+does not observe that the inputs drive (on link-only, the wheel's velocity); and optionally
+the observation's last change x_k - x_{k-1} (`history`; zero at the start): with u_{k-1}'s
+filter, how the link last accelerated tells the model what drove it. W = (W_0; W_1) is the ridge least-squares solution over every
 real transition so far, kept as sufficient statistics (G = sum z z', B = sum z dx', with
 z = (psi, u psi)), so a refit costs one solve and the data need not be stored:
 
@@ -46,13 +48,21 @@ class LearnedModel(NamedTuple):
     low: np.ndarray  # (dims,) the trust box
     high: np.ndarray  # (dims,)
     poles: np.ndarray  # (filters,) rho_i of the input filters
-    hidden_start: np.ndarray  # (filters,) h at the imagined trial's start
+    hidden_start: np.ndarray  # h at the imagined trial's start: (filters,), or (filters + dims,) with history
     decoder: np.ndarray  # (len(psi), observed) D on a code; no rows: the model's variables are the observed ones
 
 
-def model_rows(dims: int, filters: int, grid_size: int) -> int:
-    """len(psi): a constant, the observation, the input filters, the RBFs."""
-    return 1 + dims + filters + grid_size
+def model_rows(dims: int, hidden: int, grid_size: int) -> int:
+    """len(psi): a constant, the observation, h (input filters and history), the RBFs."""
+    return 1 + dims + hidden + grid_size
+
+
+def last_changes(observations: np.ndarray, periodic: np.ndarray) -> np.ndarray:
+    """x_k - x_{k-1} along a trial (angles wrapped), zero at its start: the model's history."""
+    changes = np.zeros_like(observations)
+    changes[1:] = observations[1:] - observations[:-1]
+    changes[1:, periodic] = (changes[1:, periodic] + np.pi) % (2 * np.pi) - np.pi
+    return changes
 
 
 def no_model(dims: int) -> LearnedModel:
@@ -96,10 +106,10 @@ def model_features(
 
 
 @njit(cache=True)
-def model_scratch_sizes(grid: GridRecord, dims: int, filters: int) -> tuple[int, int]:
+def model_scratch_sizes(grid: GridRecord, dims: int, hidden: int) -> tuple[int, int]:
     """(entries of sparse psi, widest window): the scratch a model step needs."""
     max_active, widest = window_sizes(grid)
-    return 1 + dims + filters + max_active, widest
+    return 1 + dims + hidden + max_active, widest
 
 
 @njit(cache=True)
@@ -166,12 +176,15 @@ def observed_variables(states: np.ndarray, observed: np.ndarray) -> np.ndarray:
 
 
 def trial_rows(
-    observations: np.ndarray, inputs: np.ndarray, periodic: np.ndarray, grid: RbfGrid, poles: np.ndarray
+    observations: np.ndarray, inputs: np.ndarray, periodic: np.ndarray, grid: RbfGrid, poles: np.ndarray,
+    history: bool = False,
 ) -> TrialRows:
     """The design rows and targets of one trial of the model's variables x_0 .. x_N (alpha wrapped where
     `periodic`) and inputs u_0 .. u_{N-1}, started from rest (no input before it, so the filters start at zero)."""
     hidden = filtered_inputs(inputs, poles)
-    columns = 2 * model_rows(observations.shape[1], len(poles), grid.size)
+    if history:
+        hidden = np.hstack([hidden, last_changes(observations, periodic)])
+    columns = 2 * model_rows(observations.shape[1], hidden.shape[1], grid.size)
     rows, targets = np.empty((inputs.shape[0], columns)), np.empty((inputs.shape[0], observations.shape[1]))
     design_rows(observations[:-1], observations[1:], inputs, hidden, periodic, grid.record(), rows, targets)
     return TrialRows(observations, hidden, rows, targets)

@@ -64,6 +64,8 @@ class MbacOptions(StrictModel):
                                        description="poles rho of first-order filters of u the model also reads "
                                        "(h+ = rho h + (1 - rho) u): a memory of what the inputs drove unobserved")
 
+    history: bool = Field(False, description="the model also reads the observation's last change, x_k - x_{k-1}")
+
     @field_validator("input_filters")
     @classmethod
     def _stable(cls, poles: list[float]) -> list[float]:
@@ -98,7 +100,8 @@ def model_size(config: TrainAcConfig) -> tuple[int, int]:
 
     opts = options(config)
     dims = len(config.observed) if opts.model_space == "observed" else len(config.features.counts)
-    return model_rows(dims, len(opts.input_filters), opts.model_counts ** dims), dims
+    hidden = len(opts.input_filters) + (dims if opts.history else 0)
+    return model_rows(dims, hidden, opts.model_counts ** dims), dims
 
 
 def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
@@ -183,13 +186,13 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         variables, periodic = learner_observations(trial.states, settings), np.zeros(grid.dimensions, dtype=np.bool_)
     else:
         variables, periodic = observed, settings.observed_indices == 0
-    observations, hidden, rows, targets = trial_rows(variables, trial.inputs, periodic, grid, poles)
+    observations, hidden, rows, targets = trial_rows(variables, trial.inputs, periodic, grid, poles, opts.history)
     with single_blas_thread():  # the same numbers under a sweep's worker as alone (segctl/threads.py)
         metrics = refit(store, rows, targets, observations, opts.ridge, observed[:-1] if coded else None)
     span = store["mbac_high"] - store["mbac_low"]
     decoder = store["mbac_decoder"] if coded else np.zeros((0, len(settings.observed_indices)))
     model = LearnedModel(store["mbac_weights"], grid.record(), store["mbac_low"] - opts.trust_margin * span,
-                         store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(len(poles)), decoder)
+                         store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(hidden.shape[1]), decoder)
 
     steps = opts.imagined_steps or settings.steps
     start_state = np.array(config.trial.start_state)
