@@ -7,8 +7,8 @@ The baseline is the code of `--baseline` (checked out with `git worktree` into a
 folder); the candidate is this working tree. Each measurement is a fresh process that runs
 one preset's learning trials with its default integrator and prints ms per trial; baseline
 and candidate alternate (`--repeats` times, medians), so both see the same machine. Also
-times the simulator alone (one sample of the preset's integrator in a compiled loop), to
-give its share of a trial. Run it on a quiet machine: the ratio is the figure.
+times the simulator alone (one sample of the preset's integrator in a compiled loop, median of
+`--repeats`), to give its share of a trial. Run it on a quiet machine: the ratio is the figure.
 """
 
 from __future__ import annotations
@@ -94,7 +94,9 @@ def main() -> None:
                 for _ in range(args.repeats):
                     for name, tree in trees.items():
                         times[name].append(measure(tree, MEASURE, f"configs/{preset}", str(args.trials))["ms_per_trial"])
-                simulator = measure(REPO, SIMULATOR, f"configs/{preset}")
+                samples = [measure(REPO, SIMULATOR, f"configs/{preset}") for _ in range(args.repeats)]
+                simulator = {"us_per_step": statistics.median(x["us_per_step"] for x in samples),
+                             "steps": samples[0]["steps"]}
                 old, new = statistics.median(times["baseline"]), statistics.median(times["candidate"])
                 share = simulator["us_per_step"] * simulator["steps"] / 1000.0 / new
                 results[size] = {"baseline_ms": old, "candidate_ms": new, "ratio": old / new,

@@ -57,10 +57,12 @@ from segctl.rl.replay_buffer import ReplayBuffer
 from segctl.rl.updates import (
     accumulate_pending,
     critic_trace_update,
-    critic_value,
     empty_trace,
     explore,
     flush_trace,
+    keep_newest_product,
+    pending_value,
+    pending_value_kept,
     push_trace,
     saturate,
     td_error,
@@ -209,7 +211,8 @@ def model_step(x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel,
     coded = model.decoder.shape[0] > 0
     if not coded:
         observe(x, plant.observed, work.observation)
-    n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch, work.starts)
+    n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch,
+                       work.starts)
     predicted_change(model.weights, work.indices, work.values, n, u, work.change)
     filters = model.poles.shape[0]
     for i in range(filters):
@@ -225,7 +228,8 @@ def model_step(x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel,
         if not (model.low[j] <= value <= model.high[j]):
             trusted = False
     if coded:
-        n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch, work.starts)
+        n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch,
+                           work.starts)
         decoded_observation(model.decoder, work.indices, work.values, n, work.decoded)
         for j in range(plant.observed.shape[0]):
             x[plant.observed[j]] = work.decoded[j]
@@ -268,6 +272,8 @@ def run_trial(
     values = np.empty(max_active)
     factors = np.empty((dims, widest))
     starts = np.empty(dims, dtype=np.int64)
+    products = np.zeros(rates.window)  # phi_j' phi(x_k) of each trace entry, kept for the next step's V(x_k)
+    previous_products = np.zeros(rates.window)
 
     stages = np.empty((13, 4))  # the integrator's, the reward's and the encoder's scratch: nothing per step
     reward_scratch = np.empty(plant.observed.shape[0])
@@ -304,10 +310,12 @@ def run_trial(
         else:
             learner_observation(x, plant.observed, encoder, observation, encoding)
         n = separable_features(observation, grid, indices, values, factors, starts)
-        delta = td_error(reward, rates.discount,
-                         critic_value(critic, indices, values, n, trace, starts, factors, grid.active, pending),
-                         critic_value(critic, prev_indices, prev_values, n_prev, trace, prev_starts, prev_factors,
-                                      grid.active, pending))
+        value = linear_value(critic, indices, values, n)  # V(x_k) = theta_k' phi(x_k) (Eq. 2.1.18)
+        previous_value = linear_value(critic, prev_indices, prev_values, n_prev)
+        if pending:  # theta_k's pending part; for x_{k-1} from the products kept a step before
+            value += pending_value(trace, starts, factors, grid.active, products)
+            previous_value += pending_value_kept(trace, previous_products)
+        delta = td_error(reward, rates.discount, value, previous_value)
         raw_policy = linear_value(actor, indices, values, n)  # pi(x_k, vartheta_{k-1}), before the update
         out.td_errors[k - 1] = delta
         if not (math.isfinite(delta) and math.isfinite(raw_policy)):
@@ -316,6 +324,7 @@ def run_trial(
         if start.learn:
             push_trace(trace, prev_indices, prev_values, n_prev, prev_starts, prev_factors, critic)
             if pending:
+                keep_newest_product(trace, starts, factors, grid.active, products)
                 accumulate_pending(trace, rates.critic_rate * delta, decay)
             else:
                 critic_trace_update(critic, trace, rates.critic_rate * delta, decay)
@@ -327,6 +336,7 @@ def run_trial(
         prev_values, values = values, prev_values
         prev_factors, factors = factors, prev_factors
         prev_starts, starts = starts, prev_starts
+        previous_products, products = products, previous_products
         previous_observation, observation = observation, previous_observation
         n_prev = n
     flush_trace(critic, trace)

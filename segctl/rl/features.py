@@ -260,17 +260,22 @@ def separable_features(
     strides = grid.strides
     for d in range(dims):
         starts[d] = window_factors(x[d], grid, d, factors[d])
-    total, _ = window_sizes(grid)
-    counter = np.zeros(dims, dtype=np.int64)
-    for n in range(total):
-        index = 0
-        value = 1.0
-        for d in range(dims):
-            index += (starts[d] + counter[d]) * strides[d]
-            value *= factors[d, counter[d]]
-        indices[n] = index
-        values[n] = value
-        advance(counter, active)
+    # The outer product, one dimension at a time (the last fastest), in place from the back: entry
+    # m of the first d dimensions becomes entries m * active[d] + a. Each value is the same product
+    # (1 f_0) f_1 ... f_{d} in the same order as a counter over every dimension would give.
+    total = 1
+    indices[0] = 0
+    values[0] = 1.0
+    for d in range(dims):
+        width = active[d]
+        offset = starts[d] * strides[d]
+        for m in range(total - 1, -1, -1):
+            base_index = indices[m]
+            base_value = values[m]
+            for a in range(width - 1, -1, -1):
+                indices[m * width + a] = base_index + (offset + a * strides[d])
+                values[m * width + a] = base_value * factors[d, a]
+        total *= width
     return total
 
 

@@ -11,8 +11,8 @@ with alpha's change wrapped. h holds optional input filters, h_{i,k+1} = rho_i h
 (1 - rho_i) u_k (zero at a trial's start from rest): what the model may know of a variable it
 does not observe that the inputs drive (on link-only, the wheel's velocity); and optionally
 the observation's last change x_k - x_{k-1} (`history`; zero at the start): with u_{k-1}'s
-filter, how the link last accelerated tells the model what drove it. W = (W_0; W_1) is the ridge least-squares solution over every
-real transition so far, kept as sufficient statistics (G = sum z z', B = sum z dx', with
+filter, how the link last accelerated tells the model what drove it. W = (W_0; W_1) is the
+ridge least-squares solution over every real transition so far, kept as sufficient statistics (G = sum z z', B = sum z dx', with
 z = (psi, u psi)), so a refit costs one solve and the data need not be stored:
 
     W = (G + ridge I)^-1 B.

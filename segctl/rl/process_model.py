@@ -39,12 +39,13 @@ class ModelWork(NamedTuple):
     gradient: np.ndarray  # (dims,)
     scratch: np.ndarray  # (2 * dims, widest)
     starts: np.ndarray  # (dims,) int64
+    dots: np.ndarray  # (2, dims): the pending gradient's per-dimension dot products
 
 
 @njit(cache=True)
 def model_work(dims: int, widest: int) -> ModelWork:
     return ModelWork(np.empty(dims + 1), np.empty(dims + 1), np.empty(dims + 1), np.empty(dims), np.empty(dims),
-                     np.empty((2 * dims, widest)), np.empty(dims, dtype=np.int64))
+                     np.empty((2 * dims, widest)), np.empty(dims, dtype=np.int64), np.empty((2, dims)))
 
 
 @njit(cache=True)
@@ -125,7 +126,8 @@ def lookahead_gradient(
     predict_next(weights.model, phi.indices, phi.values, phi.size, u, observation, plant.periodic, work)
     value_gradient(weights.critic, work.next_observation, grid, work.gradient, work.scratch, work.starts)
     if rates.pending_trace:
-        pending_gradient(trace, work.starts, work.scratch[:dims], work.scratch[dims:], grid.active, work.gradient)
+        pending_gradient(trace, work.starts, work.scratch[:dims], work.scratch[dims:], grid.active, work.gradient,
+                         work.dots)
     model_input_slope(weights.model, phi.indices, phi.values, phi.size, work.slope)
     gradient = work.slope[dims] - 2.0 * plant.input_weight * u
     for d in range(dims):

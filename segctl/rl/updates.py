@@ -62,27 +62,16 @@ def empty_trace(window: int, max_active: int, dims: int, widest: int) -> Trace:
 
 
 @njit(cache=True)
-def critic_value(
-    critic: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, trace: Trace, starts: np.ndarray,
-    factors: np.ndarray, active: np.ndarray, pending: bool,
-) -> float:
-    """V(x) = theta_k' phi(x) (Eq. 2.1.18), with theta_k's pending part when the updates are pending."""
-    value = linear_value(critic, indices, values, n)
-    if pending:
-        value += pending_value(trace, starts, factors, active)
-    return value
-
-
-@njit(cache=True)
 def pending_gradient(
     trace: Trace, starts: np.ndarray, factors: np.ndarray, slopes: np.ndarray, active: np.ndarray,
-    gradient: np.ndarray,
+    gradient: np.ndarray, dots_scratch: np.ndarray,
 ) -> None:
-    """Add d/dx sum_j c_j prod_d f_{j,d}' f_d(x) = sum_j c_j (f_{j,d}' f_d'(x)) prod_{e != d} (f_{j,e}' f_e(x))."""
+    """Add d/dx sum_j c_j prod_d f_{j,d}' f_d(x) = sum_j c_j (f_{j,d}' f_d'(x)) prod_{e != d} (f_{j,e}' f_e(x)).
+    `dots_scratch` is (2, dims)."""
     window = trace.sizes.shape[0]
     dims = starts.shape[0]
-    dots = np.empty(dims)
-    slope_dots = np.empty(dims)
+    dots = dots_scratch[0]
+    slope_dots = dots_scratch[1]
     slot = trace.cursor[0]
     for _ in range(trace.cursor[1]):
         if trace.pending[slot] == 0.0:
@@ -181,16 +170,44 @@ def separable_dot(trace: Trace, slot: int, starts: np.ndarray, factors: np.ndarr
 
 
 @njit(cache=True)
-def pending_value(trace: Trace, starts: np.ndarray, factors: np.ndarray, active: np.ndarray) -> float:
-    """sum_j c_j phi_j' phi(x): what the pending coefficients add to V(x)."""
+def pending_value(
+    trace: Trace, starts: np.ndarray, factors: np.ndarray, active: np.ndarray, products: np.ndarray
+) -> float:
+    """sum_j c_j phi_j' phi(x): what the pending coefficients add to V(x) (Eq. 2.1.18's theta_k' phi(x)
+    is theta_applied' phi(x) plus this). Keeps each entry's phi_j' phi(x) in products[slot]: the next
+    step needs V of this same x again, with the same entries (and one new one, `keep_newest_product`)."""
+    window = trace.sizes.shape[0]
+    total = 0.0
+    slot = trace.cursor[0]
+    for _ in range(trace.cursor[1]):
+        product = separable_dot(trace, slot, starts, factors, active)
+        products[slot] = product
+        if trace.pending[slot] != 0.0:
+            total += trace.pending[slot] * product
+        slot = older_slot(slot, window)
+    return total
+
+
+@njit(cache=True)
+def pending_value_kept(trace: Trace, products: np.ndarray) -> float:
+    """`pending_value` of the x whose products were kept a step before: the same sum, term for term."""
     window = trace.sizes.shape[0]
     total = 0.0
     slot = trace.cursor[0]
     for _ in range(trace.cursor[1]):
         if trace.pending[slot] != 0.0:
-            total += trace.pending[slot] * separable_dot(trace, slot, starts, factors, active)
+            total += trace.pending[slot] * products[slot]
         slot = older_slot(slot, window)
     return total
+
+
+@njit(cache=True)
+def keep_newest_product(
+    trace: Trace, starts: np.ndarray, factors: np.ndarray, active: np.ndarray, products: np.ndarray
+) -> None:
+    """products[newest] = phi_newest' phi(x), after `push_trace` put a new entry where the oldest was."""
+    head = trace.cursor[0]
+    products[head] = separable_dot(trace, head, starts, factors, active)
 
 
 @njit(cache=True)
