@@ -44,12 +44,6 @@ def motor_voltage(u: float, p: np.ndarray) -> float:
 
 
 @njit(cache=True)
-def motor_torque(voltage: float, relative_velocity: float, p: np.ndarray) -> float:
-    """Geared DC motor: tau = N_g K_t / R_m * (V - N_g k_e (beta_dot - alpha_dot))."""
-    return p[_NG] * p[_KT] / p[_RM] * (voltage - p[_NG] * p[_KE] * relative_velocity)
-
-
-@njit(cache=True)
 def accelerations(
     alpha: float, alpha_dot: float, beta_dot: float, u: float, p: np.ndarray
 ) -> tuple[float, float]:
@@ -58,18 +52,37 @@ def accelerations(
     With c = 0 (thesis Eq. 3.1.1 to 3.1.4) and the two typos of the thesis's F_ext
     corrected as in segway-model.md. Returns (alpha_dd, beta_dd).
     """
+    return held_accelerations(alpha, alpha_dot, beta_dot, held_terms(u, p))
+
+
+@njit(cache=True)
+def held_terms(u: float, p: np.ndarray) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """The parts of Eq. 3.1.4 that stay fixed while the input is held over a sample, computed once:
+    (V, M_11, m_b r l, M_22, N_g K_t / R_m, N_g k_e, 2 b_j, m_b g l, 2 b_g). Each is the very
+    product the equation forms, in its order, so `held_accelerations` gives the same bits."""
     m_b, l, r = p[_MB], p[_L], p[_R]
+    return (motor_voltage(u, p), m_b * l * l + p[_IB], m_b * r * l, (p[_MW] + m_b) * r * r + p[_IW],
+            p[_NG] * p[_KT] / p[_RM], p[_NG] * p[_KE], 2.0 * p[_BJ], m_b * p[_G] * l, 2.0 * p[_BG])
+
+
+@njit(cache=True)
+def held_accelerations(
+    alpha: float, alpha_dot: float, beta_dot: float,
+    terms: tuple[float, float, float, float, float, float, float, float, float],
+) -> tuple[float, float]:
+    """Eq. 3.1.4 solved for (alpha_dd, beta_dd) from `held_terms`: the integrators' form (an RK4
+    sample evaluates it 72 times with the same input)."""
+    voltage, m11, m_b_r_l, m22, torque_gain, back_emf, joint_friction, gravity, ground_friction = terms
     relative_velocity = beta_dot - alpha_dot
-    tau = motor_torque(motor_voltage(u, p), relative_velocity, p)
+    # geared DC motor: tau = N_g K_t / R_m * (V - N_g k_e (beta_dot - alpha_dot))
+    tau = torque_gain * (voltage - back_emf * relative_velocity)
     cos_a = math.cos(alpha)
     sin_a = math.sin(alpha)
-    m11 = m_b * l * l + p[_IB]
-    m12 = m_b * r * l * cos_a
-    m22 = (p[_MW] + m_b) * r * r + p[_IW]
-    joint = 2.0 * p[_BJ] * relative_velocity
+    m12 = m_b_r_l * cos_a
+    joint = joint_friction * relative_velocity
     # right-hand side B tau + F_ext - C q_d - G
-    rhs1 = -2.0 * tau + joint + m_b * p[_G] * l * sin_a
-    rhs2 = 2.0 * tau - 2.0 * p[_BG] * beta_dot - joint + m_b * r * l * alpha_dot * alpha_dot * sin_a
+    rhs1 = -2.0 * tau + joint + gravity * sin_a
+    rhs2 = 2.0 * tau - ground_friction * beta_dot - joint + m_b_r_l * alpha_dot * alpha_dot * sin_a
     det = m11 * m22 - m12 * m12
     return (m22 * rhs1 - m12 * rhs2) / det, (m11 * rhs2 - m12 * rhs1) / det
 
@@ -86,14 +99,15 @@ def state_derivative(state: np.ndarray, u: float, p: np.ndarray) -> np.ndarray:
 def rk4_step_into(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarray, out: np.ndarray) -> None:
     """Advance one sample time dt with `substeps` classic RK4 steps, input held (zero-order hold), into `out`."""
     h = dt / substeps
+    terms = held_terms(u, p)
     a, b, ad, bd = state[0], state[1], state[2], state[3]
     for _ in range(substeps):
-        k1a, k1b = accelerations(a, ad, bd, u, p)
-        k2a, k2b = accelerations(a + 0.5 * h * ad, ad + 0.5 * h * k1a, bd + 0.5 * h * k1b, u, p)
+        k1a, k1b = held_accelerations(a, ad, bd, terms)
+        k2a, k2b = held_accelerations(a + 0.5 * h * ad, ad + 0.5 * h * k1a, bd + 0.5 * h * k1b, terms)
         ad2, bd2 = ad + 0.5 * h * k1a, bd + 0.5 * h * k1b
-        k3a, k3b = accelerations(a + 0.5 * h * ad2, ad + 0.5 * h * k2a, bd + 0.5 * h * k2b, u, p)
+        k3a, k3b = held_accelerations(a + 0.5 * h * ad2, ad + 0.5 * h * k2a, bd + 0.5 * h * k2b, terms)
         ad3, bd3 = ad + 0.5 * h * k2a, bd + 0.5 * h * k2b
-        k4a, k4b = accelerations(a + h * ad3, ad + h * k3a, bd + h * k3b, u, p)
+        k4a, k4b = held_accelerations(a + h * ad3, ad + h * k3a, bd + h * k3b, terms)
         ad4, bd4 = ad + h * k3a, bd + h * k3b
         a += h / 6.0 * (ad + 2.0 * ad2 + 2.0 * ad3 + ad4)
         b += h / 6.0 * (bd + 2.0 * bd2 + 2.0 * bd3 + bd4)
@@ -117,6 +131,7 @@ def dop853_step_into(
     """Advance one sample time dt with `steps` fixed 8th-order Dormand-Prince steps (12 stages each), input
     held, into `out` (not `state`'s memory); `stages` is (13, 4) scratch: the stages and the stage state."""
     h = dt / steps
+    terms = held_terms(u, p)
     for j in range(4):
         out[j] = state[j]
     x = out
@@ -127,7 +142,7 @@ def dop853_step_into(
                 for k in range(i):
                     total += h * _DOP_A[i, k] * stages[k, j]
                 stages[12, j] = total
-            alpha_dd, beta_dd = accelerations(stages[12, 0], stages[12, 2], stages[12, 3], u, p)
+            alpha_dd, beta_dd = held_accelerations(stages[12, 0], stages[12, 2], stages[12, 3], terms)
             stages[i, 0] = stages[12, 2]
             stages[i, 1] = stages[12, 3]
             stages[i, 2] = alpha_dd
