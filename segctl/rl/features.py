@@ -289,17 +289,16 @@ def linear_value(weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n
 
 
 @njit(cache=True)
-def dimension_slopes(
-    x: float, low: float, spacing: float, count: int, variance: float, active: int, taper: bool,
-    start: int, factors: np.ndarray, out: np.ndarray,
-) -> None:
-    """d f_j / d x of the window's normalised 1-D factors `factors` (from the same x and `start`).
+def dimension_slopes(x: float, grid: GridRecord, d: int, start: int, factors: np.ndarray, out: np.ndarray) -> None:
+    """d f_j / d x of dimension d's normalised window factors `factors` (from the same x and `start`).
 
     f_j = g_j / S with S = sum_k g_k, so f_j' = g_j' / S - f_j S' / S = f_j (g_j' / g_j - S' / S);
     for a Gaussian g_j' / g_j = -(x - c_j) / B. With the taper, g_j = G_j - G(R) has
     g_j' = G_j' (zero where g_j = 0), S runs over the window, and x held at the grid's edge
     has slope 0; without it S runs over every centre (Eq. 2.1.20).
     """
+    low, spacing, count = grid.lows[d], grid.spacings[d], grid.counts[d]
+    variance, active, taper = grid.variances[d], grid.active[d], grid.taper
     last_centre = low + (count - 1) * spacing
     if taper and (x < low or x > last_centre):
         for j in range(active):
@@ -355,8 +354,7 @@ def value_gradient(
     active = grid.active
     for d in range(dims):
         starts[d] = window_factors(x[d], grid, d, scratch[d])
-        dimension_slopes(x[d], grid.lows[d], grid.spacings[d], grid.counts[d], grid.variances[d], active[d],
-                         grid.taper, starts[d], scratch[d], scratch[dims + d])
+        dimension_slopes(x[d], grid, d, starts[d], scratch[d], scratch[dims + d])
         gradient[d] = 0.0
     total, _ = window_sizes(grid)
     counter = np.zeros(dims, dtype=np.int64)
