@@ -56,6 +56,7 @@ from segctl.rl.replay import empty_buffer, replay_updates, store_transition
 from segctl.rl.replay_buffer import ReplayBuffer
 from segctl.rl.updates import (
     accumulate_pending,
+    actor_exploration_update,
     critic_trace_update,
     empty_trace,
     explore,
@@ -203,15 +204,18 @@ def model_step_work(plant: PlantRecord, model: LearnedModel) -> ModelStepWork:
 
 
 @njit(cache=True)
-def model_step(x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel, work: ModelStepWork) -> bool:
+def model_step(
+    x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel, model_grid: GridRecord, work: ModelStepWork
+) -> bool:
     """x_{k+1} by the learned model instead of the simulator: its observed entries move by the predicted
     change (alpha wrapped), or on a code the code moves and the observed entries are decoded from it;
-    the others stay, the model's input filters and history advance. False where the prediction leaves the model's
-    trust box."""
+    the others stay, the model's input filters and history advance. False where the prediction
+    leaves the model's trust box. `model_grid` is model.grid, read once per trial (each read of a
+    record's record builds it anew)."""
     coded = model.decoder.shape[0] > 0
     if not coded:
         observe(x, plant.observed, work.observation)
-    n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch,
+    n = model_features(work.observation, work.hidden, model_grid, work.indices, work.values, work.scratch,
                        work.starts)
     predicted_change(model.weights, work.indices, work.values, n, u, work.change)
     filters = model.poles.shape[0]
@@ -228,7 +232,7 @@ def model_step(x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel,
         if not (model.low[j] <= value <= model.high[j]):
             trusted = False
     if coded:
-        n = model_features(work.observation, work.hidden, model.grid, work.indices, work.values, work.scratch,
+        n = model_features(work.observation, work.hidden, model_grid, work.indices, work.values, work.scratch,
                            work.starts)
         decoded_observation(model.decoder, work.indices, work.values, n, work.decoded)
         for j in range(plant.observed.shape[0]):
@@ -253,6 +257,7 @@ def run_trial(
     the model's trust box (it is cut there, that step unlearned).
     """
     imagined = model.weights.shape[0] > 0
+    model_grid = model.grid
     step_work = model_step_work(plant, model)
     u_max = plant.u_max
     dims = grid.lows.shape[0]
@@ -262,6 +267,8 @@ def run_trial(
     decay = rates.trace_decay * rates.discount
     pending = rates.pending_trace
     critic, actor = weights.critic, weights.actor
+    buffer = weights.buffer  # read once: each read of a record's record builds it anew (refcounts)
+    stores_transitions = buffer.inputs.shape[0] > 0
     previous_observation = np.empty(dims)
     observation = np.empty(dims)
     prev_indices = np.empty(max_active, dtype=np.int64)
@@ -296,7 +303,7 @@ def run_trial(
         if imagined:  # the model moves x_{k-1}'s copy in out.states[k] in place: no array per step
             out.states[k] = x
             x = out.states[k]
-            if not model_step(x, u, plant, model, step_work):
+            if not model_step(x, u, plant, model, model_grid, step_work):
                 flush_trace(critic, trace)
                 return -k
         else:
@@ -328,9 +335,15 @@ def run_trial(
                 accumulate_pending(trace, rates.critic_rate * delta, decay)
             else:
                 critic_trace_update(critic, trace, rates.critic_rate * delta, decay)
-            step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
-            actor_step(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant, rates, work, trace)
-            store_transition(weights.buffer, previous_observation, u, reward, observation)
+            if rates.model_actor:
+                step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
+                actor_step(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant, rates, work,
+                           trace)
+            else:  # actor_step's exploration branch, called directly: building its records costs 0.6 us a step
+                actor_exploration_update(actor, prev_indices, prev_values, n_prev,
+                                         rates.actor_rate * delta * applied_exploration)
+            if stores_transitions:
+                store_transition(buffer, previous_observation, u, reward, observation)
         u, applied_exploration = explore(saturate(raw_policy, u_max), exploration[k], u_max)
         prev_indices, indices = indices, prev_indices
         prev_values, values = values, prev_values
