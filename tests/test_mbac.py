@@ -302,3 +302,35 @@ def test_the_history_lets_the_model_see_the_last_change() -> None:
         accumulate(gram, cross, data.rows, data.targets)
         errors.append(one_step_error(least_squares_weights(gram, cross, 1e-9), data.rows, data.targets))
     assert errors[0] < 1e-6 < 1e-3 < errors[1]
+
+
+def test_an_imagined_trial_follows_the_model_with_its_filters_and_history() -> None:
+    """With no exploration the actor stays zero (u = 0): the imagined states are the model's own
+    recursion x_{k+1} = x_k + W_0' psi(x_k, h_k), h = (input filters, last change), run here in Python."""
+    config = small_config("learner.input_filters=[0.9]", "learner.history=true")
+    settings = learner_settings(config)
+    learner = ActorCritic(settings)
+    real = learner.trial(np.array(config.trial.start_state), np.random.default_rng(2).normal(0, 1, 401), 0.5, True)
+    grid = model_grid(config, settings.grid)
+    observed, poles = settings.observed_indices, np.array([0.9])
+    data = trial_rows(observed_variables(real.states, observed), real.inputs, observed == 0, grid, poles, True)
+    assert data.hidden.shape == (401, 1 + 3)
+    gram, cross = np.zeros((data.rows.shape[1],) * 2), np.zeros((data.rows.shape[1], 3))
+    accumulate(gram, cross, data.rows, data.targets)
+    weights = least_squares_weights(gram, cross, 1e-3)
+    model = LearnedModel(weights, grid.record(), np.full(3, -1e9), np.full(3, 1e9), poles, np.zeros(4), np.zeros((0, 3)))
+    fresh = ActorCritic(settings)
+    start = np.array([-0.05, 0.0, 0.1, 0.0])
+    imagined = fresh.imagined_trial(model, start, np.zeros(51))
+    assert np.all(fresh.actor == 0.0) and np.all(imagined.inputs == 0.0)
+
+    x, hidden = observed_variables(start[None], observed)[0], np.zeros(4)
+    dense = RbfGrid.build(list(grid.lows), list(grid.highs), list(grid.counts), list(grid.widths), list(grid.active))
+    for k in range(50):
+        rows, targets = np.empty((1, data.rows.shape[1])), np.empty((1, 3))
+        design_rows(x[None], x[None], np.zeros(1), hidden[None], observed == 0, dense.record(), rows, targets)
+        change = rows[0, : weights.shape[0]] @ weights[:, :, 0]
+        hidden = np.array([0.9 * hidden[0], *change])  # the filter of u = 0, then the change just predicted
+        x = x + change
+        x[0] = (x[0] + np.pi) % (2 * np.pi) - np.pi
+        np.testing.assert_allclose(imagined.states[k + 1, observed], x, rtol=1e-12, atol=1e-12)
