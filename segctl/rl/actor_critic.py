@@ -33,14 +33,7 @@ from segctl.rl.features import (
     separable_features,
     window_sizes,
 )
-from segctl.rl.learned_model import (
-    LearnedModel,
-    decoded_observation,
-    model_features,
-    model_scratch_sizes,
-    no_model,
-    predicted_change,
-)
+from segctl.rl.learned_model import LearnedModel, model_step, model_step_work, no_model
 from segctl.rl.learners import learner_for
 from segctl.rl.learning_step import actor_step
 from segctl.rl.process_model import model_work
@@ -181,66 +174,6 @@ def learner_observations(states: np.ndarray, settings: LearnerSettings) -> np.nd
     out = np.empty((states.shape[0], settings.grid.dimensions))
     learner_observations_of(np.ascontiguousarray(states), settings.observed_indices, settings.encoder.record(), out)
     return out
-
-
-class ModelStepWork(NamedTuple):
-    observation: np.ndarray  # the model's variables: the observed ones, or (on a code) the code it carries
-    hidden: np.ndarray  # the model's input filters, h
-    change: np.ndarray
-    decoded: np.ndarray  # on a code: the reward's variables read from it
-    indices: np.ndarray
-    values: np.ndarray
-    scratch: np.ndarray
-    starts: np.ndarray
-
-
-@njit(cache=True)
-def model_step_work(plant: PlantRecord, model: LearnedModel) -> ModelStepWork:
-    dims = model.low.shape[0]
-    size, widest = model_scratch_sizes(model.grid, dims, model.hidden_start.shape[0])
-    return ModelStepWork(np.empty(dims), model.hidden_start.copy(), np.empty(dims), np.empty(plant.observed.shape[0]),
-                         np.empty(size, dtype=np.int64), np.empty(size), np.empty((dims, widest)),
-                         np.empty(dims, dtype=np.int64))
-
-
-@njit(cache=True)
-def model_step(
-    x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel, model_grid: GridRecord, work: ModelStepWork
-) -> bool:
-    """x_{k+1} by the learned model instead of the simulator: its observed entries move by the predicted
-    change (alpha wrapped), or on a code the code moves and the observed entries are decoded from it;
-    the others stay, the model's input filters and history advance. False where the prediction
-    leaves the model's trust box. `model_grid` is model.grid, read once per trial (each read of a
-    record's record builds it anew)."""
-    coded = model.decoder.shape[0] > 0
-    if not coded:
-        observe(x, plant.observed, work.observation)
-    n = model_features(work.observation, work.hidden, model_grid, work.indices, work.values, work.scratch,
-                       work.starts)
-    predicted_change(model.weights, work.indices, work.values, n, u, work.change)
-    filters = model.poles.shape[0]
-    for i in range(filters):
-        work.hidden[i] = model.poles[i] * work.hidden[i] + (1.0 - model.poles[i]) * u
-    for j in range(work.hidden.shape[0] - filters):  # the history: the change just predicted
-        work.hidden[filters + j] = work.change[j]
-    trusted = True
-    for j in range(work.observation.shape[0]):
-        value = work.observation[j] + work.change[j]
-        if not coded and plant.observed[j] == 0:
-            value = wrapped(value)
-        work.observation[j] = value
-        if not (model.low[j] <= value <= model.high[j]):
-            trusted = False
-    if coded:
-        n = model_features(work.observation, work.hidden, model_grid, work.indices, work.values, work.scratch,
-                           work.starts)
-        decoded_observation(model.decoder, work.indices, work.values, n, work.decoded)
-        for j in range(plant.observed.shape[0]):
-            x[plant.observed[j]] = work.decoded[j]
-    else:
-        for j in range(plant.observed.shape[0]):
-            x[plant.observed[j]] = work.observation[j]
-    return trusted
 
 
 @njit(cache=True)
