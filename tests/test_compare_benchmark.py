@@ -26,7 +26,7 @@ def compare(out: Path, *args: str) -> subprocess.CompletedProcess[str]:
 
 def test_quick_path_on_a_tiny_budget_then_resume(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    methods = ["segctl", "segctl-mlac", "sysid-lqr", "sb3-sac-hr", "sb3-ppo"]  # PPO: its rollout spans trials
+    methods = ["segctl", "segctl-mlac", "sysid-lqr", "sb3-sac", "sb3-ppo"]  # PPO: its rollout spans trials
     result = compare(out, "--tasks", "link-wheel", "--ac-trials", "3", "--peer-trials", "2", "--methods", *methods,
                      "--export-runs", str(tmp_path / "runs"))
     assert result.returncode == 0, result.stderr
