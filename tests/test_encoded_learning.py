@@ -142,7 +142,8 @@ def test_train_ac_with_encoder_through_the_cli(segctl, runs_dir: Path, sae_run: 
     segctl("evaluate", run.name, "--set", "random_starts=1", check=True)
 
 
-def test_encoder_bad_input(segctl, runs_dir: Path, sae_run: Path) -> None:
+def test_encoder_bad_input(segctl_in_process, runs_dir: Path, sae_run: Path) -> None:
+    segctl = segctl_in_process  # refusals: no process of their own
     drl = ["--config", CONFIGS / "drl.toml", "--set", "trials=2"]
     collect_run = run_dirs(runs_dir, "collect")[0].name
     cases = [
