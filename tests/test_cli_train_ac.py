@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import CONFIGS, REPO, assert_input_error, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs
 
 from segctl.errors import InputError
 from segctl.rl.policy import load_policy
@@ -103,16 +103,16 @@ def test_bad_train_ac_config_exits_2(segctl, runs_dir: Path, arguments: list[str
 def test_resume_refusals(segctl, runs_dir: Path) -> None:
     segctl("collect", "--set", "duration=1", check=True)
     (collect_run,) = run_dirs(runs_dir, "collect")
-    result = segctl("train-ac", "--resume", collect_run.name)
+    result = in_process(runs_dir, "train-ac", "--resume", collect_run.name)  # refusals need no process
     assert_input_error(result, "is a collect run; expected train-ac")
     segctl("train-ac", *QUICK, check=True)
     (run,) = run_dirs(runs_dir, "train-ac")
     before = (run / "metrics.jsonl").read_text()
-    result = segctl("train-ac", "--resume", run.name, "--set", "trials=25", "--set", "learning.actor_rate=0.5",
-                    "--config", CONFIGS / "ac-link.toml")
+    result = in_process(runs_dir, "train-ac", "--resume", run.name, "--set", "trials=25", "--set",
+                        "learning.actor_rate=0.5", "--config", CONFIGS / "ac-link.toml")
     assert_input_error(result, "config differs")
     assert (run / "metrics.jsonl").read_text() == before
-    assert segctl("train-ac", "--resume", "nonexistent").returncode == 2
+    assert in_process(runs_dir, "train-ac", "--resume", "nonexistent").returncode == 2
 
 
 def test_a_larger_trials_extends_a_completed_run_as_if_it_had_run_on(segctl, runs_dir: Path) -> None:
@@ -153,10 +153,10 @@ def test_pickled_policy_is_refused(tmp_path: Path) -> None:
 
 def test_evaluate_refuses_wrong_runs(segctl, runs_dir: Path) -> None:
     segctl("collect", "--set", "duration=1", check=True)
-    result = segctl("evaluate", "latest")
+    result = in_process(runs_dir, "evaluate", "latest")  # refusals need no process
     assert_input_error(result, "no completed train-ac run")
     (collect_run,) = run_dirs(runs_dir, "collect")
-    result = segctl("evaluate", collect_run.name)
+    result = in_process(runs_dir, "evaluate", collect_run.name)
     assert_input_error(result, "expected train-ac")
     assert not run_dirs(runs_dir, "evaluate")
 
