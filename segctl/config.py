@@ -388,6 +388,12 @@ class TrainAcConfig(StrictModel):
     eval_every: Count = Field(5, description="greedy evaluation every K trials")
     checkpoint_every: Count = 50
     observed: list[str] = Field(default_factory=lambda: ["alpha", "alpha_dot"], min_length=1, max_length=4)
+    input_memory: list[Annotated[float, Field(ge=0, lt=1)]] = Field(
+        default_factory=list, max_length=4,
+        description="poles rho of first-order filters of the learner's own input, h+ = rho h + (1 - rho) u (zero at "
+        "a trial's start), which the learner observes after `observed`: features.counts, ranges and widths have an "
+        "entry for each (h stays within [-u_max, u_max]); the reward does not see them",
+    )
     features: FeatureConfig = Field(default_factory=FeatureConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
     learning: LearningConfig = Field(default_factory=LearningConfig)

@@ -23,7 +23,7 @@ def load_encoder(model_run: Run, config: TrainAcConfig) -> tuple[EncoderArrays, 
     model, description = load_model(model_run.path)
     if model.layers[0] != 4:
         raise InputError(f"encoder {model_run.id} takes {model.layers[0]} inputs; the segway state has 4")
-    dims = len(config.features.counts)
+    dims = len(config.features.counts) - len(config.input_memory)  # the memory's entries come after the code's
     if model.code_size != dims:
         raise InputError(
             f"encoder {model_run.id} has a {model.code_size}-D code but features.counts has {dims} entries"

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from segctl.config import TrainAcConfig, validate_config
+from segctl.errors import InputError
 from segctl.rl.actor_critic import ActorCritic, trace_window
 from segctl.rl.policy import RbfPolicy, env_for, rollout
 from segctl.rl.training import Trainer, learner_settings
@@ -31,11 +32,13 @@ def dense_algorithm_1(config: TrainAcConfig, settings, exploration: np.ndarray, 
     vartheta = np.zeros(grid.size) if vartheta is None else vartheta.copy()
     trace = np.zeros(grid.size)
     idx = observed_indices(config.observed)
+    poles = np.array(config.input_memory)
+    memory = np.zeros(len(poles))  # h_0: the input memory at rest
 
     def phi(state: np.ndarray) -> np.ndarray:
         observation = state[idx].copy()
         observation[0] = (observation[0] + np.pi) % (2 * np.pi) - np.pi
-        return grid.dense(observation)
+        return grid.dense(np.concatenate([observation, memory]))
 
     def sat(value: float) -> float:
         return float(np.clip(value, -u_max, u_max))
@@ -48,6 +51,7 @@ def dense_algorithm_1(config: TrainAcConfig, settings, exploration: np.ndarray, 
     for k in range(1, settings.steps + 1):
         x = integrate(x, u, settings.sample_time, settings.substeps, INTEGRATORS.index(settings.integrator),
                       settings.segway)  # apply u_{k-1}
+        memory = poles * memory + (1 - poles) * u  # h_k remembers u_{k-1}
         observed = x[idx].copy()
         observed[0] = (observed[0] + np.pi) % (2 * np.pi) - np.pi
         reward = -observed @ q @ observed - config.reward.input_weight * u * u  # Eq. 3.1.6
@@ -75,6 +79,34 @@ def test_kernel_matches_dense_algorithm_1() -> None:
     assert np.abs(theta).max() > 1e-3 and np.abs(vartheta).max() > 1e-5  # the step did learn
     np.testing.assert_allclose(learner.critic, theta, rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(learner.actor, vartheta, rtol=1e-10, atol=1e-13)
+
+
+def test_kernel_with_an_input_memory_matches_dense_algorithm_1_on_the_filtered_inputs() -> None:
+    """The learner observes (alpha, alpha_dot, h) with h_k = rho h_{k-1} + (1 - rho) u_{k-1}, h_0 = 0."""
+    data = {**SMALL, "input_memory": [0.6],
+            "features": {"counts": [5, 4, 3], "ranges": [[-1.0, 1.0], [-6.0, 6.0], [-5.0, 5.0]],
+                         "widths": [0.2, 4.0, 6.0], "active": 5}}
+    config = validate_config(TrainAcConfig, data)
+    settings = learner_settings(config)
+    exploration = np.random.default_rng(5).normal(0, 1.5, settings.steps + 1)
+    learner = ActorCritic(settings)
+    learner.trial(np.array(config.trial.start_state), exploration, 4.0, learn=True)
+    theta, vartheta = dense_algorithm_1(config, settings, exploration, 4.0)
+    slower = dense_algorithm_1(config.model_copy(update={"input_memory": [0.95]}), settings, exploration, 4.0)[0]
+    assert np.abs(theta - slower).max() > 1e-3  # what the memory holds changes what the critic learns
+    np.testing.assert_allclose(learner.critic, theta, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(learner.actor, vartheta, rtol=1e-10, atol=1e-13)
+
+
+def test_input_memory_needs_its_grid_dimensions() -> None:
+    three = {"counts": [5, 4, 3], "ranges": [[-1.0, 1.0], [-6.0, 6.0], [-5.0, 5.0]], "widths": [0.2, 4.0, 6.0]}
+    with pytest.raises(ValueError, match=r"features.counts has 2 entries, but the learner observes 3 variables: "
+                                         r"\['alpha', 'alpha_dot'\] and 1 input memory"):
+        learner_settings(validate_config(TrainAcConfig, {**SMALL, "input_memory": [0.6]}))
+    with pytest.raises(ValueError, match=r"features.counts has 3 entries, but the learner observes 2 variables"):
+        learner_settings(validate_config(TrainAcConfig, {**SMALL, "features": three}))
+    with pytest.raises(InputError, match=r"input_memory.0: Input should be less than 1 \(got 1.0\)"):
+        validate_config(TrainAcConfig, {**SMALL, "input_memory": [1.0]})
 
 
 def test_kernel_matches_dense_algorithm_1_on_the_thesis_grid_over_whole_trials() -> None:
@@ -167,3 +199,24 @@ def test_rollout_path_reproduces_the_greedy_kernel() -> None:
     trajectory = rollout(policy, env_for(config), np.array(config.trial.start_state))
     np.testing.assert_allclose(trajectory.states, greedy.states, rtol=1e-7, atol=1e-9)
     assert trajectory.total_reward == pytest.approx(greedy.total_reward, rel=1e-7)
+
+
+def test_rollout_path_reproduces_the_greedy_kernel_with_an_input_memory() -> None:
+    """The policy's memory advances as the kernel's and starts from rest in every episode."""
+    data = {**LINK, "trials": 30, "input_memory": [0.9],
+            "features": {"counts": [30, 30, 9], "ranges": [[-3.141592653589793, 3.141592653589793], [-25.0, 25.0],
+                                                           [-5.0, 5.0]], "widths": [0.035, 2.5, 1.0]}}
+    config = validate_config(TrainAcConfig, data)
+    trainer, _ = train(config)
+    greedy = trainer.learner.greedy_trial(np.array(config.trial.start_state))
+    policy = RbfPolicy(trainer.settings.grid, trainer.learner.actor, trainer.learner.critic,
+                       tuple(config.observed), 5.0, EncoderArrays.none(), {}, np.array([0.9]))
+    env = env_for(config)
+    for _ in range(2):  # the second episode starts from rest again
+        trajectory = rollout(policy, env, np.array(config.trial.start_state))
+        np.testing.assert_allclose(trajectory.states, greedy.states, rtol=1e-7, atol=1e-9)
+    expected = np.zeros(1)
+    for u in trajectory.inputs:
+        expected = 0.9 * expected + 0.1 * u
+    np.testing.assert_allclose(policy.memory, expected, rtol=1e-7, atol=1e-9)
+    assert np.abs(policy.memory).max() > 1e-3

@@ -258,6 +258,10 @@ CATALOGUE: list[tuple[list[str], int, str]] = [
     # train-ac
     (["train-ac", "--set", "features.counts=[30, 30, 30]"], 2, "ranges has 2 entries but counts has 3"),
     (["train-ac", "--set", "features.counts=[0, 30]"], 2, "features.counts.0"),
+    (["train-ac", "--set", "features.counts=[30, 30, 30]", "--set", "features.ranges=[[-3, 3], [-25, 25], [-25, 25]]",
+      "--set", "features.widths=[0.035, 2.5, 2.5]"], 2, "features.counts has 3 entries, but the learner observes 2"),
+    (["train-ac", "--set", "input_memory=[0.9]"], 2, "observes 3 variables: ['alpha', 'alpha_dot'] and 1 input memory"),
+    (["train-ac", "--set", "input_memory=[1.5]"], 2, "input_memory.0: Input should be less than 1"),
     (["train-ac", "--set", "features.widths=[-1, 2.5]"], 2, "features.widths"),
     (["train-ac", "--set", "observed=[\"theta\", \"alpha_dot\"]"], 2, "do not exist"),
     (["train-ac", "--set", "observed=[\"alpha\", \"alpha\"]"], 2, "repeat"),
@@ -274,6 +278,8 @@ CATALOGUE: list[tuple[list[str], int, str]] = [
     (["train-ac", "--encoder", "{collect}", "--config", CONFIGS / "drl.toml"], 2, "expected train-sae"),
     (["train-ac", "--encoder", "{corrupt_model}", "--config", CONFIGS / "drl.toml"], 2, "corrupt or not a plain state_dict"),
     (["train-ac", "--encoder", "{encoder}", "--config", CONFIGS / "ac-link.toml"], 2, "3-D code but features.counts has 2"),
+    (["train-ac", "--encoder", "{encoder}", "--config", CONFIGS / "drl.toml", "--set", "input_memory=[0.9]",
+      "--set", "features.counts=[12, 12, 12, 5]"], 2, "input_memory on a code (train-ac --encoder) is not supported"),
     # train-sae
     (["train-sae", *SAE_FAST], 2, "needs --data"),
     (["train-sae", "--data", "{missing}", *SAE_FAST], 2, "data file not found"),

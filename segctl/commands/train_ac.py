@@ -19,8 +19,14 @@ from segctl.progress import progress_bar
 from segctl.rl.actor_critic import trace_window
 from segctl.rl.features import RbfGrid
 from segctl.rl.learners import learner_for
-from segctl.rl.policy import save_policy
-from segctl.rl.training import Trainer, build_grid, check_extra_state, learner_settings
+from segctl.rl.policy import RbfPolicy, save_policy
+from segctl.rl.training import (
+    Trainer,
+    build_grid,
+    check_extra_state,
+    check_observation_layout,
+    learner_settings,
+)
 from segctl.runner import (
     Context,
     Plan,
@@ -83,6 +89,7 @@ def prepare(
             raise InputError("--resume continues with the encoder the run was started with; drop --encoder")
         return _prepare_resume(context, resume, config_path, overrides, seed)
     config = load_config(TrainAcConfig, config_path, overrides, seed, preset)
+    _check_layout(config, on_code=encoder is not None)
     parents: list[str] = []
     arrays, ranges, encoder_run = None, None, None
     if encoder is not None:
@@ -143,6 +150,13 @@ def _needs(config: TrainAcConfig) -> list[Need]:
     ) + (learner.memory(config) if learner.memory is not None else [])
 
 
+def _check_layout(config: TrainAcConfig, on_code: bool) -> None:
+    try:
+        check_observation_layout(config, on_code)
+    except ValueError as error:
+        raise InputError(str(error)) from None
+
+
 def _check_grid(config: TrainAcConfig, ranges: list[tuple[float, float]] | None) -> RbfGrid:
     """Build the grid before claiming a run, so layout errors exit 2 with nothing written."""
     try:
@@ -185,11 +199,11 @@ def run_train_ac(
     run.sync_metrics()
     save_checkpoint(checkpoint_path, trainer.state())
     encoder = encoder or EncoderArrays.none()
-    save_policy(
-        run.artifact("policy.npz"), grid, trainer.learner.actor, trainer.learner.critic,
-        config.observed, config.segway.max_input, encoder,
+    save_policy(run.artifact("policy.npz"), RbfPolicy(
+        grid, trainer.learner.actor, trainer.learner.critic, tuple(config.observed), config.segway.max_input, encoder,
         {"run": run.id, "encoder_run": encoder_run, "trials": trainer.trials_done},
-    )
+        np.array(config.input_memory, dtype=np.float64),
+    ))
     if trainer.last_greedy is not None:
         greedy = trainer.last_greedy
         write_npz_atomic(run.artifact("final_greedy.npz"),

@@ -165,8 +165,8 @@ def _policy_maps(run: Run, folder: Path, prefix: str) -> list[Figure]:
     for i, alpha_dot in enumerate(alpha_dots):
         for j, alpha in enumerate(alphas):
             state = np.array([alpha, 0.0, alpha_dot, 0.0])
-            critic[i, j] = policy.value(state)
-            actor[i, j] = policy.input(state)
+            critic[i, j] = policy.value(state)  # with an input memory: at rest, h = 0
+            actor[i, j] = policy.input_for(policy.observation(state))
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, values, title in ((axes[0], critic, "critic V(x)"), (axes[1], actor, "actor π(x)")):
         image = ax.pcolormesh(alphas, alpha_dots, values, shading="auto", cmap="viridis")
@@ -175,6 +175,8 @@ def _policy_maps(run: Run, folder: Path, prefix: str) -> list[Figure]:
         ax.set_ylabel("α̇ [rad/s]")
         ax.set_title(title)
     slice_note = "" if set(policy.observed) <= {"alpha", "alpha_dot"} and not policy.encoder.enabled else " (β = β̇ = 0)"
+    if len(policy.input_memory):
+        slice_note += " (input memory h = 0)"
     figures = [(_save(fig, folder, f"{prefix}-maps.png"),
                 f"Critic and actor over link angle and velocity{slice_note} (thesis Figure 3.3).")]
     grid = policy.grid
@@ -185,7 +187,13 @@ def _policy_maps(run: Run, folder: Path, prefix: str) -> list[Figure]:
         variance = grid.widths[d]
         raw = np.exp(-((xs[:, None] - centres[None, :]) ** 2) / (2 * variance))
         ax.plot(xs, raw / raw.sum(axis=1, keepdims=True), lw=0.8)
-        name = f"code {d + 1}" if policy.encoder.enabled else LABELS.get(policy.observed[d], policy.observed[d])
+        seen = grid.dimensions - len(policy.input_memory)
+        if d >= seen:
+            name = f"input memory (ρ = {policy.input_memory[d - seen]:g})"
+        elif policy.encoder.enabled:
+            name = f"code {d + 1}"
+        else:
+            name = LABELS.get(policy.observed[d], policy.observed[d])
         ax.set_title(f"{name}: {len(centres)} centres, B = {variance:.3g}", fontsize=9)
     figures.append((_save(fig, folder, f"{prefix}-rbfs.png"),
                     "The normalised RBFs along each dimension of the grid (thesis Figures 3.2, 3.7, 5.1 to 5.3)."))

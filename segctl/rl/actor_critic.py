@@ -109,15 +109,17 @@ class LearnerSettings:
     integrator: str = "rk4"
     trace_update: str = "pending"
     model_critic_rate: float = 0.0
+    input_memory: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the memory's poles rho_i
 
     def plant(self) -> PlantRecord:
         if self.encoder.enabled:  # a code has no angles
             periodic = np.zeros(self.encoder.code_size, dtype=np.bool_)
         else:
             periodic = np.asarray(self.observed_indices) == 0
+        periodic = np.concatenate([periodic, np.zeros(len(self.input_memory), dtype=np.bool_)])
         return PlantRecord(self.segway, self.sample_time, self.substeps, self.steps, self.observed_indices,
                            self.state_weights, self.input_weight, periodic, INTEGRATORS.index(self.integrator),
-                           float(self.segway[U_MAX_INDEX]))
+                           float(self.segway[U_MAX_INDEX]), np.asarray(self.input_memory, dtype=np.float64))
 
     def learner(self) -> LearnerRecord:
         """The real trial's rates (no Dyna-style critic steps there)."""
@@ -160,6 +162,23 @@ def learner_observation(
         encode_state_into(full, encoder, out, work)
     else:
         observe(state, observed, out)
+
+
+@njit(cache=True)
+def remember_input(memory: np.ndarray, poles: np.ndarray, u: float) -> None:
+    """h_{i,k+1} = rho_i h_{i,k} + (1 - rho_i) u_k: the learner's memory of its own input (`input_memory`;
+    zero at a trial's start). With it a link-only learner can tell what its inputs drove that it does
+    not see (the wheel's velocity), as an observer would."""
+    for i in range(poles.shape[0]):
+        memory[i] = poles[i] * memory[i] + (1.0 - poles[i]) * u
+
+
+@njit(cache=True)
+def append_memory(memory: np.ndarray, out: np.ndarray) -> None:
+    """The memory as the last entries of what the learner observes (after the observed variables)."""
+    first = out.shape[0] - memory.shape[0]
+    for i in range(memory.shape[0]):
+        out[first + i] = memory[i]
 
 
 @njit(cache=True)
@@ -222,7 +241,9 @@ def run_trial(
     exploration = start.exploration
     out.states[0] = start.state
     x = out.states[0]
+    memory = np.zeros(plant.memory_poles.shape[0])
     learner_observation(x, plant.observed, encoder, previous_observation, encoding)
+    append_memory(memory, previous_observation)
     coded_model = imagined and model.decoder.shape[0] > 0  # the model carries the code itself
     if coded_model:
         step_work.observation[:] = previous_observation
@@ -233,6 +254,7 @@ def run_trial(
 
     for k in range(1, plant.steps + 1):
         out.inputs[k - 1] = u
+        remember_input(memory, plant.memory_poles, u)
         if imagined:  # the model moves x_{k-1}'s copy in out.states[k] in place: no array per step
             out.states[k] = x
             x = out.states[k]
@@ -249,6 +271,7 @@ def run_trial(
             observation[:] = step_work.observation
         else:
             learner_observation(x, plant.observed, encoder, observation, encoding)
+            append_memory(memory, observation)
         n = separable_features(observation, grid, indices, values, factors, starts)
         value = linear_value(critic, indices, values, n)  # V(x_k) = theta_k' phi(x_k) (Eq. 2.1.18)
         previous_value = linear_value(critic, prev_indices, prev_values, n_prev)

@@ -9,7 +9,7 @@ plain arrays only, loaded with `allow_pickle=False`.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -31,12 +31,14 @@ POLICY_FORMAT = 1
 
 class Policy(Protocol):
     def input(self, state: np.ndarray) -> float:
-        """The input u for a full state [alpha, beta, alpha_dot, beta_dot]."""
+        """The input u for a full state [alpha, beta, alpha_dot, beta_dot] (a policy with a memory may also
+        have `reset()`, which `rollout` calls at the start of each episode)."""
 
 
 @dataclass
 class RbfPolicy:
-    """pi(x) = sat(vartheta' phi(x)) (Eq. 2.1.19), phi on the observed variables or the code."""
+    """pi(x) = sat(vartheta' phi(x)) (Eq. 2.1.19), phi on the observed variables or the code, and the
+    learner's input memory h when it has one (config's `input_memory`; rl/actor_critic.py)."""
 
     grid: RbfGrid
     actor: np.ndarray
@@ -45,18 +47,35 @@ class RbfPolicy:
     u_max: float
     encoder: EncoderArrays
     metadata: dict[str, Any]
+    input_memory: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the memory's poles rho_i
+    memory: np.ndarray = field(init=False)  # h, zero at an episode's start
+
+    def __post_init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """The start of an episode: the input memory at rest, as in a learning trial."""
+        self.memory = np.zeros(len(self.input_memory))
 
     def observation(self, state: np.ndarray) -> np.ndarray:
+        """What the learner observes: the observed variables (or the code), then the input memory."""
         full = np.asarray(state, dtype=np.float64)
         if self.encoder.enabled:
-            return self.encoder.encode(with_wrapped_link_angle(full))[0]
-        out = np.empty(len(self.observed))
-        observe(full, observed_indices(self.observed), out)
-        return out
+            seen = self.encoder.encode(with_wrapped_link_angle(full))[0]
+        else:
+            seen = np.empty(len(self.observed))
+            observe(full, observed_indices(self.observed), seen)
+        return np.concatenate([seen, self.memory])
+
+    def input_for(self, observation: np.ndarray) -> float:
+        """sat(vartheta' phi(observation)), changing nothing."""
+        return float(np.clip(self.grid.values_sparse(self.actor, observation), -self.u_max, self.u_max))
 
     def input(self, state: np.ndarray) -> float:
-        value = self.grid.values_sparse(self.actor, self.observation(state))
-        return float(np.clip(value, -self.u_max, self.u_max))
+        """The input for the next step of an episode; the memory then remembers it."""
+        u = self.input_for(self.observation(state))
+        self.memory = self.input_memory * self.memory + (1.0 - self.input_memory) * u
+        return u
 
     def value(self, state: np.ndarray) -> float:
         return self.grid.values_sparse(self.critic, self.observation(state))
@@ -151,6 +170,8 @@ def lqr_return(trained: TrainAcConfig) -> float:
 def rollout(policy: Policy, env: SegwayEnv, start_state: np.ndarray) -> Trajectory:
     """One greedy episode of `policy` in `env` from `start_state`."""
     env.reset(options={"state": np.asarray(start_state, dtype=np.float64)})
+    if hasattr(policy, "reset"):  # a policy with a memory starts each episode from rest
+        policy.reset()
     states = [env.state.copy()]
     inputs, rewards = [], []
     truncated = False
@@ -163,29 +184,22 @@ def rollout(policy: Policy, env: SegwayEnv, start_state: np.ndarray) -> Trajecto
     return Trajectory(np.array(states), np.array(inputs), np.array(rewards))
 
 
-def save_policy(
-    path: Path,
-    grid: RbfGrid,
-    actor: np.ndarray,
-    critic: np.ndarray,
-    observed: list[str],
-    u_max: float,
-    encoder: EncoderArrays,
-    metadata: dict[str, Any],
-) -> None:
+def save_policy(path: Path, policy: RbfPolicy) -> None:
     """Write policy.npz (plain arrays only) in one atomic write."""
+    grid, encoder = policy.grid, policy.encoder
     write_npz_atomic(path, dict(
         format=np.array(POLICY_FORMAT),
-        actor=actor, critic=critic,
+        actor=policy.actor, critic=policy.critic,
         lows=grid.lows, highs=grid.highs, counts=grid.counts, widths=grid.widths, active=grid.active,
         taper=np.array(grid.taper),
-        observed=np.array(observed, dtype=np.str_),
-        u_max=np.array(u_max),
+        observed=np.array(policy.observed, dtype=np.str_),
+        u_max=np.array(policy.u_max),
+        input_memory=np.asarray(policy.input_memory, dtype=np.float64),
         encoder_weights=encoder.weights, encoder_biases=encoder.biases, encoder_shapes=encoder.shapes,
         encoder_activation=np.array(encoder.activation),
         encoder_mean=encoder.input_mean, encoder_scale=encoder.input_scale, encoder_skip=encoder.skip,
         encoder_transform_scales=encoder.transform_scales,
-        metadata=np.array(json.dumps(metadata)),
+        metadata=np.array(json.dumps(policy.metadata)),
     ))
 
 
@@ -232,5 +246,13 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray]) -> RbfPolicy:
         scales = encoder.transform_scales
         if scales.shape not in ((0,), (inputs,)) or not (np.isfinite(scales).all() and (scales > 0).all()):
             raise ValueError(f"the encoder's transform scales {scales.tolist()[:8]} are not {inputs} positive numbers")
+    memory = arrays["input_memory"] if "input_memory" in arrays else np.zeros(0)  # files before it had none
+    if memory.ndim != 1 or not ((memory >= 0) & (memory < 1)).all():
+        raise ValueError(f"the input memory's poles {memory.tolist()[:8]} are not in [0, 1)")
+    seen = int(encoder.shapes[-1, 0]) if encoder.enabled else len(observed)
+    if len(counts) != seen + len(memory):
+        raise ValueError(f"the grid has {len(counts)} dimensions for {seen} observed (or code) variables and "
+                         f"{len(memory)} input memories")
     metadata = json.loads(str(arrays["metadata"])) if "metadata" in arrays else {}
-    return RbfPolicy(grid, arrays["actor"], arrays["critic"], observed, float(arrays["u_max"]), encoder, metadata)
+    return RbfPolicy(grid, arrays["actor"], arrays["critic"], observed, float(arrays["u_max"]), encoder, metadata,
+                     memory)

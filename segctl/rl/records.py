@@ -22,6 +22,7 @@ class PlantRecord(NamedTuple):
     periodic: np.ndarray  # bool per learner dimension: an angle, whose differences wrap
     integrator: int  # index in segway.dynamics.INTEGRATORS
     u_max: float  # the input's bound
+    memory_poles: np.ndarray  # rho_i of the learner's input memory, appended to its observation (rl/actor_critic.py)
 
 
 class LearnerRecord(NamedTuple):

@@ -64,10 +64,26 @@ def auto_widths(lows: list[float], highs: list[float], counts: list[int], overla
     return widths
 
 
+def check_observation_layout(config: TrainAcConfig, on_code: bool) -> None:
+    """ValueError unless features.counts has an entry for each variable the learner observes: the observed
+    ones and the input memory (on a code, encoder.py checks the code's size)."""
+    memory = len(config.input_memory)
+    if on_code:
+        if memory:
+            raise ValueError("input_memory on a code (train-ac --encoder) is not supported yet: set input_memory = []")
+        return
+    observes = len(config.observed) + memory
+    if len(config.features.counts) != observes:
+        inputs = f" and {memory} input memor{'y' if memory == 1 else 'ies'}" if memory else ""
+        raise ValueError(f"features.counts has {len(config.features.counts)} entries, but the learner observes "
+                         f"{observes} variables: {config.observed}{inputs}")
+
+
 def learner_settings(
     config: TrainAcConfig, encoder: EncoderArrays | None = None, grid: RbfGrid | None = None
 ) -> LearnerSettings:
     encoder = encoder or EncoderArrays.none()
+    check_observation_layout(config, encoder.enabled)
     grid = grid or build_grid(config)
     indices = observed_indices(config.observed)
     learning = config.learning
@@ -97,6 +113,7 @@ def learner_settings(
         replay_critic_rate=config.replay.critic_rate,
         replay_actor_rate=config.replay.actor_rate,
         arrays=extra_state_shapes(config),
+        input_memory=np.array(config.input_memory, dtype=np.float64),
     )
 
 

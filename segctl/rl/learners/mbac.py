@@ -80,6 +80,14 @@ def options(config: TrainAcConfig) -> MbacOptions:
     return parsed
 
 
+def modelled_dims(config: TrainAcConfig) -> int:
+    """How many variables the model predicts: the observed ones, or the code's (never the input memory,
+    which the learner computes itself)."""
+    if options(config).model_space == "observed":
+        return len(config.observed)
+    return len(config.features.counts) - len(config.input_memory)
+
+
 def model_grid(config: TrainAcConfig, learner_grid: RbfGrid) -> RbfGrid:
     """The model's own coarse grid over `model_ranges` or the learner's feature ranges (std = one spacing)."""
     from segctl.rl.features import RbfGrid
@@ -89,7 +97,8 @@ def model_grid(config: TrainAcConfig, learner_grid: RbfGrid) -> RbfGrid:
     if opts.model_ranges is not None:
         lows, highs = [low for low, _ in opts.model_ranges], [high for _, high in opts.model_ranges]
     else:
-        lows, highs = [float(low) for low in learner_grid.lows], [float(high) for high in learner_grid.highs]
+        dims = modelled_dims(config)
+        lows, highs = [float(low) for low in learner_grid.lows[:dims]], [float(high) for high in learner_grid.highs[:dims]]
     counts = [opts.model_counts] * len(lows)
     return RbfGrid.build(lows, highs, counts, auto_widths(lows, highs, counts, 1.0), [opts.model_active] * len(lows))
 
@@ -99,7 +108,7 @@ def model_size(config: TrainAcConfig) -> tuple[int, int]:
     from segctl.rl.learned_model import model_rows
 
     opts = options(config)
-    dims = len(config.observed) if opts.model_space == "observed" else len(config.features.counts)
+    dims = modelled_dims(config)
     hidden = len(opts.input_filters) + (dims if opts.history else 0)
     return model_rows(dims, hidden, opts.model_counts ** dims), dims
 
@@ -115,7 +124,7 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
 
 def check(config: TrainAcConfig) -> None:
     opts = options(config)
-    dims = len(config.observed) if opts.model_space == "observed" else len(config.features.counts)
+    dims = modelled_dims(config)
     if opts.model_ranges is not None:
         if len(opts.model_ranges) != dims:
             raise ValueError(f"learner.model_ranges needs {dims} [low, high] pairs, one per modelled variable; "
