@@ -25,6 +25,8 @@ from segctl.rl.learned_model import (
     filtered_inputs,
     last_changes,
     least_squares_weights,
+    model_step,
+    model_step_work,
     observed_variables,
     one_step_error,
     trial_rows,
@@ -258,6 +260,18 @@ def test_a_model_of_the_code_decodes_the_reward_and_never_calls_the_simulator() 
     decoder = decoder_weights(gram, data.rows[:, :m].T @ observed[:-1], 1e-3)
     model = LearnedModel(least_squares_weights(gram, cross, 1e-3), grid.record(), np.full(3, -1e9), np.full(3, 1e9),
                          np.zeros(0), np.zeros(0), decoder)
+
+    # one model step from each real state and its code, with the real input: the decoded velocities
+    # track the plant (alpha, which wraps in this falling trial and jumps the code, is not asserted)
+    plant, work = learner.settings.plant(), model_step_work(learner.settings.plant(), model)
+    predicted = np.empty((400, 4))
+    for k in range(400):
+        work.observation[:] = codes[k]
+        predicted[k] = real.states[k]
+        model_step(predicted[k], real.inputs[k], plant, model, model.grid, work)
+    error = np.sqrt(np.mean((predicted[:, 2:] - real.states[1:, 2:]) ** 2, axis=0))
+    change = np.sqrt(np.mean(np.diff(real.states[:, 2:], axis=0) ** 2, axis=0))
+    assert (error < 0.1 * change).all(), (error, change)
 
     broken = np.full_like(learner.settings.segway, np.nan)
     broken[U_MAX_INDEX] = learner.settings.segway[U_MAX_INDEX]
