@@ -15,6 +15,7 @@ reward. ms per trial is only meaningful with --jobs 1 (one learner on the machin
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import time
@@ -25,12 +26,15 @@ from typing import Any
 import numpy as np
 
 from segctl.config import TrainAcConfig, apply_overrides, read_toml, validate_config
+from segctl.rl.actor_critic import ActorCritic
 from segctl.rl.policy import env_for, lqr_baseline, rollout
 from segctl.rl.training import Trainer, learner_settings
+from segctl.segway.angles import wrap_angle
 from segctl.stats import describe
 
 
-def train_one(preset: str, overrides: list[str], seed: int, encoder: str | None = None) -> dict[str, Any]:
+def train_one(preset: str, overrides: list[str], seed: int, encoder: str | None = None,
+              hold: float | None = None) -> dict[str, Any]:
     config = validate_config(TrainAcConfig, apply_overrides(read_toml(Path(preset)), overrides + [f"seed={seed}"]))
     if encoder:  # Algorithm 3: the frozen encoder of a train-sae run in the store ($SEGCTL_RUNS_DIR or ./runs)
         from segctl.commands.common import usable_run
@@ -52,6 +56,13 @@ def train_one(preset: str, overrides: list[str], seed: int, encoder: str | None 
     first = summary["first_balanced_trial"]
     summary["seconds_to_balance"] = None if first is None else float(sum(learning_seconds[:first]))
     summary["wall_seconds"] = time.perf_counter() - started
+    if hold:  # the final greedy policy for `hold` seconds: does it keep balancing after the trial's end?
+        held_config = config.model_copy(update={"trial": config.trial.model_copy(update={"duration": hold})})
+        held = ActorCritic(dataclasses.replace(settings, steps=int(round(hold / config.trial.sample_time))),
+                           critic=trainer.learner.critic, actor=trainer.learner.actor)
+        states = held.greedy_trial(np.array(held_config.trial.start_state)).states
+        summary["largest_alpha_after_trial"] = float(np.abs(wrap_angle(states[settings.steps + 1:, 0])).max())
+        summary["kept_balancing"] = summary["largest_alpha_after_trial"] < config.balance.threshold
     return summary
 
 
@@ -69,11 +80,13 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     parser.add_argument("--json", type=Path, help="also write the results here")
     parser.add_argument("--encoder", help="a train-sae run (id or 'latest') to learn on its code (Algorithm 3)")
+    parser.add_argument("--hold", type=float, help="also roll each final greedy policy out for this many seconds "
+                        "and report whether it keeps |alpha| below the balance threshold after the trial's end")
     args = parser.parse_args()
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(train_one, [args.preset] * len(seeds), [args.overrides] * len(seeds), seeds,
-                                 [args.encoder] * len(seeds)))
+                                 [args.encoder] * len(seeds), [args.hold] * len(seeds)))
     reference = lqr_return(args.preset, args.overrides)
     trials = results[0]["trials"]
     firsts = [r["first_balanced_trial"] for r in results]
@@ -95,6 +108,11 @@ def main() -> None:
         print(f"  {name}: median {figures['median']:.4g}, IQM {figures['iqm']:.4g}, "
               f"95 % CI of the IQM {figures['iqm_ci95']}, seeds {seeds[0]}..{seeds[-1]}")
     print(f"  ms per trial: median {statistics.median(r['ms_per_trial'] for r in results):.2f} (jobs={args.jobs})")
+    if args.hold:
+        worst = [r["largest_alpha_after_trial"] for r in results]
+        kept = sum(r["kept_balancing"] for r in results)
+        print(f"  kept balancing to {args.hold:g} s: {kept}/{len(worst)} (largest |alpha| after the trial: "
+              f"{[round(w, 3) for w in worst]})")
     to_balance = sorted(r["seconds_to_balance"] for r in results if r["seconds_to_balance"] is not None)
     if to_balance:
         print(f"  learning seconds to the first balanced trial: median {statistics.median(to_balance):.1f}, "
@@ -106,7 +124,7 @@ def main() -> None:
         args.encoder = usable_run(runs_root(), args.encoder, "train-sae").id
     if args.json:
         args.json.write_text(json.dumps({"preset": args.preset, "overrides": args.overrides, "encoder": args.encoder,
-                                         "results": results,
+                                         "hold_seconds": args.hold, "results": results,
                                          "lqr_return": reference}, indent=2))
 
 
