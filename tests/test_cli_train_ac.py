@@ -165,13 +165,14 @@ def test_evaluate_refuses_wrong_runs(segctl, runs_dir: Path) -> None:
 def test_every_algorithm_trains_extends_evaluates_and_reports(segctl, runs_dir: Path, preset: str) -> None:
     """A run extended from its checkpoint (model and replay buffer included) equals a straight run."""
     arguments = ["--config", CONFIGS / preset, "--set", "checkpoint_every=3", "--set", "eval_every=3"]
-    segctl("train-ac", *arguments, "--set", "trials=6", check=True)
+    train = lambda *more: in_process(runs_dir, "train-ac", *arguments, *more)  # the runs in this process (faster)
+    assert train("--set", "trials=6").returncode == 0
     (extended,) = run_dirs(runs_dir, "train-ac")
     checkpoint = np.load(extended / "checkpoint.npz", allow_pickle=False)
     assert "replay_observations" in checkpoint and int(checkpoint["replay_counters"][0]) == 6 * 400
     assert ("model" in checkpoint) == (preset.startswith("mlac"))
-    segctl("train-ac", "--resume", extended.name, *arguments, "--set", "trials=12", check=True)
-    segctl("train-ac", *arguments, "--set", "trials=12", check=True)
+    assert train("--resume", extended.name, "--set", "trials=12").returncode == 0
+    assert train("--set", "trials=12").returncode == 0
     straight = next(p for p in run_dirs(runs_dir, "train-ac") if p != extended)
     strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]
     assert strip(records(extended)) == strip(records(straight))
@@ -192,7 +193,7 @@ def test_several_seeds_in_one_command_are_the_single_seed_runs(segctl, runs_dir:
     result = segctl("train-ac", *arguments, "--seeds", "0-2", "--jobs", "2", check=True)
     batch = {json.loads((run / "run.json").read_text())["seed"]: run for run in run_dirs(runs_dir, "train-ac")}
     assert sorted(batch) == [0, 1, 2] and all(f"seed {s}: " in result.stdout for s in batch)
-    segctl("train-ac", *arguments, "--seed", "2", check=True)
+    assert in_process(runs_dir, "train-ac", *arguments, "--seed", "2").returncode == 0  # in this process: faster
     single = next(p for p in run_dirs(runs_dir, "train-ac") if p not in batch.values())
     strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]
     assert strip(records(batch[2])) == strip(records(single))
@@ -200,7 +201,7 @@ def test_several_seeds_in_one_command_are_the_single_seed_runs(segctl, runs_dir:
     np.testing.assert_array_equal(a["actor"], b["actor"])
     assert strip(records(batch[0])) != strip(records(batch[2]))
     # a batch run extends like any other, from its own config and seed: only `trials` is given
-    segctl("train-ac", "--resume", batch[1].name, "--set", "trials=16", check=True)
+    assert in_process(runs_dir, "train-ac", "--resume", batch[1].name, "--set", "trials=16").returncode == 0
     assert [r["trial"] for r in records(batch[1])] == list(range(1, 17))
     assert json.loads((batch[1] / "run.json").read_text())["seed"] == 1
 
