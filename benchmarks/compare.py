@@ -8,7 +8,8 @@ TQC, PPO), the saturated discrete LQR, and the thesis (quoted), on every task of
 
 Tasks are the thesis presets ac-link.toml, ac-link-wheel.toml and ac-full.toml: observed
 variables, reward Q and P, start state, 8 s trials at 0.02 s. segctl's learners run from their
-own presets of each task (SEGCTL_PRESETS: ac-, er-ac-, mlac- and mbac-), which share all of that.
+own presets of each task (SEGCTL_PRESETS: ac-, er-ac-, mlac- and mbac-, and mbac-link-memory for link-only),
+which share all of that.
 `sysid-lqr` is segctl.rl.sysid's recipe. Every method is evaluated greedily after every trial
 through segctl's one rollout path (`segctl.rl.policy.rollout`), and "balanced" is train-ac's
 definition. A run ends at its budget or once its last `--stop-after` evaluations all balanced
@@ -52,6 +53,7 @@ SEGCTL_PRESETS = {  # method -> task -> preset; every preset of a task shares it
     "segctl-er-ac": {"link": "er-ac-link.toml", "link-wheel": "er-ac-link-wheel.toml", "full": "er-ac-full.toml"},
     "segctl-mlac": {"link": "mlac-link.toml", "link-wheel": "mlac-link-wheel.toml", "full": "mlac-full.toml"},
     "segctl-mbac": {"link": "mbac-link.toml", "link-wheel": "mbac-link-wheel.toml", "full": "mbac-full.toml"},
+    "segctl-mbac-memory": {"link": "mbac-link-memory.toml"},  # link-only with a memory of its input (input_memory)
 }
 SYSID = "sysid-lqr"
 METHODS = [*SEGCTL_PRESETS, SYSID, *PEERS]
@@ -361,6 +363,8 @@ def plan_jobs(args: argparse.Namespace, methods: list[str], settings: dict[str, 
     for seed in range(seeds):
         for method in methods:
             for task in args.tasks:
+                if method in SEGCTL_PRESETS and task not in SEGCTL_PRESETS[method]:
+                    continue  # a preset for some tasks only
                 if method in SEGCTL_PRESETS:
                     budget = args.ac_trials or task_config(task, method=method).trials
                 elif method == SYSID:

@@ -101,3 +101,18 @@ def test_readme_quotes_the_committed_results() -> None:
             assert quoted, f"README does not say which method balances {task} in the fewest trials"
             assert quoted.group(1) in {r["method"] for r in measured if r["trials_to_balance"] == fewest}
             assert float(quoted.group(2)) == pytest.approx(fewest)
+
+
+def test_a_preset_of_some_tasks_runs_only_on_those() -> None:
+    """segctl-mbac-memory has a link-only preset: no job on the other tasks, every seed on link."""
+    import argparse
+
+    from benchmarks.compare import SCALES, plan_jobs
+
+    args = argparse.Namespace(tasks=["link", "link-wheel", "full"], ac_trials=None, peer_trials=None, export_runs=None,
+                              stop_after=10, out=Path("out"))
+    jobs = plan_jobs(args, ["segctl-mbac-memory", "segctl-mbac"], SCALES["quick"], 2)
+    memory = [(job.task, job.seed) for job in jobs if job.method == "segctl-mbac-memory"]
+    assert memory == [("link", 0), ("link", 1)]
+    assert sum(job.method == "segctl-mbac" for job in jobs) == 6
+    assert next(job for job in jobs if job.method == "segctl-mbac-memory").budget == 20  # the preset's trials
