@@ -132,6 +132,19 @@ def _signals_as_interrupt(received: list[int]) -> Iterator[None]:
 _PENDING: list[list[int]] = []
 
 
+@contextmanager
+def _signals_deferred(received: list[int]) -> Iterator[None]:
+    """SIGINT and SIGTERM are only remembered in `received` while a run's status is being written
+    (its claim, its end): a Ctrl-C there must not leave a run that says "running" for ever."""
+    previous = {sig: signal.signal(sig, lambda signum, frame: received.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
 def check_interrupt() -> None:
     """Raise Interrupted if a signal arrived that a callback swallowed (call it in long loops)."""
     for received in _PENDING:
@@ -141,13 +154,19 @@ def check_interrupt() -> None:
 
 def execute(plan: Plan, context: Context) -> tuple[Run, dict[str, Any]]:
     """Check the plan's memory, claim its run (or continue the resumed one), run it, record the end."""
+    received: list[int] = []
     try:
         check_memory(plan.needs, context.memory_budget)
-        run, lock = _start(plan, context)
+        with _signals_deferred(received):
+            run, lock = _start(plan, context)
     except BaseException:
         plan.release()
         raise
     try:
+        if received:  # a signal while the run was being claimed: it ends before it starts
+            reason = f"interrupted by {signal.Signals(received[0]).name}"
+            run.finish("interrupted", error=reason)
+            raise RunInterrupted(f"run {run.id} {reason}; its files so far are in {run.path}")
         return _run(plan, run)
     finally:
         lock.release()
@@ -202,12 +221,17 @@ def _run(plan: Plan, run: Run) -> tuple[Run, dict[str, Any]]:
         raise SegctlError(
             f"run {run.id} failed: {type(error).__name__}: {error} (traceback in {run.path / 'error.txt'})"
         ) from None
-    try:
-        run.write_summary(summary)
-    except (OSError, ValueError, TypeError) as error:  # a full disk, or a non-finite figure
-        reason = describe_os_error(error) if isinstance(error, OSError) else str(error)
-        run.finish("failed", error=f"cannot write summary.json: {reason}")
-        kind = StoreError if isinstance(error, OSError) else SegctlError
-        raise kind(f"run {run.id} failed writing summary.json: {reason}") from None
-    run.finish("completed")
+    late: list[int] = []
+    with _signals_deferred(late):  # the work is done: record it whole, then let a late signal stop the caller
+        try:
+            run.write_summary(summary)
+        except (OSError, ValueError, TypeError) as error:  # a full disk, or a non-finite figure
+            reason = describe_os_error(error) if isinstance(error, OSError) else str(error)
+            run.finish("failed", error=f"cannot write summary.json: {reason}")
+            kind = StoreError if isinstance(error, OSError) else SegctlError
+            raise kind(f"run {run.id} failed writing summary.json: {reason}") from None
+        run.finish("completed")
+    if late:
+        raise RunInterrupted(f"interrupted by {signal.Signals(late[0]).name} as run {run.id} completed; "
+                             f"it is complete in {run.path}")
     return run, summary

@@ -98,3 +98,39 @@ def test_interrupt_marks_run_interrupted(runs_dir: Path, sig: int) -> None:
     info = json.loads((run / "run.json").read_text())
     assert info["status"] == "interrupted"
     json.loads((run / "config.json").read_text())
+
+
+@pytest.mark.parametrize("moment", ["claim", "end"])
+def test_a_signal_while_a_run_records_its_status_never_leaves_it_running(
+    runs_dir: Path, moment: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SIGINT while the runner writes a run's status (its claim, its summary): the run ends `interrupted`
+    (claim) or `completed` (end, the work was done), and the caller is still told it was interrupted."""
+    from segctl import runner, runs
+    from segctl.commands import collect
+    from segctl.errors import RunInterrupted
+
+    if moment == "claim":
+        original = runs.claim_run
+
+        def claim_then_signal(*args, **kwargs):
+            claimed = original(*args, **kwargs)
+            os.kill(os.getpid(), signal.SIGINT)
+            return claimed
+
+        monkeypatch.setattr(runner, "claim_run", claim_then_signal)
+    else:
+        original = runs.Run.write_summary
+
+        def summary_then_signal(self, summary):
+            os.kill(os.getpid(), signal.SIGINT)
+            return original(self, summary)
+
+        monkeypatch.setattr(runs.Run, "write_summary", summary_then_signal)
+    plan = collect.prepare(runner.Context(runs_dir, 1e12), overrides=["episodes=1", "duration=0.5"])
+    with pytest.raises(RunInterrupted, match="interrupted by SIGINT"):
+        runner.execute(plan, runner.Context(runs_dir, 1e12))
+    (run,) = run_dirs(runs_dir, "collect")
+    info = json.loads((run / "run.json").read_text())
+    assert info["status"] == ("interrupted" if moment == "claim" else "completed")
+    assert (run / "data.h5").exists() == (moment == "end")
