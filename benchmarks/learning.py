@@ -57,10 +57,9 @@ def train_one(preset: str, overrides: list[str], seed: int, encoder: str | None 
     summary["seconds_to_balance"] = None if first is None else float(sum(learning_seconds[:first]))
     summary["wall_seconds"] = time.perf_counter() - started
     if hold:  # the final greedy policy for `hold` seconds: does it keep balancing after the trial's end?
-        held_config = config.model_copy(update={"trial": config.trial.model_copy(update={"duration": hold})})
         held = ActorCritic(dataclasses.replace(settings, steps=int(round(hold / config.trial.sample_time))),
                            critic=trainer.learner.critic, actor=trainer.learner.actor)
-        states = held.greedy_trial(np.array(held_config.trial.start_state)).states
+        states = held.greedy_trial(np.array(config.trial.start_state)).states
         summary["largest_alpha_after_trial"] = float(np.abs(wrap_angle(states[settings.steps + 1:, 0])).max())
         summary["kept_balancing"] = summary["largest_alpha_after_trial"] < config.balance.threshold
     return summary

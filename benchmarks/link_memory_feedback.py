@@ -27,6 +27,7 @@ from numba import njit
 from scipy.optimize import minimize
 
 from segctl.config import TrainAcConfig, load_config
+from segctl.rl.learned_model import filter_input
 from segctl.rl.policy import env_for, lqr_return, rollout
 from segctl.segway.angles import wrap_angle
 from segctl.segway.dynamics import INTEGRATORS, integrate_into, integrator_steps
@@ -53,7 +54,7 @@ class MemoryFeedback:
     def input(self, state: np.ndarray) -> float:
         seen = np.concatenate([[wrap_angle(state[0]), state[2]], self.memory])
         u = float(np.clip(-self.gains @ seen, -self.u_max, self.u_max))
-        self.memory = self.poles * self.memory + (1.0 - self.poles) * u
+        filter_input(self.memory, self.poles, u)
         return u
 
 
@@ -73,8 +74,7 @@ def scored_rollout(gains: np.ndarray, poles: np.ndarray, start: np.ndarray, plan
         u = min(max(-value, -u_max), u_max)
         integrate_into(x, u, dt, substeps, integrator, segway, stages, out)
         x[:] = out
-        for i in range(poles.shape[0]):
-            memory[i] = poles[i] * memory[i] + (1.0 - poles[i]) * u
+        filter_input(memory, poles, u)
         if k < steps:
             total += quadratic_reward(x, u, observed, q, p)
         else:

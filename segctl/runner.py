@@ -96,6 +96,11 @@ class Interrupted(Exception):
     """Raised in the main thread on SIGTERM, so a terminated run ends as interrupted."""
 
 
+def interrupted_by(signum: int) -> str:
+    """How a run's end names the signal that stopped it."""
+    return f"interrupted by {signal.Signals(signum).name}"
+
+
 @contextmanager
 def _signals_as_interrupt(received: list[int]) -> Iterator[None]:
     """SIGINT and SIGTERM raise Interrupted and are remembered in `received`.
@@ -109,7 +114,7 @@ def _signals_as_interrupt(received: list[int]) -> Iterator[None]:
 
     def handler(signum: int, frame: object) -> None:
         received.append(signum)
-        raise Interrupted(f"interrupted by {signal.Signals(signum).name}")
+        raise Interrupted(interrupted_by(signum))
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     previous_hook = sys.unraisablehook
@@ -149,7 +154,7 @@ def check_interrupt() -> None:
     """Raise Interrupted if a signal arrived that a callback swallowed (call it in long loops)."""
     for received in _PENDING:
         if received:
-            raise Interrupted(f"interrupted by {signal.Signals(received[0]).name}")
+            raise Interrupted(interrupted_by(received[0]))
 
 
 def execute(plan: Plan, context: Context) -> tuple[Run, dict[str, Any]]:
@@ -164,7 +169,7 @@ def execute(plan: Plan, context: Context) -> tuple[Run, dict[str, Any]]:
         raise
     try:
         if received:  # a signal while the run was being claimed: it ends before it starts
-            reason = f"interrupted by {signal.Signals(received[0]).name}"
+            reason = interrupted_by(received[0])
             run.finish("interrupted", error=reason)
             raise RunInterrupted(f"run {run.id} {reason}; its files so far are in {run.path}")
         return _run(plan, run)
@@ -198,7 +203,7 @@ def _run(plan: Plan, run: Run) -> tuple[Run, dict[str, Any]]:
             check_interrupt()  # a signal swallowed on the way is still an interruption
     except BaseException as error:
         if received or isinstance(error, (KeyboardInterrupt, Interrupted)):
-            reason = f"interrupted by {signal.Signals(received[0]).name}" if received else "interrupted by the user"
+            reason = interrupted_by(received[0]) if received else "interrupted by the user"
             run.finish("interrupted", error=reason)
             raise RunInterrupted(f"run {run.id} {reason}; its files so far are in {run.path}") from None
         if isinstance(error, SegctlError):
@@ -232,6 +237,6 @@ def _run(plan: Plan, run: Run) -> tuple[Run, dict[str, Any]]:
             raise kind(f"run {run.id} failed writing summary.json: {reason}") from None
         run.finish("completed")
     if late:
-        raise RunInterrupted(f"interrupted by {signal.Signals(late[0]).name} as run {run.id} completed; "
+        raise RunInterrupted(f"{interrupted_by(late[0])} as run {run.id} completed; "
                              f"it is complete in {run.path}")
     return run, summary

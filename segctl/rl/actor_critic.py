@@ -33,7 +33,7 @@ from segctl.rl.features import (
     separable_features,
     window_sizes,
 )
-from segctl.rl.learned_model import LearnedModel, model_step, model_step_work, no_model
+from segctl.rl.learned_model import LearnedModel, filter_input, model_step, model_step_work, no_model
 from segctl.rl.learners import learner_for
 from segctl.rl.learning_step import actor_step
 from segctl.rl.process_model import model_work
@@ -165,15 +165,6 @@ def learner_observation(
 
 
 @njit(cache=True)
-def remember_input(memory: np.ndarray, poles: np.ndarray, u: float) -> None:
-    """h_{i,k+1} = rho_i h_{i,k} + (1 - rho_i) u_k: the learner's memory of its own input (`input_memory`;
-    zero at a trial's start). With it a link-only learner can tell what its inputs drove that it does
-    not see (the wheel's velocity), as an observer would."""
-    for i in range(poles.shape[0]):
-        memory[i] = poles[i] * memory[i] + (1.0 - poles[i]) * u
-
-
-@njit(cache=True)
 def append_memory(memory: np.ndarray, out: np.ndarray) -> None:
     """The memory as the last entries of what the learner observes (after the observed variables)."""
     first = out.shape[0] - memory.shape[0]
@@ -254,7 +245,7 @@ def run_trial(
 
     for k in range(1, plant.steps + 1):
         out.inputs[k - 1] = u
-        remember_input(memory, plant.memory_poles, u)
+        filter_input(memory, plant.memory_poles, u)  # the learner's memory of its input (`input_memory`)
         if imagined:  # the model moves x_{k-1}'s copy in out.states[k] in place: no array per step
             out.states[k] = x
             x = out.states[k]

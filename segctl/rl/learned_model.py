@@ -73,13 +73,22 @@ def no_model(dims: int) -> LearnedModel:
                         np.zeros((0, dims)))
 
 
+@njit(cache=True)
+def filter_input(filters: np.ndarray, poles: np.ndarray, u: float) -> None:
+    """h_{i,k+1} = rho_i h_{i,k} + (1 - rho_i) u_k, in place: a first-order filter of the input, the
+    model's (`learner.input_filters`) and the learner's own memory (`input_memory`) alike."""
+    for i in range(poles.shape[0]):
+        filters[i] = poles[i] * filters[i] + (1.0 - poles[i]) * u
+
+
 def filtered_inputs(inputs: np.ndarray, poles: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
     """h_0 .. h_N of the input filters over a trial's inputs u_0 .. u_{N-1} (h_0 = start, or zero)."""
     hidden = np.zeros((inputs.shape[0] + 1, poles.shape[0]))
     if start is not None:
         hidden[0] = start
     for k, u in enumerate(inputs):
-        hidden[k + 1] = poles * hidden[k] + (1.0 - poles) * u
+        hidden[k + 1] = hidden[k]
+        filter_input(hidden[k + 1], poles, float(u))
     return hidden
 
 
@@ -197,8 +206,7 @@ def model_step(
                        work.starts)
     predicted_change(model.weights, work.indices, work.values, n, u, work.change)
     filters = model.poles.shape[0]
-    for i in range(filters):
-        work.hidden[i] = model.poles[i] * work.hidden[i] + (1.0 - model.poles[i]) * u
+    filter_input(work.hidden[:filters], model.poles, u)
     for j in range(work.hidden.shape[0] - filters):  # the history: the change just predicted
         work.hidden[filters + j] = work.change[j]
     trusted = True

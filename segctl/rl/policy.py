@@ -19,6 +19,7 @@ from segctl.config import TrainAcConfig
 from segctl.errors import InputError
 from segctl.files import load_npz, write_npz_atomic
 from segctl.rl.features import RbfGrid
+from segctl.rl.learned_model import filter_input
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.angles import with_wrapped_link_angle
 from segctl.segway.control import discrete_lqr, discretise, linearise
@@ -74,7 +75,7 @@ class RbfPolicy:
     def input(self, state: np.ndarray) -> float:
         """The input for the next step of an episode; the memory then remembers it."""
         u = self.input_for(self.observation(state))
-        self.memory = self.input_memory * self.memory + (1.0 - self.input_memory) * u
+        filter_input(self.memory, self.input_memory, u)
         return u
 
     def value(self, state: np.ndarray) -> float:
