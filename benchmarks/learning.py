@@ -58,7 +58,7 @@ def train_one(preset: str, overrides: list[str], seed: int, encoder: str | None 
     summary["wall_seconds"] = time.perf_counter() - started
     if hold:  # the final greedy policy for `hold` seconds: does it keep balancing after the trial's end?
         held = ActorCritic(dataclasses.replace(settings, steps=int(round(hold / config.trial.sample_time))),
-                           critic=trainer.learner.critic, actor=trainer.learner.actor)
+                           critic=trainer.learner.critic, actor=trainer.learner.policy_actor)
         states = held.greedy_trial(np.array(config.trial.start_state)).states
         summary["largest_alpha_after_trial"] = float(np.abs(wrap_angle(states[settings.steps + 1:, 0])).max())
         summary["kept_balancing"] = summary["largest_alpha_after_trial"] < config.balance.threshold

@@ -6,6 +6,7 @@ import json
 import re
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -115,4 +116,5 @@ def test_a_preset_of_some_tasks_runs_only_on_those() -> None:
     memory = [(job.task, job.seed) for job in jobs if job.method == "segctl-mbac-memory"]
     assert memory == [("link", 0), ("link", 1)]
     assert sum(job.method == "segctl-mbac" for job in jobs) == 6
-    assert next(job for job in jobs if job.method == "segctl-mbac-memory").budget == 20  # the preset's trials
+    preset = tomllib.loads((REPO / "configs" / "mbac-link-memory.toml").read_text())
+    assert next(job for job in jobs if job.method == "segctl-mbac-memory").budget == preset["trials"]

@@ -31,7 +31,7 @@ from segctl.rl.learned_model import (
     one_step_error,
     trial_rows,
 )
-from segctl.rl.learners.mbac import model_grid, options
+from segctl.rl.learners.mbac import average_actor, model_grid, options
 from segctl.rl.training import Trainer, learner_settings
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.dynamics import U_MAX_INDEX
@@ -174,7 +174,45 @@ def test_mbac_refuses_bad_options(runs_dir: Path) -> None:
     assert_input_error(result, "learner.ridge: Input should be greater than 0")
     result = in_process(runs_dir, "train-ac", "--config", LINK_WHEEL, "--set", "learner.imagined=5")
     assert_input_error(result, "learner.imagined: Extra inputs are not permitted")
+    result = in_process(runs_dir, "train-ac", "--config", LINK_WHEEL, "--set", "learner.actor_average=0.01",
+                        "--set", "learner.imagined_trials=0")
+    assert_input_error(result, "learner.actor_average averages the actor over imagined trials")
     assert not run_dirs(runs_dir, "train-ac")
+
+
+def test_the_average_actor_is_a_plain_mean_then_exponential() -> None:
+    average, count = np.zeros(2), np.zeros(1)
+    for actor in ([2.0, 4.0], [4.0, 0.0], [6.0, 6.0], [4.0, 2.0]):
+        average_actor(average, np.array(actor), count, 0.25)
+    np.testing.assert_allclose(average, [4.0, 3.0])  # the mean of the four (steps 1, 1/2, 1/3, 1/4)
+    average_actor(average, np.array([8.0, 7.0]), count, 0.25)  # now 0.25, not 1/5
+    np.testing.assert_allclose(average, [5.0, 4.0])
+    assert count[0] == 5
+
+
+def test_with_an_average_actor_the_policy_is_the_average(runs_dir: Path) -> None:
+    """Greedy evaluations and policy.npz use the averaged actor; the learning actor goes on; resume keeps both."""
+    arguments = ["--config", LINK_WHEEL, "--set", "learner.imagined_trials=10", "--set", "learner.actor_average=0.05",
+                 "--set", "checkpoint_every=1"]
+    assert in_process(runs_dir, "train-ac", *arguments, "--set", "trials=1").returncode == 0
+    (extended,) = run_dirs(runs_dir, "train-ac")
+    assert in_process(runs_dir, "train-ac", "--resume", extended.name, "--set", "trials=2").returncode == 0
+    assert in_process(runs_dir, "train-ac", *arguments, "--set", "trials=2").returncode == 0
+    straight = next(p for p in run_dirs(runs_dir, "train-ac") if p != extended)
+    states = [np.load(p / "checkpoint.npz", allow_pickle=False) for p in (extended, straight)]
+    for name in ("actor", "critic", "policy_actor", "mbac_averaged"):
+        np.testing.assert_array_equal(states[0][name], states[1][name])
+    state = states[1]
+    assert state["mbac_averaged"][0] == 20  # one step per imagined trial
+    assert not np.array_equal(state["policy_actor"], state["actor"])
+    policy = np.load(straight / "policy.npz", allow_pickle=False)
+    np.testing.assert_array_equal(policy["actor"], state["policy_actor"])
+
+    settings = learner_settings(load_config(TrainAcConfig, LINK_WHEEL, arguments[3::2]))
+    start = np.array(small_config().trial.start_state)
+    greedy = ActorCritic(settings, state["critic"], state["policy_actor"]).greedy_trial(start)  # built from a policy
+    assert records(straight)[-1]["greedy_return"] == greedy.total_reward
+    assert ActorCritic(settings, state["critic"], state["actor"]).greedy_trial(start).total_reward != greedy.total_reward
 
 
 def test_input_filters_let_the_model_see_what_the_inputs_drove() -> None:

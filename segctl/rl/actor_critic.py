@@ -314,6 +314,8 @@ class ActorCritic:
         if self.critic.shape != (size,) or self.actor.shape != (size,):
             raise ValueError(f"weights must have {size} entries, one per feature")
         self.arrays = {name: np.zeros(shape) for name, shape in settings.arrays.items()}  # the checkpoint's extras
+        if actor is not None and "policy_actor" in self.arrays:  # a learner built from a policy acts with it
+            self.arrays["policy_actor"][:] = self.actor
         if "replay_counters" in self.arrays:
             self.arrays["replay_counters"] = np.zeros(2, dtype=np.int64)
         self.model = self.arrays.get("model", np.zeros((0, 0, 2)))
@@ -328,8 +330,10 @@ class ActorCritic:
         exploration: np.ndarray,
         first_input: float | None,
         learn: bool,
+        actor: np.ndarray | None = None,
     ) -> TrialResult:
-        """Run one trial; `first_input=None` starts with the policy's own input (greedy)."""
+        """Run one trial; `first_input=None` starts with the policy's own input (greedy). `actor`
+        replaces the learning actor for a trial that does not learn."""
         s = self.settings
         out = TrialArrays(np.empty((s.steps + 1, 4)), np.empty(s.steps), np.zeros(s.steps), np.zeros(s.steps))
         if exploration.shape != (s.steps + 1,):
@@ -337,7 +341,12 @@ class ActorCritic:
         grid, plant, encoder, rates = self._records
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
                            exploration, learn, first_input is not None)
-        failed = run_trial(start, self._weights(), grid, plant, encoder, rates, self._no_model, out)
+        weights = self._weights()
+        if actor is not None:
+            if learn:
+                raise ValueError("a trial that learns uses the learning actor")
+            weights = weights._replace(actor=actor)
+        failed = run_trial(start, weights, grid, plant, encoder, rates, self._no_model, out)
         return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, failed)
 
     def imagined_trial(self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray) -> TrialResult:
@@ -368,9 +377,16 @@ class ActorCritic:
     def transitions_held(self) -> int:
         return int(self.buffer.counters[0])
 
+    @property
+    def policy_actor(self) -> np.ndarray:
+        """The actor that greedy evaluations and the exported policy use: the learner's `policy_actor`
+        array where it keeps one (mbac's average of its actor, say), else the learning actor itself."""
+        kept = self.arrays.get("policy_actor")
+        return kept if kept is not None and kept.size else self.actor
+
     def greedy_trial(self, start_state: np.ndarray) -> TrialResult:
-        """No exploration, no learning: the policy as it stands."""
-        return self.trial(start_state, np.zeros(self.settings.steps + 1), None, learn=False)
+        """No exploration, no learning: the policy as it stands (`policy_actor`)."""
+        return self.trial(start_state, np.zeros(self.settings.steps + 1), None, learn=False, actor=self.policy_actor)
 
 
 def first_balanced_index(balanced_flags: list[bool]) -> int | None:

@@ -65,6 +65,9 @@ class MbacOptions(StrictModel):
                                        "(h+ = rho h + (1 - rho) u): a memory of what the inputs drove unobserved")
 
     history: bool = Field(False, description="the model also reads the observation's last change, x_k - x_{k-1}")
+    actor_average: float = Field(0.0, ge=0, le=1, description="Polyak weight: after each imagined trial the policy "
+                                 "(greedy evaluations, policy.npz) moves this fraction toward the learning actor "
+                                 "(a plain mean over the first 1 / weight trials); 0: the policy is the learning actor")
 
     @field_validator("input_filters")
     @classmethod
@@ -119,7 +122,9 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
     return {"mbac_gram": (2 * rows, 2 * rows), "mbac_cross": (2 * rows, dims), "mbac_weights": (rows, dims, 2),
             "mbac_low": (dims,), "mbac_high": (dims,), "mbac_transitions": (1,),
             # on a code only: the decoder of the reward's variables (zeros and unused otherwise)
-            "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed)}
+            "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed),
+            # with actor_average only: the averaged actor and how many imagined trials it has seen
+            **({"policy_actor": (config.features.size,), "mbac_averaged": (1,)} if options(config).actor_average else {})}
 
 
 def check(config: TrainAcConfig) -> None:
@@ -131,7 +136,9 @@ def check(config: TrainAcConfig) -> None:
                              f"got {len(opts.model_ranges)}")
         if not all(low < high for low, high in opts.model_ranges):
             raise ValueError(f"learner.model_ranges must have low < high, got {opts.model_ranges}")
-    elif opts.model_space == "observed" and config.features.ranges == "auto":
+    if opts.actor_average and not opts.imagined_trials:
+        raise ValueError("learner.actor_average averages the actor over imagined trials; set learner.imagined_trials")
+    if opts.model_space == "observed" and config.features.ranges == "auto" and opts.model_ranges is None:
         raise ValueError("learner.model_space = 'observed' on a code needs learner.model_ranges (the observed "
                          "variables' ranges; the features' ranges are the code's)")
 
@@ -171,6 +178,16 @@ def refit(
         store["mbac_decoder_cross"] += rows[:, :m].T @ decoded
         store["mbac_decoder"][:] = decoder_weights(store["mbac_gram"], store["mbac_decoder_cross"], ridge)
     return metrics
+
+
+def average_actor(average: Any, actor: Any, count: Any, weight: float) -> None:
+    """Polyak averaging (Polyak and Juditsky 1992) of the actor, in place: average += w (actor - average)
+    with w = max(weight, 1 / (n + 1)) after the n-th trial so far, so the first 1 / weight trials give their
+    plain mean and later ones an exponential average. Why: with a constant actor rate the learning actor
+    keeps moving with each imagined trial's noise; the average is the policy those trials agree on."""
+    step = max(weight, 1.0 / (count[0] + 1.0))
+    average += step * (actor - average)
+    count[0] += 1
 
 
 def between_trials(interval: BetweenTrials) -> dict[str, Any]:
@@ -218,6 +235,8 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
             raise FloatingPointError(f"non-finite values in an imagined trial after trial {interval.trials_done}")
         imagined_returns.append(imagined.total_reward)
         imagined_steps += imagined.rewards.shape[0]
+        if opts.actor_average:
+            average_actor(store["policy_actor"], learner.actor, store["mbac_averaged"], opts.actor_average)
     metrics.update({"imagined_trials": opts.imagined_trials, "imagined_steps": imagined_steps,
                     "imagined_return": float(np.mean(imagined_returns)) if imagined_returns else None,
                     "imagined_seconds": time.perf_counter() - started})
