@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import errno
 import json
+import time
 from pathlib import Path
 
 import optuna
@@ -13,6 +14,7 @@ from optuna.storages.journal import JournalFileBackend
 
 from segctl.commands.sweep import gone_from_this_host
 from segctl.commands.sweep_storage import (
+    CONNECT_TIMEOUT_S,
     StorageOutage,
     patient,
     probe_storage,
@@ -159,6 +161,13 @@ def test_probes_write_nothing(tmp_path: Path) -> None:
     assert not database.exists()
     with pytest.raises(InputError, match="the folder .* does not exist"):
         probe_storage(f"sqlite:///{tmp_path / 'nowhere' / 'study.db'}")
+
+
+def test_an_unreachable_database_is_named_within_the_connect_timeout() -> None:
+    started = time.perf_counter()
+    with pytest.raises(InputError, match="cannot use the storage postgresql://nobody@127.0.0.1:1/none"):
+        probe_storage("postgresql://nobody@127.0.0.1:1/none")
+    assert time.perf_counter() - started < CONNECT_TIMEOUT_S + 2
 
 
 def test_a_dead_worker_is_judged_only_on_its_own_machine() -> None:
