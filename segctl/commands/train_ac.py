@@ -200,7 +200,8 @@ def run_train_ac(
     save_checkpoint(checkpoint_path, trainer.state())
     encoder = encoder or EncoderArrays.none()
     save_policy(run.artifact("policy.npz"), RbfPolicy(
-        grid, trainer.learner.policy_actor, trainer.learner.critic, tuple(config.observed), config.segway.max_input, encoder,
+        grid, trainer.learner.policy_actor, trainer.learner.critic, tuple(config.observed), config.segway.max_input,
+        encoder,
         {"run": run.id, "encoder_run": encoder_run, "trials": trainer.trials_done},
         np.array(config.input_memory, dtype=np.float64),
     ))

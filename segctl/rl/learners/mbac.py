@@ -124,7 +124,8 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
             # on a code only: the decoder of the reward's variables (zeros and unused otherwise)
             "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed),
             # with actor_average only: the averaged actor and how many imagined trials it has seen
-            **({"policy_actor": (config.features.size,), "mbac_averaged": (1,)} if options(config).actor_average else {})}
+            **({"policy_actor": (config.features.size,), "mbac_averaged": (1,)}
+               if options(config).actor_average else {})}
 
 
 def check(config: TrainAcConfig) -> None:
