@@ -112,6 +112,34 @@ def _print_summary(run: Any, summary: dict[str, Any], prefix: str = "") -> None:
     flat = {k: v for k, v in summary.items() if not isinstance(v, (dict, list))}
     for key, value in flat.items():
         console.print(f"  {key}: {value:.6g}" if isinstance(value, float) else f"  {key}: {value}")
+    for table in _per_variable_tables(summary):
+        console.print(table)
+
+
+# An auto-encoder's reconstruction per variable beside PCA-3's: (title, the code's key, PCA-3's key).
+PER_VARIABLE = (("training data", "per_variable", "pca3_train_per_variable"),
+                ("validation data", "validation_per_variable", "pca3_validation_per_variable"),
+                ("data", "per_variable", "pca3_per_variable"))
+
+
+def _per_variable_tables(summary: dict[str, Any]) -> list[Any]:
+    """Rich tables of R^2 and rms per variable, the code's beside PCA-3's, for each pair the summary holds."""
+    from rich.table import Table
+
+    tables = []
+    for title, code_key, pca_key in PER_VARIABLE:
+        code, pca = summary.get(code_key), summary.get(pca_key)
+        if not isinstance(code, dict) or not isinstance(pca, dict):
+            continue
+        table = Table(title=f"reconstruction of the {title}, per variable", title_justify="left")
+        for column in ("variable", "R^2 code", "R^2 PCA-3", "rms code", "rms PCA-3"):
+            table.add_column(column, justify="left" if column == "variable" else "right")
+        for variable, figures in code.items():
+            other = pca.get(variable, {})
+            table.add_row(variable, *(f"{value:.4g}" if isinstance(value, (int, float)) else "-" for value in (
+                figures.get("r2"), other.get("r2"), figures.get("rms"), other.get("rms"))))
+        tables.append(table)
+    return tables
 
 
 @app.command()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import h5py
@@ -23,9 +24,12 @@ def collected(segctl, runs_dir: Path) -> tuple[str, str]:
 
 def test_train_sae_and_evaluate(segctl, runs_dir: Path, collected: tuple[str, str]) -> None:
     train, validation = collected
-    segctl("train-sae", "--data", train, "--validation", validation, *FAST, check=True)
+    printed = segctl("train-sae", "--data", train, "--validation", validation, *FAST, check=True).stdout
     (run,) = run_dirs(runs_dir, "train-sae")
     summary = json.loads((run / "summary.json").read_text())
+    assert_per_variable_printed(printed, "validation data", summary["validation_per_variable"],
+                                summary["pca3_validation_per_variable"])
+    assert_per_variable_printed(printed, "training data", summary["per_variable"], summary["pca3_train_per_variable"])
     for key in ("train_mse", "validation_mse", "pca3_train_mse", "pca3_validation_mse", "seconds"):
         assert np.isfinite(summary[key]), key
     assert set(summary["per_variable"]) == {"alpha", "beta", "alpha_dot", "beta_dot"}
@@ -40,12 +44,23 @@ def test_train_sae_and_evaluate(segctl, runs_dir: Path, collected: tuple[str, st
     info = json.loads((run / "run.json").read_text())
     assert info["parents"] == [train, validation]
 
-    segctl("evaluate", run.name, "--data", validation, check=True)
+    printed = segctl("evaluate", run.name, "--data", validation, check=True).stdout
     (evaluation,) = run_dirs(runs_dir, "evaluate")
     result = json.loads((evaluation / "summary.json").read_text())
+    assert_per_variable_printed(printed, "data", result["per_variable"], result["pca3_per_variable"])
     assert result["mse"] == pytest.approx(summary["validation_mse"])
     assert set(result["probe_r2"]) == {"alpha", "beta", "alpha_dot", "beta_dot"}
     assert result["samples"] == 4000
+
+
+def assert_per_variable_printed(printed: str, title: str, code: dict, pca: dict) -> None:
+    """The command printed R^2 and rms of each variable, the code's beside PCA-3's, under `title`."""
+    assert f"reconstruction of the {title}, per variable" in printed
+    for variable in ("alpha", "beta", "alpha_dot", "beta_dot"):
+        figures = ["-" if value is None else f"{value:.4g}"  # R^2 is None for a variable that did not vary
+                   for value in (code[variable]["r2"], pca[variable]["r2"], code[variable]["rms"], pca[variable]["rms"])]
+        cells = r"[\s│]+"  # between a table's cells
+        assert re.search(rf"{variable}{cells}" + cells.join(map(re.escape, figures)), printed), (variable, figures)
 
 
 def write_h5(path: Path, **datasets: np.ndarray) -> Path:
