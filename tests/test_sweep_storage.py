@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import errno
 import json
+import threading
 import time
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from segctl.commands.sweep_storage import (
 )
 from segctl.commands.sweep_worker import (
     fresh_draw_sampler,
+    next_trial,
     repeated,
     suggest,
     trial_seed,
@@ -175,3 +177,35 @@ def test_a_dead_worker_is_judged_only_on_its_own_machine() -> None:
     assert gone_from_this_host(worker_id(2**22 + 12345))  # no such process here
     other = worker_id(2**22 + 12345).replace("/", "/other-machine-")
     assert not gone_from_this_host(other)  # same host name, another machine: not ours to judge
+
+
+class LateView:
+    """A study whose first look at its trials comes before another worker's ask (the race of two workers
+    asking for the last configuration at once)."""
+
+    def __init__(self, study: optuna.Study) -> None:
+        self.study, self.looks = study, 0
+
+    def get_trials(self, **kwargs: object) -> list[optuna.trial.FrozenTrial]:
+        self.looks += 1
+        return [] if self.looks == 1 else self.study.get_trials(**kwargs)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.study, name)
+
+
+def test_a_worker_that_asked_one_too_many_waits_for_the_others() -> None:
+    """The last configuration taken by another worker in between: this one's ask is pruned, and it ends
+    only once that configuration completes (a sweep's summary must not be written while one runs)."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study()
+    other = study.ask()  # another worker's, running
+    ended: list[object] = []
+    worker = threading.Thread(target=lambda: ended.append(next_trial(LateView(study), 1, poll_seconds=0.05)))
+    worker.start()
+    worker.join(timeout=1.0)
+    assert worker.is_alive() and not ended
+    assert [t.state for t in study.get_trials()] == [optuna.trial.TrialState.RUNNING, optuna.trial.TrialState.PRUNED]
+    study.tell(other, 1.0)
+    worker.join(timeout=5.0)
+    assert ended == [None]

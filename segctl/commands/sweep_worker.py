@@ -217,16 +217,17 @@ def next_trial(study: Any, total: int, poll_seconds: float = 1.0) -> Any | None:
         waiting = any(t.state == TrialState.WAITING for t in trials)
         if done >= total:
             return None
-        if waiting or sum(t.state in counted for t in trials) < total:
-            break
-        time.sleep(poll_seconds)
-    trial = study.ask()
-    ahead = sum(1 for t in study.get_trials(deepcopy=False, states=counted) if t.number < trial.number)
-    if ahead >= total:  # another worker took the last one meanwhile: this ask was one too many
+        if not waiting and sum(t.state in counted for t in trials) >= total:
+            time.sleep(poll_seconds)
+            continue
+        trial = study.ask()
+        ahead = sum(1 for t in study.get_trials(deepcopy=False, states=counted) if t.number < trial.number)
+        if ahead < total:
+            trial.set_user_attr(WORKER_ATTR, worker_id())
+            return trial
+        # Another worker took the last one meanwhile: this ask was one too many. Wait on with
+        # the others rather than end: the sweep's summary must not be written while one runs.
         study.tell(trial, state=TrialState.PRUNED)
-        return None
-    trial.set_user_attr(WORKER_ATTR, worker_id())
-    return trial
 
 
 def fail_stale_trials(study: Any) -> None:
