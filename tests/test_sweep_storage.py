@@ -13,7 +13,7 @@ import optuna
 import pytest
 from optuna.storages.journal import JournalFileBackend
 
-from segctl.commands.sweep import gone_from_this_host
+from segctl.commands.sweep import gone_from_this_host, gone_or_unclaimed, requeue_dead_trials
 from segctl.commands.sweep_storage import (
     CONNECT_TIMEOUT_S,
     StorageOutage,
@@ -177,6 +177,22 @@ def test_a_dead_worker_is_judged_only_on_its_own_machine() -> None:
     assert gone_from_this_host(worker_id(2**22 + 12345))  # no such process here
     other = worker_id(2**22 + 12345).replace("/", "/other-machine-")
     assert not gone_from_this_host(other)  # same host name, another machine: not ours to judge
+
+
+def test_a_resume_requeues_a_trial_killed_before_its_worker_claimed_it(tmp_path: Path) -> None:
+    """A worker killed between asking for a trial and naming itself leaves a running trial of no one:
+    a resume fails it and queues it again (it would be waited for forever), and leaves a live worker's."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(study_name="s", storage=journal(tmp_path / "journal.log"))
+    unclaimed = draw(study, sweep_config())
+    alive = draw(study, sweep_config())
+    alive.set_user_attr("worker", worker_id())
+    assert not gone_from_this_host("") and gone_or_unclaimed("") and not gone_or_unclaimed(worker_id())
+    assert requeue_dead_trials(study, gone_or_unclaimed) == 1
+    states = {t.number: t.state for t in study.get_trials()}
+    assert states == {unclaimed.number: optuna.trial.TrialState.FAIL, alive.number: optuna.trial.TrialState.RUNNING,
+                      2: optuna.trial.TrialState.WAITING}
+    assert study.get_trials()[2].system_attrs["fixed_params"] == unclaimed.params  # queued: drawn again as it was
 
 
 class LateView:

@@ -253,6 +253,13 @@ def gone_from_this_host(worker: str) -> bool:
     return pid.isdigit() and worker == worker_id(int(pid)) and not process_alive(int(pid))
 
 
+def gone_or_unclaimed(worker: str) -> bool:
+    """At a resume: `gone_from_this_host`, or a running trial no worker claimed (its worker was killed
+    between asking for it and naming itself). Left running, such a trial would count as taken forever
+    and the resumed workers would wait for it without end."""
+    return worker == "" or gone_from_this_host(worker)
+
+
 def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec]) -> set[str]:
     """Run the workers to the end, replacing any that dies; Ctrl-C stops them all. The workers it ran."""
     from optuna.trial import TrialState
@@ -350,7 +357,7 @@ def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: 
     study = optuna.create_study(study_name=run.id, storage=open_storage(spec), load_if_exists=True,
                                 directions=["minimize"] * len(config.objectives))
     study.set_user_attr(STUDY_ATTR, {"config": config.model_dump(mode="json"), "base": base, "encoder_run": encoder_run})
-    requeue_dead_trials(study, gone_from_this_host)  # a resumed sweep: what its dead workers had running goes again
+    requeue_dead_trials(study, gone_or_unclaimed)  # a resumed sweep: what its dead workers had running goes again
     specs = [_spec(run, config, run.id, storage, base, encoder_run, context, i, workers) for i in range(workers)]
     _supervise(run, config, study, specs)
     search_seconds = time.perf_counter() - started

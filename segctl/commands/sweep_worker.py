@@ -221,9 +221,9 @@ def next_trial(study: Any, total: int, poll_seconds: float = 1.0) -> Any | None:
             time.sleep(poll_seconds)
             continue
         trial = study.ask()
+        trial.set_user_attr(WORKER_ATTR, worker_id())  # at once: a trial killed before it is claimed by no one
         ahead = sum(1 for t in study.get_trials(deepcopy=False, states=counted) if t.number < trial.number)
         if ahead < total:
-            trial.set_user_attr(WORKER_ATTR, worker_id())
             return trial
         # Another worker took the last one meanwhile: this ask was one too many. Wait on with
         # the others rather than end: the sweep's summary must not be written while one runs.
