@@ -36,6 +36,7 @@ from segctl.rl.features import (
 from segctl.rl.learned_model import LearnedModel, filter_input, model_step, model_step_work, no_model
 from segctl.rl.learners import learner_for
 from segctl.rl.learning_step import actor_step
+from segctl.rl.model_lookahead import lookahead_actor_update, model_input_response
 from segctl.rl.process_model import model_work
 from segctl.rl.records import (
     LearnerRecord,
@@ -286,6 +287,11 @@ def run_trial(
                 step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
                 actor_step(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant, rates, work,
                            trace)
+            elif imagined and rates.imagined_lookahead:  # MLAC's actor through the model just stepped in
+                model_input_response(model.weights, step_work, work.prediction, work.slope)
+                step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
+                lookahead_actor_update(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant,
+                                       rates, work, trace)
             else:  # actor_step's exploration branch, called directly: building its records costs 0.6 us a step
                 actor_exploration_update(actor, prev_indices, prev_values, n_prev,
                                          rates.actor_rate * delta * applied_exploration)
@@ -349,13 +355,20 @@ class ActorCritic:
         failed = run_trial(start, weights, grid, plant, encoder, rates, self._no_model, out)
         return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, failed)
 
-    def imagined_trial(self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray) -> TrialResult:
+    def imagined_trial(
+        self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray, lookahead: bool = False
+    ) -> TrialResult:
         """A learning trial of len(exploration) - 1 steps in the learned model (the simulator is not called);
-        cut where the model leaves its trust box. Costs seconds, no trials."""
+        cut where the model leaves its trust box. Costs seconds, no trials. `lookahead`: the actor follows
+        the model's lookahead gradient (rl/model_lookahead.py) instead of the exploration."""
         steps = exploration.shape[0] - 1
         grid, plant, encoder, rates = self._records
         if model.decoder.shape[0] > 0 and encoder.shapes.shape[0] == 0:
             raise ValueError("a model of a code (with a decoder) needs a learner on that code")
+        if lookahead:
+            if encoder.shapes.shape[0] > 0 or rates.model_actor:
+                raise ValueError("the lookahead actor needs the observed variables and an exploration actor")
+            rates = rates._replace(imagined_lookahead=True)
         out = TrialArrays(np.empty((steps + 1, 4)), np.empty(steps), np.zeros(steps), np.zeros(steps))
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, True, False)
         end = run_trial(start, self._weights(), grid, plant._replace(steps=steps), encoder, rates, model, out)

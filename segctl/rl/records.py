@@ -37,6 +37,7 @@ class LearnerRecord(NamedTuple):
     model_rate: float
     pending_trace: bool  # learning.trace_update = "pending" (see rl/updates.py); False in replay
     model_critic_rate: float  # Dyna-style critic steps on the model's transitions (replay only; 0 online)
+    imagined_lookahead: bool = False  # imagined trials: the actor follows dQ/du through mbac's model (rl/model_lookahead.py)
 
 
 class Weights(NamedTuple):

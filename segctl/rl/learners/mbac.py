@@ -20,7 +20,12 @@ compiled trial without the network.
 
 Why Algorithm 1's updates rather than MLAC's actor in imagination: imagined trials are
 cheap, so the plain exploration gradient, which needs many trials but no model gradient,
-is affordable, and the same updates run in real and imagined trials (one kernel).
+is affordable, and the same updates run in real and imagined trials (one kernel). MLAC's
+actor through this model is `imagined_actor = "lookahead"` (rl/model_lookahead.py): on
+mbac-link-memory.toml's tuning seeds 0-2 it balances as early (median trial 4-5) but ends
+at 5.4-6.4x the LQR's return against the exploration actor's 1.33x (actor rates 0.005 and
+0.015; 0.05 balances 1 of 3), at 2.6x the seconds: its direction is only as good as the
+critic's slope, which Algorithm 1's actor never reads.
 
 Counting: every real trial is a trial; imagined trials cost seconds, reported as
 `imagined_trials` and `imagined_seconds` in each trial's metrics.
@@ -68,6 +73,10 @@ class MbacOptions(StrictModel):
     actor_average: float = Field(0.0, ge=0, le=1, description="Polyak weight: after each imagined trial the policy "
                                  "(greedy evaluations, policy.npz) moves this fraction toward the learning actor "
                                  "(a plain mean over the first 1 / weight trials); 0: the policy is the learning actor")
+
+    imagined_actor: Literal["exploration", "lookahead"] = Field(
+        "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "
+        "MLAC's lookahead gradient dQ/du through the model (rl/model_lookahead.py; not on a code)")
 
     @field_validator("input_filters")
     @classmethod
@@ -139,6 +148,9 @@ def check(config: TrainAcConfig) -> None:
             raise ValueError(f"learner.model_ranges must have low < high, got {opts.model_ranges}")
     if opts.actor_average and not opts.imagined_trials:
         raise ValueError("learner.actor_average averages the actor over imagined trials; set learner.imagined_trials")
+    if opts.imagined_actor == "lookahead" and config.features.ranges == "auto":
+        raise ValueError("learner.imagined_actor = 'lookahead' needs the observed variables: its gradient does not "
+                         "pass through an encoder")
     if opts.model_space == "observed" and config.features.ranges == "auto" and opts.model_ranges is None:
         raise ValueError("learner.model_space = 'observed' on a code needs learner.model_ranges (the observed "
                          "variables' ranges; the features' ranges are the code's)")
@@ -231,7 +243,7 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         else:
             start, started_model = start_state, model
         exploration = exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
-        imagined = learner.imagined_trial(started_model, start, exploration)
+        imagined = learner.imagined_trial(started_model, start, exploration, opts.imagined_actor == "lookahead")
         if imagined.failed_step:
             raise FloatingPointError(f"non-finite values in an imagined trial after trial {interval.trials_done}")
         imagined_returns.append(imagined.total_reward)

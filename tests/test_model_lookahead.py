@@ -1,0 +1,120 @@
+"""mbac's lookahead actor (rl/model_lookahead.py): its dQ/du against a finite difference of Q through the
+model, and what a run with it does."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CONFIGS
+
+from segctl.config import TrainAcConfig, load_config
+from segctl.errors import InputError
+from segctl.rl.actor_critic import ActorCritic
+from segctl.rl.features import window_sizes
+from segctl.rl.learned_model import (
+    LearnedModel,
+    accumulate,
+    least_squares_weights,
+    model_features,
+    model_step_work,
+    observed_variables,
+    predicted_change,
+    trial_rows,
+)
+from segctl.rl.learners.mbac import model_grid, options
+from segctl.rl.model_lookahead import lookahead_gradient_through_model, model_input_response
+from segctl.rl.process_model import model_work
+from segctl.rl.records import SparseFeatures, Transition
+from segctl.rl.training import Trainer, learner_settings
+from segctl.rl.updates import empty_trace
+from segctl.segway.angles import wrap_angle
+
+LINK_MEMORY = CONFIGS / "mbac-link-memory.toml"
+
+
+def fitted(config: TrainAcConfig) -> tuple[ActorCritic, LearnedModel]:
+    """A learner on (alpha, alpha_dot, its input memory) and the preset's model (input filters, history)
+    fitted on one random-input trial."""
+    settings = learner_settings(config)
+    learner = ActorCritic(settings)
+    real = learner.trial(np.array(config.trial.start_state), np.random.default_rng(1).normal(0, 1, 401), 0.5, True)
+    opts = options(config)
+    grid, poles = model_grid(config, settings.grid), np.array(opts.input_filters)
+    observed = settings.observed_indices
+    data = trial_rows(observed_variables(real.states, observed), real.inputs, observed == 0, grid, poles, opts.history)
+    gram, cross = np.zeros((data.rows.shape[1],) * 2), np.zeros((data.rows.shape[1], 2))
+    accumulate(gram, cross, data.rows, data.targets)
+    hidden = np.zeros(len(poles) + 2)
+    model = LearnedModel(least_squares_weights(gram, cross, 1e-3), grid.record(), np.full(2, -1e9), np.full(2, 1e9),
+                         poles, hidden, np.zeros((0, 2)))
+    return learner, model
+
+
+def test_the_lookahead_gradient_is_the_derivative_of_q_through_the_model() -> None:
+    """dQ/du = d/du [r(y'(u), u) + gamma V(y'(u), h'(u))] at u = sat(pi(x)), by central differences, with
+    the model's drift and slope the same prediction as its step's."""
+    config = load_config(TrainAcConfig, LINK_MEMORY, ["learning.trace_update=\"direct\""])
+    learner, model = fitted(config)
+    settings = learner.settings
+    rng = np.random.default_rng(2)
+    learner.critic[:] = rng.normal(0, 5, learner.critic.shape)
+    learner.actor[:] = rng.normal(0, 0.5, learner.actor.shape)
+    grid, plant, _, rates = learner._records
+    y, memory = np.array([0.31, -1.7]), np.array([0.8])
+    hidden = np.array([0.4, -0.2, 0.9, 0.1, 0.01, -0.03])  # the model's four input filters and its history
+    work = model_step_work(plant, model)
+    work.observation[:], work.hidden[:] = y, hidden
+    n = model_features(y, hidden, model.grid, work.indices, work.values, work.scratch, work.starts)
+    assert n == work.indices.shape[0]
+    scratch = model_work(3, window_sizes(grid)[1])
+    model_input_response(model.weights, work, scratch.prediction, scratch.slope)
+    change = np.empty(2)
+    predicted_change(model.weights, work.indices, work.values, n, 1.3, change)
+    np.testing.assert_allclose(change, scratch.prediction[:2] + 1.3 * scratch.slope[:2], rtol=1e-12, atol=1e-12)
+
+    x = np.concatenate([y, memory])
+    indices, values = settings.grid.sparse(x)
+    policy = float(learner.actor[indices] @ values)
+    assert abs(policy) < settings.segway[14]  # not saturated: the derivative exists
+    trace = empty_trace(1, *window_sizes(grid)[:1], 3, window_sizes(grid)[1])
+    step = Transition(x, x, 0.0, 0.0, 0.0, 0.0)
+    gradient = lookahead_gradient_through_model(learner._weights(), grid, SparseFeatures(indices, values, len(indices)),
+                                                step, plant, rates, scratch, trace)
+
+    drift, slope = scratch.prediction[:2].copy(), scratch.slope[:2].copy()
+    rho = settings.input_memory[0]
+    q, p = settings.state_weights, settings.input_weight
+
+    def lookahead_q(u: float) -> float:
+        following = y + drift + u * slope
+        following[0] = wrap_angle(following[0])
+        reward = -following @ q @ following - p * u * u
+        after = np.concatenate([following, [rho * memory[0] + (1 - rho) * u]])
+        return reward + rates.discount * settings.grid.values_sparse(learner.critic, after)
+
+    h = 1e-6
+    numeric = (lookahead_q(policy + h) - lookahead_q(policy - h)) / (2 * h)
+    assert gradient == pytest.approx(numeric, rel=1e-5)
+    assert abs(gradient) > 1e-3  # a gradient that could be told from zero
+
+
+def test_a_run_with_the_lookahead_actor_balances_link_and_wheel_in_a_few_trials() -> None:
+    """On a 20 x 12 x 12 grid with 200 imagined trials a real trial: balanced by trial 4 (measured: from 3;
+    the exploration actor with the same budget had not balanced), and not the exploration actor's weights."""
+    base = ["trials=4", "learner.imagined_trials=200", "features.counts=[20,12,12]", 'features.widths="auto"',
+            "features.active=5"]
+    runs = {}
+    for actor in ("exploration", "lookahead"):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml", [*base, f"learner.imagined_actor=\"{actor}\""])
+        trainer = Trainer(config, learner_settings(config))
+        for _ in range(config.trials):
+            trainer.next_trial()
+        runs[actor] = trainer
+    lookahead = runs["lookahead"]
+    assert lookahead.first_balanced_trial() is not None and lookahead.first_balanced_trial() <= 4
+    assert not np.array_equal(lookahead.learner.actor, runs["exploration"].learner.actor)
+
+
+def test_the_lookahead_actor_is_refused_on_a_code() -> None:
+    with pytest.raises(InputError, match="learner.imagined_actor = 'lookahead' needs the observed variables"):
+        load_config(TrainAcConfig, LINK_MEMORY, ['features.ranges="auto"', 'learner.imagined_actor="lookahead"'])
