@@ -118,3 +118,14 @@ def test_a_run_with_the_lookahead_actor_balances_link_and_wheel_in_a_few_trials(
 def test_the_lookahead_actor_is_refused_on_a_code() -> None:
     with pytest.raises(InputError, match="learner.imagined_actor = 'lookahead' needs the observed variables"):
         load_config(TrainAcConfig, LINK_MEMORY, ['features.ranges="auto"', 'learner.imagined_actor="lookahead"'])
+
+
+def test_a_learner_on_a_code_refuses_the_lookahead_actor() -> None:
+    from test_mbac import fitted_model, linear_code_learner, small_config
+
+    config = small_config()
+    learner = linear_code_learner(config)
+    real = ActorCritic(learner_settings(config)).trial(np.array(config.trial.start_state), np.zeros(401), 0.5, True)
+    model = fitted_model(config, real)
+    with pytest.raises(ValueError, match="the lookahead actor needs the observed variables"):
+        learner.imagined_trial(model, np.array(config.trial.start_state), np.zeros(401), lookahead=True)
