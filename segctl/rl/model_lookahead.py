@@ -23,11 +23,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from segctl.rl.features import GridRecord, linear_value, value_gradient
+from segctl.rl.features import GridRecord, linear_value
 from segctl.rl.learned_model import ModelStepWork
-from segctl.rl.process_model import ModelWork
+from segctl.rl.process_model import ModelWork, add_critic_lookahead, followable
 from segctl.rl.records import LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
-from segctl.rl.updates import Trace, add_features, pending_gradient, saturate
+from segctl.rl.updates import Trace, add_features, saturate
 from segctl.segway.reward import wrapped
 
 
@@ -78,16 +78,9 @@ def lookahead_gradient_through_model(
         rho = plant.memory_poles[i]
         following[observed + i] = rho * step.observation[observed + i] + (1.0 - rho) * u
         work.slope[observed + i] = 1.0 - rho
-    value_gradient(weights.critic, following, grid, work.gradient, work.scratch, work.starts)
-    if rates.pending_trace:
-        pending_gradient(trace, work.starts, work.scratch[:dims], work.scratch[dims:], grid.active, work.gradient,
-                         work.dots)
     gradient = reward_input_gradient(following, work.slope, u, plant)
-    for d in range(dims):
-        gradient += rates.discount * work.gradient[d] * work.slope[d]
-    if (raw >= plant.u_max and gradient > 0.0) or (raw <= -plant.u_max and gradient < 0.0):
-        return 0.0
-    return gradient
+    gradient = add_critic_lookahead(gradient, weights.critic, following, grid, rates, work, trace)
+    return followable(gradient, raw, plant.u_max)
 
 
 @njit(cache=True)

@@ -113,28 +113,45 @@ def predict_next(
 
 
 @njit(cache=True)
+def add_critic_lookahead(
+    gradient: float, critic: np.ndarray, following: np.ndarray, grid: GridRecord, rates: LearnerRecord,
+    work: ModelWork, trace: Trace,
+) -> float:
+    """gradient + gamma dV/dx'(x') dx'/du, with dx'/du in `work.slope`: the critic's part of dQ/du (Eq. 2.1.16).
+
+    With pending trace updates, dV/dx' includes the trace's pending part of theta."""
+    dims = following.shape[0]
+    value_gradient(critic, following, grid, work.gradient, work.scratch, work.starts)
+    if rates.pending_trace:
+        pending_gradient(trace, work.starts, work.scratch[:dims], work.scratch[dims:], grid.active, work.gradient,
+                         work.dots)
+    for d in range(dims):
+        gradient += rates.discount * work.gradient[d] * work.slope[d]
+    return gradient
+
+
+@njit(cache=True)
+def followable(gradient: float, raw: float, u_max: float) -> float:
+    """The actor's gradient, or 0 where the saturated policy sat(raw) cannot follow it (pushing past u_max)."""
+    if (raw >= u_max and gradient > 0.0) or (raw <= -u_max and gradient < 0.0):
+        return 0.0
+    return gradient
+
+
+@njit(cache=True)
 def lookahead_gradient(
     weights: Weights, grid: GridRecord, phi: SparseFeatures, observation: np.ndarray, plant: PlantRecord,
     rates: LearnerRecord, work: ModelWork, trace: Trace,
 ) -> float:
-    """dQ/du at u = pi(x) through the learned model; 0 where the saturated policy cannot follow it.
-
-    With pending trace updates, dV/dx' includes the trace's pending part of theta."""
+    """dQ/du at u = pi(x) through the learned model; 0 where the saturated policy cannot follow it."""
     raw = linear_value(weights.actor, phi.indices, phi.values, phi.size)
     u = saturate(raw, plant.u_max)
     dims = observation.shape[0]
     predict_next(weights.model, phi.indices, phi.values, phi.size, u, observation, plant.periodic, work)
-    value_gradient(weights.critic, work.next_observation, grid, work.gradient, work.scratch, work.starts)
-    if rates.pending_trace:
-        pending_gradient(trace, work.starts, work.scratch[:dims], work.scratch[dims:], grid.active, work.gradient,
-                         work.dots)
     model_input_slope(weights.model, phi.indices, phi.values, phi.size, work.slope)
     gradient = work.slope[dims] - 2.0 * plant.input_weight * u
-    for d in range(dims):
-        gradient += rates.discount * work.gradient[d] * work.slope[d]
-    if (raw >= plant.u_max and gradient > 0.0) or (raw <= -plant.u_max and gradient < 0.0):
-        return 0.0
-    return gradient
+    gradient = add_critic_lookahead(gradient, weights.critic, work.next_observation, grid, rates, work, trace)
+    return followable(gradient, raw, plant.u_max)
 
 
 @njit(cache=True)
