@@ -109,7 +109,10 @@ def _signals_as_interrupt(received: list[int]) -> Iterator[None]:
     as a SystemError instead of the exception the handler raised, and one that lands in
     a callback (llvmlite's cache, a finaliser) is swallowed there: Python would print it
     as "Exception ignored" and carry on. Those are silenced here, and `check_interrupt`
-    (called by long loops) and the end of the run raise what was swallowed.
+    (called by long loops) and the end of the run raise what was swallowed. Once a signal has
+    landed, an object it left half-built (llvmlite's PassBuilder, interrupted mid-compile) can
+    fail in its finaliser up to the process's end: that is one line, not a traceback, and the
+    hook stays for the interrupted process's teardown.
     """
 
     def handler(signum: int, frame: object) -> None:
@@ -118,20 +121,32 @@ def _signals_as_interrupt(received: list[int]) -> Iterator[None]:
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     previous_hook = sys.unraisablehook
-
-    def quiet_hook(unraisable: Any) -> None:
-        if not isinstance(unraisable.exc_value, Interrupted):
-            previous_hook(unraisable)
-
-    sys.unraisablehook = quiet_hook
+    sys.unraisablehook = _interrupt_aware_hook(received, previous_hook)
     _PENDING.append(received)
     try:
         yield
     finally:
         _PENDING.remove(received)
-        sys.unraisablehook = previous_hook
+        if not received:
+            sys.unraisablehook = previous_hook
         for sig, old in previous.items():
             signal.signal(sig, old)
+
+
+def _interrupt_aware_hook(received: list[int], previous_hook: Callable[[Any], None]) -> Callable[[Any], None]:
+    """An unraisablehook: Interrupted is silent, a finaliser's error after a signal is one line, the rest as before."""
+
+    def hook(unraisable: Any) -> None:
+        error = unraisable.exc_value
+        if isinstance(error, Interrupted):
+            return
+        if received:
+            where = getattr(unraisable.object, "__qualname__", type(unraisable.object).__name__)
+            print(f"note: ignored while stopping: {type(error).__name__} in {where}: {error}", file=sys.stderr)
+            return
+        previous_hook(unraisable)
+
+    return hook
 
 
 _PENDING: list[list[int]] = []

@@ -74,3 +74,50 @@ def test_sae_with_non_finite_loss_fails_and_keeps_its_checkpoint(segctl, runs_di
     assert info["status"] == "failed" and "iteration" in info["error"]
     checkpoint = torch.load(run / "checkpoint.pt", weights_only=True)
     assert all(torch.isfinite(v).all() for v in checkpoint["model"].values())
+
+
+HALF_BUILT = """
+import gc, os, signal, sys
+from segctl.runner import Interrupted, _signals_as_interrupt
+
+class HalfBuilt:  # as llvmlite's PassBuilder when a signal lands in its constructor
+    def __init__(self, signal_midway):
+        if signal_midway:
+            os.kill(os.getpid(), signal.SIGINT)
+        self.handle = 1
+    def __del__(self):
+        del self.handle
+
+signal_midway = sys.argv[1] == "signal"
+received = []
+try:
+    with _signals_as_interrupt(received):
+        HalfBuilt(signal_midway)
+        if not signal_midway:
+            broken = HalfBuilt(False)
+            del broken.handle
+except Interrupted as error:
+    print("run ended:", error, file=sys.stderr)
+if not signal_midway:
+    later = HalfBuilt(False)
+    del later.handle
+    del later
+gc.collect()
+"""
+
+
+def test_a_finaliser_failing_after_ctrl_c_is_one_line_not_a_traceback() -> None:
+    """Ctrl-C inside a constructor leaves a half-built object whose finaliser fails later, as the
+    sweep's workers met when SIGINT landed in numba's compile: one note line, no traceback. Without a
+    signal, a failing finaliser is reported in full, inside a run and after it."""
+    interrupted = subprocess.run([sys.executable, "-c", HALF_BUILT, "signal"], cwd=REPO, capture_output=True, text=True)
+    assert interrupted.returncode == 0, interrupted.stderr
+    assert "run ended: interrupted by SIGINT" in interrupted.stderr
+    assert ("note: ignored while stopping: AttributeError in HalfBuilt.__del__: 'HalfBuilt' object has no "
+            "attribute 'handle'") in interrupted.stderr
+    assert "Traceback" not in interrupted.stderr
+    quiet = subprocess.run([sys.executable, "-c", HALF_BUILT, "none"], cwd=REPO, capture_output=True, text=True)
+    assert quiet.returncode == 0, quiet.stderr
+    assert quiet.stderr.count("Traceback") == 2, quiet.stderr
+    assert quiet.stderr.count("AttributeError: 'HalfBuilt' object has no attribute 'handle'") == 2
+    assert "note: ignored" not in quiet.stderr
