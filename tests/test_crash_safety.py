@@ -93,9 +93,11 @@ received = []
 try:
     with _signals_as_interrupt(received):
         HalfBuilt(signal_midway)
-        if not signal_midway:
+        if not signal_midway:  # a finaliser failing inside the run: reported in full
             broken = HalfBuilt(False)
             del broken.handle
+            del broken
+            assert not received
 except Interrupted as error:
     print("run ended:", error, file=sys.stderr)
 if not signal_midway:
