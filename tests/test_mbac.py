@@ -386,32 +386,3 @@ def test_an_imagined_trial_follows_the_model_with_its_filters_and_history() -> N
         x = x + change
         x[0] = (x[0] + np.pi) % (2 * np.pi) - np.pi
         np.testing.assert_allclose(imagined.states[k + 1, observed], x, rtol=1e-12, atol=1e-12)
-
-
-def test_an_imagined_trial_from_a_visited_state_resumes_the_learners_input_memory() -> None:
-    """The memory h_k = rho h_{k-1} + (1 - rho) u_{k-1} that a real trial had at x_k is what a visited
-    start begins with: the imagined trial's first input is the real trial's input at k (same actor, same
-    x_k, same h_k), which the memory's old zero start does not give."""
-    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-memory.toml", ["learner.imagined_trials=3"])
-    settings = learner_settings(config)
-    learner = ActorCritic(settings)
-    learner.actor[:] = np.random.default_rng(3).normal(0.0, 2.0, learner.actor.shape)  # a policy that reads h
-    start = np.array(config.trial.start_state)
-    real = learner.trial(start, np.zeros(settings.steps + 1), None, False)  # greedy: u_k = pi(x_k, h_k)
-    memory = filtered_inputs(real.inputs, settings.input_memory)
-    observed = settings.observed_indices
-    data = trial_rows(observed_variables(real.states, observed), real.inputs, observed == 0,
-                      model_grid(config, settings.grid), np.zeros(0))
-    gram, cross = np.zeros((data.rows.shape[1],) * 2), np.zeros((data.rows.shape[1], 2))
-    accumulate(gram, cross, data.rows, data.targets)
-    model = LearnedModel(least_squares_weights(gram, cross, 1e-3), model_grid(config, settings.grid).record(),
-                         np.full(2, -1e9), np.full(2, 1e9), np.zeros(0), np.zeros(0), np.zeros((0, 2)))
-    k = 1 + int(np.argmax(np.abs(memory[1:-1, 0])))
-    assert abs(memory[k, 0]) > 0.1  # the memory has something to remember there
-    resumed = ActorCritic(settings, actor=learner.actor.copy()).imagined_trial(model, real.states[k], np.zeros(51),
-                                                                            memory=memory[k])
-    assert resumed.inputs[0] == real.inputs[k]
-    from_zero = ActorCritic(settings, actor=learner.actor.copy()).imagined_trial(model, real.states[k], np.zeros(51))
-    assert from_zero.inputs[0] != real.inputs[k]
-    with pytest.raises(ValueError, match=r"the learner's input memory at the start must have shape \(1,\), got \(2,\)"):
-        learner.imagined_trial(model, real.states[k], np.zeros(51), memory=np.zeros(2))

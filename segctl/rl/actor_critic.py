@@ -233,7 +233,7 @@ def run_trial(
     exploration = start.exploration
     out.states[0] = start.state
     x = out.states[0]
-    memory = start.memory.copy()
+    memory = np.zeros(plant.memory_poles.shape[0])
     learner_observation(x, plant.observed, encoder, previous_observation, encoding)
     append_memory(memory, previous_observation)
     coded_model = imagined and model.decoder.shape[0] > 0  # the model carries the code itself
@@ -346,7 +346,7 @@ class ActorCritic:
             raise ValueError(f"exploration must have {s.steps + 1} entries")
         grid, plant, encoder, rates = self._records
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
-                           exploration, learn, first_input is not None, np.zeros(len(s.input_memory)))
+                           exploration, learn, first_input is not None)
         weights = self._weights()
         if actor is not None:
             if learn:
@@ -356,13 +356,11 @@ class ActorCritic:
         return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, failed)
 
     def imagined_trial(
-        self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray, lookahead: bool = False,
-        memory: np.ndarray | None = None,
+        self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray, lookahead: bool = False
     ) -> TrialResult:
         """A learning trial of len(exploration) - 1 steps in the learned model (the simulator is not called);
         cut where the model leaves its trust box. Costs seconds, no trials. `lookahead`: the actor follows
-        the model's lookahead gradient (rl/model_lookahead.py) instead of the exploration. `memory`: the
-        learner's input memory at the start (from a visited state: what it was there; default zero)."""
+        the model's lookahead gradient (rl/model_lookahead.py) instead of the exploration."""
         steps = exploration.shape[0] - 1
         grid, plant, encoder, rates = self._records
         if model.decoder.shape[0] > 0 and encoder.shapes.shape[0] == 0:
@@ -372,11 +370,7 @@ class ActorCritic:
                 raise ValueError("the lookahead actor needs the observed variables and an exploration actor")
             rates = rates._replace(imagined_lookahead=True)
         out = TrialArrays(np.empty((steps + 1, 4)), np.empty(steps), np.zeros(steps), np.zeros(steps))
-        held = np.zeros(len(self.settings.input_memory)) if memory is None else np.asarray(memory, dtype=np.float64)
-        if held.shape != (len(self.settings.input_memory),):
-            raise ValueError(f"the learner's input memory at the start must have shape "
-                             f"({len(self.settings.input_memory)},), got {held.shape}")
-        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, True, False, held)
+        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, True, False)
         end = run_trial(start, self._weights(), grid, plant._replace(steps=steps), encoder, rates, model, out)
         if end >= 0:
             return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, end)

@@ -76,4 +76,3 @@ class TrialStart(NamedTuple):
     exploration: np.ndarray  # Delta u_0 .. Delta u_N
     learn: bool
     random_first: bool
-    memory: np.ndarray  # h_0, the learner's input memory at x_0 (zero at a real trial's start)

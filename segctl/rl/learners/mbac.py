@@ -6,8 +6,7 @@ After every real trial (which learns as Algorithm 1 does):
    affine in u). Before the refit, the old model's one-step error on this new trial is
    recorded (`model_error`): a prediction error on data it has not seen.
 2. `imagined_trials` trials run in the model, from the task's start state or (a fraction
-   `visited_starts` of them) from a state of the last real trial (with the model's filters and
-   the learner's input memory as they were there), with Algorithm 1's own
+   `visited_starts` of them) from a state of the last real trial, with Algorithm 1's own
    updates and exploration; each is cut where the model leaves its trust box. The reward
    is the task's reward of the predicted observation: without an encoder it is a known
    function of what the model predicts, so no reward model is needed.
@@ -209,7 +208,7 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     import numpy as np
 
     from segctl.rl.actor_critic import learner_observations
-    from segctl.rl.learned_model import LearnedModel, filtered_inputs, observed_variables, trial_rows
+    from segctl.rl.learned_model import LearnedModel, observed_variables, trial_rows
     from segctl.rl.training import exploration_sequence
     from segctl.threads import single_blas_thread
 
@@ -237,17 +236,14 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     steps = opts.imagined_steps or settings.steps
     start_state = np.array(config.trial.start_state)
     imagined_returns, imagined_steps = [], 0
-    # the learner's own input memory along the real trial, so that a visited start resumes it too
-    learner_memory = filtered_inputs(trial.inputs, settings.input_memory)
     for _ in range(opts.imagined_trials):
         if interval.rng.random() < opts.visited_starts:
             k = interval.rng.integers(0, trial.states.shape[0])
-            start, started_model, memory = trial.states[k], model._replace(hidden_start=hidden[k]), learner_memory[k]
+            start, started_model = trial.states[k], model._replace(hidden_start=hidden[k])
         else:
-            start, started_model, memory = start_state, model, None
+            start, started_model = start_state, model
         exploration = exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
-        imagined = learner.imagined_trial(started_model, start, exploration, opts.imagined_actor == "lookahead",
-                                          memory)
+        imagined = learner.imagined_trial(started_model, start, exploration, opts.imagined_actor == "lookahead")
         if imagined.failed_step:
             raise FloatingPointError(f"non-finite values in an imagined trial after trial {interval.trials_done}")
         imagined_returns.append(imagined.total_reward)
