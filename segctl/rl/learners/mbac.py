@@ -6,7 +6,9 @@ After every real trial (which learns as Algorithm 1 does):
    affine in u). Before the refit, the old model's one-step error on this new trial is
    recorded (`model_error`): a prediction error on data it has not seen.
 2. `imagined_trials` trials run in the model, from the task's start state or (a fraction
-   `visited_starts` of them) from a state of the last real trial, with Algorithm 1's own
+   `visited_starts` of them) from a state of the last real trial (the model's input filters as
+   they were there; the learner's own `input_memory` at zero, as at any trial's start: resuming
+   it too was measured and not kept, README "Learning from imagined trials"), with Algorithm 1's own
    updates and exploration; each is cut where the model leaves its trust box. The reward
    is the task's reward of the predicted observation: without an encoder it is a known
    function of what the model predicts, so no reward model is needed.
