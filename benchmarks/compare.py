@@ -229,6 +229,10 @@ def summarise(results: list[tuple[str, str, int, dict[str, Any]]], lqr: dict[str
                 "seconds_to_balance_spread": spread([f[1] if f else None for f in firsts]),
                 "final_greedy_return": median_or_none(finals),
                 "return_ratio_to_lqr": (median_or_none(finals) or float("nan")) / lqr[task],
+                # the best greedy evaluation of the run, balanced for good or not (a peer that balances at
+                # times but never for good shows here how close it came)
+                "best_return_ratio": median_or_none([min(e[2] / lqr[task] for e in r["evaluations"])
+                                                     if r["evaluations"] else None for r in runs]),
                 "budget_trials": median_or_none([r["trials"] for r in runs]),
                 "wall_seconds": median_or_none([r["wall_seconds"] for r in runs]),
                 "cpu_seconds": median_or_none([r.get("cpu_seconds") for r in runs]),
@@ -243,6 +247,7 @@ def summarise(results: list[tuple[str, str, int, dict[str, Any]]], lqr: dict[str
 
 COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread", "steps_to_balance",
            "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return", "return_ratio_to_lqr",
+           "best_return_ratio",
            "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial", "us_per_step", "peak_mb"]
 COLOURS = {"segctl": "tab:blue", "segctl-er-ac": "tab:purple", "segctl-mlac": "tab:red", "segctl-mbac": "tab:pink", SYSID: "black",
            "sb3-sac": "tab:orange", "sb3-sac-hr": "tab:brown", "sb3-crossq": "tab:green", "sb3-tqc": "tab:olive",
@@ -330,12 +335,14 @@ def readme_section(rows: list[dict[str, Any]], finished: int, jobs: int, cpu_hou
     for task in dict.fromkeys(r["task"] for r in rows):
         measured = [r for r in rows if r["task"] == task and r.get("seeds")]
         lines += [f"**{task}**", "", "| method | balanced | trials to balance, median (spread) | seconds to balance "
-                  "| \\|return\\| / LQR at the stop | trials run | CPU s |", "|---|---|---|---|---|---|---|"]
+                  "| \\|return\\| / LQR at the stop | best \\|return\\| / LQR | trials run | CPU s |",
+                  "|---|---|---|---|---|---|---|---|"]
         for r in sorted(measured, key=lambda r: (r["trials_to_balance"] is None, r["trials_to_balance"] or 0)):
             trials = "–" if r["trials_to_balance"] is None else f"{r['trials_to_balance']:g} ({r['trials_to_balance_spread']})"
             seconds = "–" if r["seconds_to_balance"] is None else f"{r['seconds_to_balance']:.3g}"
             lines.append(f"| {r['method']} | {r['balanced_seeds']}/{r['seeds']} | {trials} | {seconds} | "
-                         f"{r['return_ratio_to_lqr']:.3g} | {r['budget_trials']:g} | {r.get('cpu_seconds') or 0:.3g} |")
+                         f"{r['return_ratio_to_lqr']:.3g} | {r['best_return_ratio']:.3g} | {r['budget_trials']:g} | "
+                         f"{r.get('cpu_seconds') or 0:.3g} |")
         balanced = [r for r in measured if r["trials_to_balance"] is not None]
         if balanced:
             fewest = min(balanced, key=lambda r: r["trials_to_balance"])
@@ -444,7 +451,9 @@ def main() -> None:
     jobs = plan_jobs(args, methods, settings, seeds)
     finished = load_partial(partial)
     todo = [] if args.report_only else [job for job in jobs if job.key not in finished]
-    print(f"{len(jobs) - len(todo)} of {len(jobs)} jobs already in {partial}; running {len(todo)}", flush=True)
+    done = sum(job.key in finished for job in jobs)
+    print(f"{done} of {len(jobs)} jobs already in {partial}; "
+          + ("reporting only" if args.report_only else f"running {len(todo)}"), flush=True)
     label = f"{scale}, budgets overridden: {' '.join(sys.argv[1:])}" if overridden else scale
     extra = {"scale": scale, "seeds": seeds, "skipped": skipped}
     with ProcessPoolExecutor(args.jobs, max_tasks_per_child=1) as pool:

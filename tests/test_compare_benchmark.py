@@ -16,7 +16,7 @@ sys.path.insert(0, str(REPO))
 
 EXPECTED_COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread",
                     "steps_to_balance", "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return",
-                    "return_ratio_to_lqr", "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial",
+                    "return_ratio_to_lqr", "best_return_ratio", "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial",
                     "us_per_step", "peak_mb"]
 
 
@@ -41,6 +41,11 @@ def test_quick_path_on_a_tiny_budget_then_resume(tmp_path: Path) -> None:
     # the control engineer's recipe balances link + wheel from its first identification trial on
     assert rows["sysid-lqr"]["trials_to_balance"] == 1
     assert rows["sysid-lqr"]["return_ratio_to_lqr"] < 1.2
+    # the best greedy evaluation of a run is at least as good as the one where it stopped
+    assert all(row["best_return_ratio"] <= row["return_ratio_to_lqr"] for name, row in rows.items() if name in methods)
+    assert rows["sysid-lqr"]["best_return_ratio"] == pytest.approx(max(  # returns are negative
+        e[2] for run in results["runs"] if run["method"] == "sysid-lqr" for e in run["evaluations"]) / rows[
+        "lqr (reference)"]["final_greedy_return"])
     assert all((out / name).read_bytes()[:4] == b"\x89PNG" for name in results["figures"])
     # every method is evaluated after every trial: PPO's one rollout of 2,048 steps is 5 trials
     ppo = next(run for run in results["runs"] if run["method"] == "sb3-ppo")
@@ -55,8 +60,12 @@ def test_quick_path_on_a_tiny_budget_then_resume(tmp_path: Path) -> None:
     # started again (as after a kill), the finished jobs are not rerun
     again = compare(out, "--tasks", "link-wheel", "--ac-trials", "3", "--peer-trials", "2", "--methods", *methods)
     assert again.returncode == 0, again.stderr
-    assert "5 of 5 jobs already" in again.stdout
+    assert "5 of 5 jobs already" in again.stdout and "running 0" in again.stdout
     assert json.loads((out / "results.json").read_text())["rows"] == results["rows"]
+    report = compare(out, "--tasks", "link-wheel", "--ac-trials", "3", "--peer-trials", "2", "--methods", *methods[:2],
+                     "--report-only")
+    assert report.returncode == 0, report.stderr
+    assert "2 of 2 jobs already" in report.stdout and "reporting only" in report.stdout
 
 
 def test_a_killed_peer_run_continues_from_its_checkpoint(tmp_path: Path) -> None:
