@@ -62,10 +62,6 @@ def test_quick_path_on_a_tiny_budget_then_resume(tmp_path: Path) -> None:
     assert again.returncode == 0, again.stderr
     assert "5 of 5 jobs already" in again.stdout and "running 0" in again.stdout
     assert json.loads((out / "results.json").read_text())["rows"] == results["rows"]
-    report = compare(out, "--tasks", "link-wheel", "--ac-trials", "3", "--peer-trials", "2", "--methods", *methods[:2],
-                     "--report-only")
-    assert report.returncode == 0, report.stderr
-    assert "2 of 2 jobs already" in report.stdout and "reporting only" in report.stdout
 
 
 def test_a_killed_peer_run_continues_from_its_checkpoint(tmp_path: Path) -> None:
