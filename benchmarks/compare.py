@@ -348,8 +348,9 @@ def readme_section(rows: list[dict[str, Any]], finished: int, jobs: int, cpu_hou
             fewest = min(balanced, key=lambda r: r["trials_to_balance"])
             ours = [r for r in balanced if r["method"].startswith("segctl")]
             best_ours = min(ours, key=lambda r: r["trials_to_balance"]) if ours else None
+            count = fewest["trials_to_balance"]
             verdict = (f"Fewest trials: <!-- {task}-fewest-trials --> `{fewest['method']}`, median "
-                       f"{fewest['trials_to_balance']:g} trials")
+                       f"{count:g} trial{'' if count == 1 else 's'}")
             if best_ours and best_ours is not fewest:
                 verdict += (f"; segctl's best, `{best_ours['method']}`, needs {best_ours['trials_to_balance']:g} "
                             f"({best_ours['trials_to_balance'] / max(fewest['trials_to_balance'], 1):.3g}x as many)")
