@@ -16,8 +16,8 @@ sys.path.insert(0, str(REPO))
 
 EXPECTED_COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread",
                     "steps_to_balance", "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return",
-                    "return_ratio_to_lqr", "best_return_ratio", "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial",
-                    "us_per_step", "peak_mb"]
+                    "return_ratio_to_lqr", "best_return_ratio", "budget_trials", "wall_seconds", "cpu_seconds",
+                    "ms_per_trial", "us_per_step", "peak_mb"]
 
 
 def compare(out: Path, *args: str) -> subprocess.CompletedProcess[str]:
@@ -123,3 +123,12 @@ def test_a_preset_of_some_tasks_runs_only_on_those() -> None:
     assert sum(job.method == "segctl-mbac" for job in jobs) == 6
     preset = tomllib.loads((REPO / "configs" / "mbac-link-memory.toml").read_text())
     assert next(job for job in jobs if job.method == "segctl-mbac-memory").budget == preset["trials"]
+
+
+def test_a_plateau_compares_the_best_return_early_and_late() -> None:
+    from benchmarks.compare_plateaus import plateau
+
+    assert plateau([-100.0, -40.0, -60.0, -50.0, -45.0, -42.0, -80.0, -35.0]) == (40.0, 35.0)  # still improving
+    assert plateau([-100.0, -20.0, -90.0, -50.0]) == (20.0, 50.0)  # stopped: its last quarter is worse
+    with pytest.raises(ValueError, match="at least 2 evaluations to split, got 1"):
+        plateau([-5.0])
