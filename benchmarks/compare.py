@@ -451,9 +451,9 @@ def main() -> None:
         partial.write_text("")
     jobs = plan_jobs(args, methods, settings, seeds)
     finished = load_partial(partial)
-    todo = [] if args.report_only else [job for job in jobs if job.key not in finished]
-    done = sum(job.key in finished for job in jobs)
-    print(f"{done} of {len(jobs)} jobs already in {partial}; "
+    pending = [job for job in jobs if job.key not in finished]
+    todo = [] if args.report_only else pending
+    print(f"{len(jobs) - len(pending)} of {len(jobs)} jobs already in {partial}; "
           + ("reporting only" if args.report_only else f"running {len(todo)}"), flush=True)
     label = f"{scale}, budgets overridden: {' '.join(sys.argv[1:])}" if overridden else scale
     extra = {"scale": scale, "seeds": seeds, "skipped": skipped}
