@@ -4,7 +4,12 @@ Processes that segctl starts itself (sweep workers, `train-ac --seeds --jobs N`)
 cores // N threads instead of every core: N processes of all the cores would spin on cores that
 are busy. The thread count is read from the environment when a library loads, so it is set in
 the environment for spawned processes, and in torch directly where torch is already loaded.
-MKL's dynamic choice of threads is switched off: it can change the summation order under load.
+MKL's and OpenMP's dynamic choice of threads is switched off: it can change the summation order under
+load. MKL runs in its conditional-numerical-reproducibility mode (MKL_CBWR=AUTO: the same code path
+whatever the alignment of the arrays): without it the float32 auto-encoder's reconstruction once
+differed in the fifth digit between two processes with the same weights and data (a busy CI machine;
+the asinh inverse amplifies float32's last bits), and on this machine AUTO gives the same weights
+as before, bit for bit (sae-wide.toml, 20 fine-tuning iterations).
 OpenMP threads wait passively (sleep rather than spin between parallel regions): measured on 2
 cores, `train-sae --config configs/sae-wide.toml` took 12.1 s alone and 47.5 s beside two busy
 processes with spinning threads, 14.8 s and 27.0 s with passive ones. Set OMP_WAIT_POLICY=ACTIVE
@@ -19,7 +24,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-FIXED = {"MKL_DYNAMIC": "FALSE", "OMP_WAIT_POLICY": "PASSIVE"}
+FIXED = {"MKL_DYNAMIC": "FALSE", "OMP_DYNAMIC": "FALSE", "MKL_CBWR": "AUTO", "OMP_WAIT_POLICY": "PASSIVE"}
 
 
 def cores_per_process(processes: int) -> int:
