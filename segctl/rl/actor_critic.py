@@ -356,11 +356,13 @@ class ActorCritic:
         return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, failed)
 
     def imagined_trial(
-        self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray, lookahead: bool = False
+        self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray, lookahead: bool = False,
+        learn: bool = True,
     ) -> TrialResult:
         """A learning trial of len(exploration) - 1 steps in the learned model (the simulator is not called);
         cut where the model leaves its trust box. Costs seconds, no trials. `lookahead`: the actor follows
-        the model's lookahead gradient (rl/model_lookahead.py) instead of the exploration."""
+        the model's lookahead gradient (rl/model_lookahead.py) instead of the exploration; `learn=False`:
+        the weights stay as they are (a policy scored in the model)."""
         steps = exploration.shape[0] - 1
         grid, plant, encoder, rates = self._records
         if model.decoder.shape[0] > 0 and encoder.shapes.shape[0] == 0:
@@ -370,7 +372,7 @@ class ActorCritic:
                 raise ValueError("the lookahead actor needs the observed variables and an exploration actor")
             rates = rates._replace(imagined_lookahead=True)
         out = TrialArrays(np.empty((steps + 1, 4)), np.empty(steps), np.zeros(steps), np.zeros(steps))
-        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, True, False)
+        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False)
         end = run_trial(start, self._weights(), grid, plant._replace(steps=steps), encoder, rates, model, out)
         if end >= 0:
             return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, end)

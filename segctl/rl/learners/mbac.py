@@ -29,6 +29,13 @@ at 5.4-6.4x the LQR's return against the exploration actor's 1.33x (actor rates 
 0.015; 0.05 balances 1 of 3), at 2.6x the seconds: its direction is only as good as the
 critic's slope, which Algorithm 1's actor never reads.
 
+With `linear_start`, after each real trial's imagined trials a saturated linear feedback of the
+observation and input memory is searched in the model (Nelder-Mead on its imagined greedy
+return, rl/linear_start.py) and replaces the actor, as its value at each centre, where the model
+rates it above the actor; only once a real trial has held the link upright for a while, so the
+model has seen balancing. Why: Algorithm 1's actor can settle on a rolling equilibrium on the
+link-only task that a global search over this small class steps over (rl/linear_start.py).
+
 Counting: every real trial is a trial; imagined trials cost seconds, reported as
 `imagined_trials` and `imagined_seconds` in each trial's metrics.
 """
@@ -75,6 +82,14 @@ class MbacOptions(StrictModel):
     actor_average: float = Field(0.0, ge=0, le=1, description="Polyak weight: after each imagined trial the policy "
                                  "(greedy evaluations, policy.npz) moves this fraction toward the learning actor "
                                  "(a plain mean over the first 1 / weight trials); 0: the policy is the learning actor")
+
+    linear_start: bool = Field(False, description="after each real trial's imagined trials, search a saturated "
+                               "linear feedback of the observation and input memory in the model and give it to the "
+                               "actor (as its value at each centre) where its model return beats the actor's "
+                               "(rl/linear_start.py; the observed variables only)")
+    linear_restarts: int = Field(4, ge=0, le=100, description="random restarts of linear_start's Nelder-Mead search")
+    linear_noisy_trials: int = Field(0, ge=0, le=100, description="imagined trials with the next real trial's "
+                                     "exploration noise that linear_start's design is scored on, beside the greedy one")
 
     imagined_actor: Literal["exploration", "lookahead"] = Field(
         "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "
@@ -136,7 +151,15 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
             "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed),
             # with actor_average only: the averaged actor and how many imagined trials it has seen
             **({"policy_actor": (config.features.size,), "mbac_averaged": (1,)}
-               if options(config).actor_average else {})}
+               if options(config).actor_average else {}),
+            # with linear_start only: the last design's gains (the next search starts from them)
+            # ready: a learning trial has held the link up; pending: the last design awaits its real trial,
+            # and the fallback is the actor it replaced
+            # and the fallback is the actor it replaced, which the policy stays at until then
+            **({"mbac_linear_gains": (len(config.features.counts),), "mbac_linear_ready": (1,),
+                "mbac_linear_pending": (1,), "mbac_linear_fallback": (config.features.size,),
+                "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,)}
+               if options(config).linear_start else {})}
 
 
 def check(config: TrainAcConfig) -> None:
@@ -150,6 +173,10 @@ def check(config: TrainAcConfig) -> None:
             raise ValueError(f"learner.model_ranges must have low < high, got {opts.model_ranges}")
     if opts.actor_average and not opts.imagined_trials:
         raise ValueError("learner.actor_average averages the actor over imagined trials; set learner.imagined_trials")
+    if opts.linear_start and config.features.ranges == "auto":
+        raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
+    if opts.linear_start and opts.actor_average:
+        raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
     if opts.imagined_actor == "lookahead" and config.features.ranges == "auto":
         raise ValueError("learner.imagined_actor = 'lookahead' needs the observed variables: its gradient does not "
                          "pass through an encoder")
@@ -235,6 +262,8 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     model = LearnedModel(store["mbac_weights"], grid.record(), store["mbac_low"] - opts.trust_margin * span,
                          store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(hidden.shape[1]), decoder)
 
+    if opts.linear_start:
+        metrics.update(confirm_linear(interval))
     steps = opts.imagined_steps or settings.steps
     start_state = np.array(config.trial.start_state)
     imagined_returns, imagined_steps = [], 0
@@ -252,10 +281,97 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         imagined_steps += imagined.rewards.shape[0]
         if opts.actor_average:
             average_actor(store["policy_actor"], learner.actor, store["mbac_averaged"], opts.actor_average)
+    if opts.linear_start:
+        metrics.update(start_linear(interval, model, start_state))
+        metrics.update(choose_policy(interval, model, start_state))
     metrics.update({"imagined_trials": opts.imagined_trials, "imagined_steps": imagined_steps,
                     "imagined_return": float(np.mean(imagined_returns)) if imagined_returns else None,
                     "imagined_seconds": time.perf_counter() - started})
     return metrics
+
+
+def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
+    """`linear_start`, before the imagined trials: the real trial just run tests the last design taken. If it
+    did not hold the link upright for a while (config.balance's window and threshold, anywhere in the
+    trial), the actor goes back to what the design replaced and designs wait for a learning trial that
+    holds it up again: the model rated the design, but the segway decides (a design in a model of few
+    trials can exploit the model's errors: mbac-link-memory.toml's tuning seeds, 7 of 10 fallen at the
+    end without this test)."""
+    from segctl.rl.linear_start import held_upright
+
+    learner, config = interval.learner, interval.config
+    store = learner.arrays
+    held = held_upright(interval.trial.states, learner.settings.sample_time, config.balance.window,
+                        config.balance.threshold)
+    metrics: dict[str, Any] = {}
+    if store["mbac_linear_pending"][0]:
+        store["mbac_linear_pending"][0] = 0.0
+        metrics["linear_confirmed"] = held
+        if held:
+            store["mbac_linear_confirmed"][:] = store["mbac_linear_gains"]
+        else:
+            learner.actor[:] = store["mbac_linear_fallback"]
+            store["mbac_linear_ready"][0] = 0.0
+    if held:
+        store["mbac_linear_ready"][0] = 1.0
+    return metrics
+
+
+def start_linear(interval: BetweenTrials, model: Any, start_state: Any) -> dict[str, Any]:
+    """`linear_start`, after the imagined trials: once ready (`confirm_linear`), a linear feedback designed in
+    the model replaces the learning actor where it does better there; the next real (learning) trial
+    tests it, and the policy (greedy evaluations, policy.npz) takes it only once it has held there."""
+    import numpy as np
+
+    from segctl.rl.linear_start import actor_model_cost, centre_values, linear_design, local_gains
+    from segctl.rl.training import exploration_sequence
+
+    learner, config = interval.learner, interval.config
+    settings, store = learner.settings, learner.arrays
+    if not store["mbac_linear_ready"][0]:
+        return {"linear_taken": False}
+    plant = settings.plant()
+    kept = store["mbac_linear_gains"]
+    start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
+    opts = options(config)
+    explorations = np.array([np.zeros(settings.steps + 1)] + [
+        exploration_sequence(config.learning, interval.trials_done, settings.steps, interval.rng)
+        for _ in range(opts.linear_noisy_trials)])
+    design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, plant, model,
+                           opts.linear_restarts, explorations, interval.rng)
+    actor_return = -actor_model_cost(learner, learner.actor, model, start_state, explorations)
+    taken = design.model_return > actor_return
+    if taken:
+        kept[:] = design.gains
+        store["mbac_linear_fallback"][:] = learner.actor
+        store["mbac_linear_pending"][0] = 1.0
+        learner.actor[:] = centre_values(settings.grid, design.gains, plant.u_max)
+    return {"linear_model_return": design.model_return, "actor_model_return": actor_return, "linear_taken": taken}
+
+
+def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict[str, Any]:
+    """`linear_start`'s policy (greedy evaluations, policy.npz): the learning actor as imagination left it
+    (before a design awaiting its test replaced it), or the last design that held in a real trial, whichever
+    the model rates higher (greedy, from the task's start)."""
+    import numpy as np
+
+    from segctl.rl.linear_start import actor_model_cost, centre_values
+
+    learner = interval.learner
+    settings, store = learner.settings, learner.arrays
+    actor = store["mbac_linear_fallback"] if store["mbac_linear_pending"][0] else learner.actor
+    store["policy_actor"][:] = actor
+    confirmed = store["mbac_linear_confirmed"]
+    if not np.any(confirmed):
+        return {"linear_policy": False}
+    greedy = np.zeros((1, settings.steps + 1))
+    plant = settings.plant()
+    design = centre_values(settings.grid, confirmed, plant.u_max)
+    chosen = actor_model_cost(learner, design, model, start_state, greedy) < actor_model_cost(
+        learner, actor, model, start_state, greedy)
+    if chosen:
+        store["policy_actor"][:] = design
+    return {"linear_policy": bool(chosen)}
 
 
 LEARNER = register(Learner(

@@ -1,0 +1,159 @@
+"""A linear feedback designed in mbac's learned model, for the actor (`learner.linear_start`).
+
+The candidate policy is a saturated linear feedback of what the learner observes, the observed
+variables y (alpha wrapped) and its input memory h:
+
+    u = sat(-k' (y, h)),
+
+whose gains k maximise the return, in the learned model, of a greedy trial from the task's start
+(and, with `linear_noisy_trials`, the mean with trials under the next real trial's exploration
+noise, common random numbers for every candidate), by Nelder-Mead; each evaluation is a compiled
+imagined rollout, which never calls the simulator. The actor takes a candidate as its value at
+each RBF centre,
+
+    vartheta_i = sat(-k' c_i),
+
+which, the features being normalised (Eq. 2.1.20), interpolates it between the centres.
+How mbac uses it (when, and how a real trial tests it) is in rl/learners/mbac.py.
+
+Why: on the link-only task with one input memory, Algorithm 1's exploration gradient can settle
+on a rolling equilibrium (the link leaning, the wheel rolling at a held input) that costs little
+a step but 2-3x the LQR's return over a trial, while a linear feedback of the same inputs reaches
+1.03x, and mbac-link-memory.toml's own 30 x 30 x 7 grid holds it (as centre values) at 1.07x. The
+learned model and the critic reproduce the equilibrium (seed 7: imagined return -27.1, real
+-27.6), and even the discounted objective prefers leaving it (gamma 0.97: -0.78 against -1.06):
+it is a local optimum of the actor, which a search over a small global class in the model can
+step over (README, "Learning from imagined trials", item 11, has what it gained and lost).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from numba import njit
+from scipy.optimize import minimize
+
+from segctl.rl.features import RbfGrid
+from segctl.rl.learned_model import LearnedModel, filter_input, model_step, model_step_work
+from segctl.rl.records import PlantRecord
+from segctl.rl.updates import saturate
+from segctl.segway.angles import wrap_angle
+from segctl.segway.reward import observe, quadratic_reward_into
+
+if TYPE_CHECKING:
+    from segctl.rl.actor_critic import ActorCritic
+
+_CUT_COST = 1e3
+"""What each step an imagined rollout did not run (it left the model's trust box) adds to the cost:
+more than any step's reward, so a rollout that stays in the box always beats one that does not."""
+
+
+@njit(cache=True)
+def linear_feedback_cost(
+    gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel, exploration: np.ndarray
+) -> float:
+    """-(return) of u_k = sat(sat(-k'(y_k, h_k)) + Delta u_k) over plant.steps in the learned model from
+    `start` (Eq. 2.1.15's exploration, `exploration[k]`), plus _CUT_COST for each step not run where the
+    rollout leaves the model's trust box."""
+    x = start.copy()
+    work = model_step_work(plant, model)
+    model_grid = model.grid
+    observed = np.empty(plant.observed.shape[0])
+    memory = np.zeros(plant.memory_poles.shape[0])
+    scratch = np.empty(plant.observed.shape[0])
+    cost = 0.0
+    for k in range(plant.steps):
+        observe(x, plant.observed, observed)
+        drive = 0.0
+        for j in range(observed.shape[0]):
+            drive += gains[j] * observed[j]
+        for j in range(memory.shape[0]):
+            drive += gains[observed.shape[0] + j] * memory[j]
+        u = saturate(saturate(-drive, plant.u_max) + exploration[k], plant.u_max)
+        filter_input(memory, plant.memory_poles, u)
+        if not model_step(x, u, plant, model, model_grid, work):
+            return cost + _CUT_COST * (plant.steps - k)
+        cost -= quadratic_reward_into(x, u, plant.observed, plant.state_weights, plant.input_weight, scratch)
+    return cost
+
+
+def design_cost(gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel,
+                explorations: np.ndarray) -> float:
+    """The mean of `linear_feedback_cost` over the rows of `explorations` (the same sequences for every
+    candidate: common random numbers, so the search sees the gains' effect, not the draws')."""
+    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row) for row in explorations]))
+
+
+class LinearDesign(NamedTuple):
+    gains: np.ndarray
+    model_return: float  # minus the candidate's `design_cost` in the model
+
+
+def linear_design(
+    start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, model: LearnedModel, restarts: int,
+    explorations: np.ndarray, rng: np.random.Generator,
+) -> LinearDesign:
+    """The best gains by `design_cost` (over the rows of `explorations`) found by Nelder-Mead from each of
+    `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1)))."""
+    size = plant.observed.shape[0] + plant.memory_poles.shape[0]
+    if not start_gains or any(np.shape(gains) != (size,) for gains in start_gains):
+        raise ValueError(f"linear_design needs starts of one gain per observed variable and memory ({size})")
+    if explorations.ndim != 2 or explorations.shape[1] < plant.steps or not len(explorations):
+        raise ValueError(f"linear_design needs exploration sequences of {plant.steps} steps or more")
+    first = np.asarray(start_gains[0], dtype=np.float64)
+    starts = [np.asarray(g, dtype=np.float64) for g in start_gains]
+    starts += [first * np.exp(rng.normal(0.0, 1.0, size)) for _ in range(restarts)]
+    arguments = (start, plant, model, explorations)
+    best_gains, best_cost = first, design_cost(first, *arguments)
+    for gains in starts:
+        found = minimize(design_cost, gains, args=arguments, method="Nelder-Mead",
+                         options={"maxfev": 400, "xatol": 1e-4, "fatol": 1e-6})
+        if found.fun < best_cost:
+            best_gains, best_cost = np.asarray(found.x), float(found.fun)
+    return LinearDesign(best_gains, -best_cost)
+
+
+def held_upright(states: np.ndarray, sample_time: float, window: float = 2.0, threshold: float = 0.1) -> bool:
+    """|alpha| < threshold (wrapped) throughout some `window` seconds of a trial: it has balanced for a while."""
+    steps = max(1, int(round(window / sample_time)))
+    upright = np.abs(wrap_angle(states[:, 0])) < threshold
+    run = 0
+    for flag in upright:
+        run = run + 1 if flag else 0
+        if run >= steps:
+            return True
+    return False
+
+
+def local_gains(grid: RbfGrid, actor: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """k of the affine fit u ~ b - k' x of the actor's output on a 5-point-per-axis grid of +-scales around
+    zero: where a search for a linear feedback starts from the actor as it stands."""
+    axes = [np.linspace(-s, s, 5) for s in scales]
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(scales))
+    outputs = np.array([grid.values_sparse(actor, p) for p in points])
+    design = np.column_stack([np.ones(len(points)), points])
+    coefficients, *_ = np.linalg.lstsq(design, outputs, rcond=None)
+    return -coefficients[1:]
+
+
+def centre_values(grid: RbfGrid, gains: np.ndarray, u_max: float) -> np.ndarray:
+    """vartheta_i = sat(-k' c_i) at every centre c_i, in the grid's flat order (the actor's)."""
+    centres = np.stack(np.meshgrid(*[grid.centres(d) for d in range(grid.dimensions)], indexing="ij"), axis=-1)
+    return np.clip(-(centres.reshape(-1, grid.dimensions) @ gains), -u_max, u_max)
+
+
+def actor_model_cost(
+    learner: ActorCritic, actor: np.ndarray, model: LearnedModel, start: np.ndarray, explorations: np.ndarray
+) -> float:
+    """`design_cost` of the RBF policy `actor` in the model: the mean over imagined trials with the rows of
+    `explorations`, none of which learns."""
+    from segctl.rl.actor_critic import ActorCritic
+
+    steps = learner.settings.steps
+    scored = ActorCritic(learner.settings, learner.critic, actor)
+    costs = []
+    for row in explorations:
+        trial = scored.imagined_trial(model, start, row[:steps + 1], learn=False)
+        costs.append(-trial.total_reward + _CUT_COST * (steps - trial.rewards.shape[0]))
+    return float(np.mean(costs))

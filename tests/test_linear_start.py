@@ -1,0 +1,138 @@
+"""mbac's `linear_start` (rl/linear_start.py): the compiled rollout of a linear feedback in the learned
+model, the design that searches it, the actor's centre values, and a run that resumes bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CONFIGS
+
+from segctl.config import TrainAcConfig, load_config
+from segctl.rl.features import RbfGrid
+from segctl.rl.learned_model import LearnedModel
+from segctl.rl.linear_start import centre_values, design_cost, held_upright, linear_design, linear_feedback_cost
+from segctl.rl.training import Trainer, learner_settings
+from segctl.segway.angles import wrap_angle
+
+LINK_MEMORY = CONFIGS / "mbac-link-memory.toml"
+# y+ = A y + b u on (alpha, alpha_dot): an unstable link sampled at 0.02 s, pushed back by u
+A = np.array([[1.0, 0.02], [0.5, 1.0]])
+B = np.array([0.0, -0.1])
+
+
+def linear_model(low: float = -1e9, high: float = 1e9) -> LearnedModel:
+    """A learned model whose linear part is A, b and whose RBF part is zero: y+ = A y + b u."""
+    grid = RbfGrid.build([-1.0, -1.0], [1.0, 1.0], [3, 3], [0.5, 0.5], [3, 3])
+    weights = np.zeros((1 + 2 + grid.size, 2, 2))
+    weights[1:3, :, 0] = (A - np.eye(2)).T  # psi = (1, y, RBFs): W_0[1 + j, o] = (A - I)[o, j]
+    weights[0, :, 1] = B  # the input's constant term
+    return LearnedModel(weights, grid.record(), np.full(2, low), np.full(2, high), np.zeros(0), np.zeros(0),
+                        np.zeros((0, 2)))
+
+
+def plant():
+    return learner_settings(load_config(TrainAcConfig, LINK_MEMORY, [])).plant()
+
+
+def direct_cost(gains: np.ndarray, start: np.ndarray, record) -> float:
+    """The same rollout in plain numpy: y, the memory h (rho = 0.9), the saturated linear feedback."""
+    y = np.array([wrap_angle(start[0]), start[2]])
+    h = 0.0
+    q = record.state_weights
+    cost = 0.0
+    for _ in range(record.steps):
+        u = float(np.clip(-(gains[0] * y[0] + gains[1] * y[1] + gains[2] * h), -record.u_max, record.u_max))
+        h = 0.9 * h + 0.1 * u
+        change = [u * B[o] + y[0] * (A - np.eye(2))[o, 0] + y[1] * (A - np.eye(2))[o, 1] for o in range(2)]
+        y = np.array([wrap_angle(y[0] + change[0]), y[1] + change[1]])  # the model's sum, term by term
+        cost += y @ q @ y + record.input_weight * u * u
+    return cost
+
+
+def test_the_compiled_rollout_is_the_direct_one_in_a_known_linear_model() -> None:
+    record = plant()
+    assert list(record.memory_poles) == [0.9]
+    start = np.array([-0.3, 0.0, 0.1, 0.0])
+    for gains in (np.array([-8.0, -2.0, 0.5]), np.array([-12.0, -3.0, -1.0])):
+        expected = direct_cost(gains, start, record)
+        assert linear_feedback_cost(gains, start, record, linear_model(), np.zeros(401)) == pytest.approx(expected, rel=1e-12)
+    # where the rollout leaves the trust box, each step it did not run costs 1,000
+    falling = linear_feedback_cost(np.zeros(3), start, record, linear_model(-0.5, 0.5), np.zeros(401))
+    assert 1e3 < falling < 1e3 * record.steps
+
+
+def test_the_design_finds_a_feedback_that_balances_the_model() -> None:
+    record = plant()
+    start = np.array([-0.3, 0.0, 0.0, 0.0])
+    model = linear_model(-2.0, 2.0)
+    weak = np.array([-6.0, -1.0, 0.0])
+    explorations = np.vstack([np.zeros(401), np.random.default_rng(1).normal(0, 0.5, (2, 401))])
+    design = linear_design([weak], start, record, model, 2, explorations, np.random.default_rng(0))
+    costs = [linear_feedback_cost(design.gains, start, record, model, row) for row in explorations]
+    assert -design.model_return == pytest.approx(np.mean(costs)) and costs[1] != costs[0]  # the noise counts
+    assert -design.model_return < design_cost(weak, start, record, model, explorations)
+    assert max(costs) < 1e3  # it never leaves the box
+    again = linear_design([weak], start, record, model, 2, explorations, np.random.default_rng(0))
+    np.testing.assert_array_equal(design.gains, again.gains)
+    with pytest.raises(ValueError, match="one gain per observed variable and memory"):
+        linear_design([np.zeros(2)], start, record, model, 0, explorations, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="exploration sequences of 400 steps"):
+        linear_design([weak], start, record, model, 0, np.zeros((1, 10)), np.random.default_rng(0))
+
+
+def test_the_centre_values_follow_the_actors_order() -> None:
+    grid = RbfGrid.build([-1.0, -2.0, -3.0], [1.0, 2.0, 3.0], [4, 3, 5], [0.2, 0.8, 1.0], [3, 3, 3])
+    gains = np.array([2.0, -0.5, 0.25])
+    values = centre_values(grid, gains, 1.5)
+    mesh = np.meshgrid(*[grid.centres(d) for d in range(3)], indexing="ij")
+    for flat in (0, 7, 31, grid.size - 1):
+        centre = np.array([m.ravel()[flat] for m in mesh])
+        assert int(np.argmax(grid.dense(centre))) == flat  # the feature peaking at this centre
+        assert values[flat] == np.clip(-gains @ centre, -1.5, 1.5)
+
+
+def test_held_upright_needs_two_seconds_in_a_row() -> None:
+    states = np.zeros((401, 4))
+    states[:, 0] = 0.5
+    states[100:199, 0] = 0.05  # 99 steps: 1.98 s
+    assert not held_upright(states, 0.02)
+    states[100:200, 0] = 2 * np.pi + 0.05  # 100 steps, alpha wrapped
+    assert held_upright(states, 0.02)
+
+
+def test_a_linear_start_run_designs_once_ready_and_resumes_bit_for_bit() -> None:
+    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml",
+                         ["learner.imagined_trials=100", "learner.linear_start=true", "learner.linear_restarts=1"])
+    settings = learner_settings(config)
+    fresh = Trainer(config, settings)
+    first = fresh.next_trial()  # trial 1 falls: no design yet
+    assert not first["balanced"] and "linear_model_return" not in first
+    assert fresh.learner.arrays["mbac_linear_ready"][0] == 0.0
+
+    def ready_trainer() -> Trainer:
+        trainer = Trainer(config, settings)
+        trainer.learner.arrays["mbac_linear_ready"][0] = 1.0  # as if a learning trial had held the link up
+        return trainer
+
+    straight = ready_trainer()
+    records = [straight.next_trial() for _ in range(3)]
+    assert np.any(straight.learner.arrays["mbac_linear_gains"])
+    designed = [r for r in records if "linear_model_return" in r]
+    assert designed[0] is records[0] and records[0]["linear_taken"]  # ready from the start: trial 1 designs
+    assert all(r["linear_taken"] == (r["linear_model_return"] > r["actor_model_return"]) for r in designed)
+    # each taken design is tested by the next real trial; one that fell is undone and designs wait
+    for before, after in zip(records, records[1:]):
+        assert ("linear_confirmed" in after) == before["linear_taken"]
+        if after.get("linear_confirmed") is False:
+            assert not after["linear_taken"] and "linear_model_return" not in after
+    interrupted = ready_trainer()
+    interrupted.next_trial()
+    saved = {name: np.array(array, copy=True) for name, array in interrupted.state().items()}
+    resumed = Trainer(config, settings)
+    resumed.restore(saved)
+    timing = {"seconds", "imagined_seconds"}
+    strip = lambda r: {k: v for k, v in r.items() if k not in timing}
+    assert [strip(resumed.next_trial()) for _ in range(2)] == [strip(r) for r in records[1:]]
+    for name, array in straight.state().items():
+        if name != "meta":
+            np.testing.assert_array_equal(resumed.state()[name], array)
