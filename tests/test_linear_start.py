@@ -102,7 +102,7 @@ def test_held_upright_needs_two_seconds_in_a_row() -> None:
 
 def test_a_linear_start_run_designs_once_ready_and_resumes_bit_for_bit() -> None:
     config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml",
-                         ["learner.imagined_trials=100", "learner.linear_start=true", "learner.linear_restarts=1"])
+                         ["learner.imagined_trials=40", "learner.linear_start=true", "learner.linear_restarts=1"])
     settings = learner_settings(config)
     fresh = Trainer(config, settings)
     first = fresh.next_trial()  # trial 1 falls: no design yet
@@ -125,6 +125,8 @@ def test_a_linear_start_run_designs_once_ready_and_resumes_bit_for_bit() -> None
         assert ("linear_confirmed" in after) == before["linear_taken"]
         if after.get("linear_confirmed") is False:
             assert not after["linear_taken"] and "linear_model_return" not in after
+    assert records[1]["linear_confirmed"] is False  # trial 2 fell with trial 1's design: undone
+    assert not any(r["linear_policy"] for r in records)  # no design has held, so the policy is the actor
     interrupted = ready_trainer()
     interrupted.next_trial()
     saved = {name: np.array(array, copy=True) for name, array in interrupted.state().items()}
