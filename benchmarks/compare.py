@@ -331,7 +331,8 @@ README_START, README_END = "<!-- compare-table-start -->", "<!-- compare-table-e
 
 def readme_section(rows: list[dict[str, Any]], finished: int, jobs: int, cpu_hours: float) -> str:
     """The README's comparison tables and per-task verdicts, from the results (printed by --readme)."""
-    lines = [f"Measured: {finished} of {jobs} jobs, {cpu_hours:.1f} CPU-hours so far.", ""]
+    progress = f"all {jobs} jobs" if finished == jobs else f"{finished} of {jobs} jobs so far"
+    lines = [f"Measured: {progress}, {cpu_hours:.1f} CPU-hours.", ""]
     for task in dict.fromkeys(r["task"] for r in rows):
         measured = [r for r in rows if r["task"] == task and r.get("seeds")]
         lines += [f"**{task}**", "", "| method | balanced | trials to balance, median (spread) | seconds to balance "
