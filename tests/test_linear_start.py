@@ -1,15 +1,19 @@
 """mbac's `linear_start` (rl/linear_start.py): the compiled rollout of a linear feedback in the learned
-model, the design that searches it, the actor's centre values, and a run that resumes bit for bit."""
+model, the design that searches it, the actor's centre values, the model of the upright region, and a
+run that resumes bit for bit."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
-from conftest import CONFIGS
+from conftest import CONFIGS, assert_input_error, in_process
 
 from segctl.config import TrainAcConfig, load_config
 from segctl.rl.features import RbfGrid
 from segctl.rl.learned_model import LearnedModel
+from segctl.rl.learners.mbac import options, upright_model
 from segctl.rl.linear_start import centre_values, design_cost, held_upright, linear_design, linear_feedback_cost
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.angles import wrap_angle
@@ -138,3 +142,32 @@ def test_a_linear_start_run_designs_once_ready_and_resumes_bit_for_bit() -> None
     for name, array in straight.state().items():
         if name != "meta":
             np.testing.assert_array_equal(resumed.state()[name], array)
+
+
+def test_the_upright_model_is_fitted_on_the_upright_transitions_only() -> None:
+    config = load_config(TrainAcConfig, LINK_MEMORY, ["learner.linear_start=true", "learner.linear_upright=0.4"])
+    rng = np.random.default_rng(5)
+    observations = np.column_stack([rng.uniform(-1.0, 1.0, 301), rng.uniform(-3.0, 3.0, 301)])
+    rows = rng.normal(size=(300, 10))
+    near_law, far_law = rng.normal(size=(10, 2)), rng.normal(size=(10, 2))
+    near = np.abs(observations[:-1, 0]) < 0.4
+    targets = np.where(near[:, None], rows @ near_law, rows @ far_law)
+    store = {"mbac_upright_gram": np.zeros((10, 10)), "mbac_upright_cross": np.zeros((10, 2))}
+    model = linear_model(-3.0, 3.0)
+    opts = options(config)
+    fitted = upright_model(store, model, rows, targets, observations, opts)
+    m = fitted.weights.shape[0]
+    assert fitted.weights.shape == (5, 2, 2) and m * 2 == 10
+    predicted = rows[:, :m] @ fitted.weights[:, :, 0] + rows[:, m:] @ fitted.weights[:, :, 1]
+    np.testing.assert_allclose(predicted[near], targets[near], atol=1e-4)  # the upright law alone
+    assert np.abs(predicted[~near] - targets[~near]).max() > 0.1
+    assert list(fitted.low) == [-0.4, -3.0] and list(fitted.high) == [0.4, 3.0]  # trusted only upright
+
+
+def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
+    result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.linear_start=false")
+    assert_input_error(result, "learner.linear_upright is for linear_start")
+    result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", 'features.ranges="auto"')
+    assert_input_error(result, "learner.linear_start designs a feedback of the observed variables")
+    result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.actor_average=0.01")
+    assert_input_error(result, "learner.linear_start and learner.actor_average both choose the policy")

@@ -117,7 +117,8 @@ def test_a_run_with_the_lookahead_actor_balances_link_and_wheel_in_a_few_trials(
 
 def test_the_lookahead_actor_is_refused_on_a_code() -> None:
     with pytest.raises(InputError, match="learner.imagined_actor = 'lookahead' needs the observed variables"):
-        load_config(TrainAcConfig, LINK_MEMORY, ['features.ranges="auto"', 'learner.imagined_actor="lookahead"'])
+        load_config(TrainAcConfig, LINK_MEMORY, ['features.ranges="auto"', 'learner.imagined_actor="lookahead"',
+                                                 "learner.linear_start=false", "learner.linear_upright=0"])
 
 
 def test_a_learner_on_a_code_refuses_the_lookahead_actor() -> None:

@@ -88,6 +88,9 @@ class MbacOptions(StrictModel):
                                "actor (as its value at each centre) where its model return beats the actor's "
                                "(rl/linear_start.py; the observed variables only)")
     linear_restarts: int = Field(4, ge=0, le=100, description="random restarts of linear_start's Nelder-Mead search")
+    linear_upright: float = Field(0.0, ge=0, le=3.2, description="linear_start designs in a model fitted only "
+                                  "on transitions with |alpha| below this (rad), inside |alpha| <= it; 0: in mbac's "
+                                  "own model")
     linear_noisy_trials: int = Field(0, ge=0, le=100, description="imagined trials with the next real trial's "
                                      "exploration noise that linear_start's design is scored on, beside the greedy one")
 
@@ -158,7 +161,9 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
             # and the fallback is the actor it replaced, which the policy stays at until then
             **({"mbac_linear_gains": (len(config.features.counts),), "mbac_linear_ready": (1,),
                 "mbac_linear_pending": (1,), "mbac_linear_fallback": (config.features.size,),
-                "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,)}
+                "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,),
+                **({"mbac_upright_gram": (2 * rows, 2 * rows), "mbac_upright_cross": (2 * rows, dims)}
+                   if options(config).linear_upright else {})}
                if options(config).linear_start else {})}
 
 
@@ -175,6 +180,8 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.actor_average averages the actor over imagined trials; set learner.imagined_trials")
     if opts.linear_start and config.features.ranges == "auto":
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
+    if opts.linear_upright and (not opts.linear_start or config.observed[0] != "alpha"):
+        raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
     if opts.linear_start and opts.actor_average:
         raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
     if opts.imagined_actor == "lookahead" and config.features.ranges == "auto":
@@ -282,12 +289,31 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         if opts.actor_average:
             average_actor(store["policy_actor"], learner.actor, store["mbac_averaged"], opts.actor_average)
     if opts.linear_start:
-        metrics.update(start_linear(interval, model, start_state))
-        metrics.update(choose_policy(interval, model, start_state))
+        design_model = upright_model(store, model, rows, targets, observations, opts) if opts.linear_upright else model
+        metrics.update(start_linear(interval, design_model, start_state))
+        metrics.update(choose_policy(interval, design_model, start_state))
     metrics.update({"imagined_trials": opts.imagined_trials, "imagined_steps": imagined_steps,
                     "imagined_return": float(np.mean(imagined_returns)) if imagined_returns else None,
                     "imagined_seconds": time.perf_counter() - started})
     return metrics
+
+
+def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, observations: Any, opts: MbacOptions) -> Any:
+    """`linear_upright`: mbac's model refitted on the transitions with |alpha| < linear_upright only (kept as
+    their own least-squares statistics), trusted only there. Why: in the full fit the falls, most of
+    the data, pull the linear part away from the upright, where a design must be right."""
+    import numpy as np
+
+    from segctl.rl.learned_model import accumulate, least_squares_weights
+    from segctl.threads import single_blas_thread
+
+    near = np.abs(observations[:-1, 0]) < opts.linear_upright
+    accumulate(store["mbac_upright_gram"], store["mbac_upright_cross"], rows[near], targets[near])
+    with single_blas_thread():
+        weights = least_squares_weights(store["mbac_upright_gram"], store["mbac_upright_cross"], opts.ridge)
+    low, high = model.low.copy(), model.high.copy()
+    low[0], high[0] = max(low[0], -opts.linear_upright), min(high[0], opts.linear_upright)
+    return model._replace(weights=weights, low=low, high=high)
 
 
 def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
