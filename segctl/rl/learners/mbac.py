@@ -33,8 +33,11 @@ With `linear_start`, after each real trial's imagined trials a saturated linear 
 observation and input memory is searched in the model (Nelder-Mead on its imagined greedy
 return, rl/linear_start.py) and replaces the actor, as its value at each centre, where the model
 rates it above the actor; only once a real trial has held the link upright for a while, so the
-model has seen balancing. Why: Algorithm 1's actor can settle on a rolling equilibrium on the
-link-only task that a global search over this small class steps over (rl/linear_start.py).
+model has seen balancing; the next real trial tests each design before the policy may take it.
+With `linear_upright` the designs use a second least-squares model of the upright transitions
+only (mbac-link-memory.toml: hold-out 1.07x the LQR's return, 1.80x with mbac's own model, 1.53x
+without designs). Why: Algorithm 1's actor can settle on a rolling equilibrium on the link-only
+task that a global search over this small class steps over (rl/linear_start.py).
 
 Counting: every real trial is a trial; imagined trials cost seconds, reported as
 `imagined_trials` and `imagined_seconds` in each trial's metrics.
