@@ -13,7 +13,8 @@ from conftest import CONFIGS, assert_input_error, in_process
 from segctl.config import TrainAcConfig, load_config
 from segctl.rl.features import RbfGrid
 from segctl.rl.learned_model import LearnedModel
-from segctl.rl.learners.mbac import options, upright_model
+from segctl.rl.learners.mbac import options
+from segctl.rl.learners.mbac_linear import upright_model
 from segctl.rl.linear_start import centre_values, design_cost, held_upright, linear_design, linear_feedback_cost
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.angles import wrap_angle

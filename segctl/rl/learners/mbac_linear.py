@@ -1,0 +1,114 @@
+"""mbac's linear start (`learner.linear_start`): when a design runs, how a real trial tests it, and which
+policy acts. The design itself (the compiled rollout in the model, the search, the centre values)
+is rl/linear_start.py; mbac's between-trials work (rl/learners/mbac.py) calls these in order:
+`confirm_linear` before the imagined trials, then `upright_model` (with `linear_upright`),
+`start_linear` and `choose_policy` after them."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from segctl.rl.learners import BetweenTrials
+    from segctl.rl.learners.mbac import MbacOptions
+
+
+def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, observations: Any, opts: MbacOptions) -> Any:
+    """`linear_upright`: mbac's model refitted on the transitions with |alpha| < linear_upright only (kept as
+    their own least-squares statistics), trusted only there. Why: in the full fit the falls, most of
+    the data, pull the linear part away from the upright, where a design must be right."""
+    import numpy as np
+
+    from segctl.rl.learned_model import accumulate, least_squares_weights
+    from segctl.threads import single_blas_thread
+
+    near = np.abs(observations[:-1, 0]) < opts.linear_upright
+    accumulate(store["mbac_upright_gram"], store["mbac_upright_cross"], rows[near], targets[near])
+    with single_blas_thread():
+        weights = least_squares_weights(store["mbac_upright_gram"], store["mbac_upright_cross"], opts.ridge)
+    low, high = model.low.copy(), model.high.copy()
+    low[0], high[0] = max(low[0], -opts.linear_upright), min(high[0], opts.linear_upright)
+    return model._replace(weights=weights, low=low, high=high)
+
+
+def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
+    """`linear_start`, before the imagined trials: the real trial just run tests the last design taken. If it
+    did not hold the link upright for a while (config.balance's window and threshold, anywhere in the
+    trial), the actor goes back to what the design replaced and designs wait for a learning trial that
+    holds it up again: the model rated the design, but the segway decides (a design in a model of few
+    trials can exploit the model's errors: mbac-link-memory.toml's tuning seeds, 7 of 10 fallen at the
+    end without this test)."""
+    from segctl.rl.linear_start import held_upright
+
+    learner, config = interval.learner, interval.config
+    store = learner.arrays
+    held = held_upright(interval.trial.states, learner.settings.sample_time, config.balance.window,
+                        config.balance.threshold)
+    metrics: dict[str, Any] = {}
+    if store["mbac_linear_pending"][0]:
+        store["mbac_linear_pending"][0] = 0.0
+        metrics["linear_confirmed"] = held
+        if held:
+            store["mbac_linear_confirmed"][:] = store["mbac_linear_gains"]
+        else:
+            learner.actor[:] = store["mbac_linear_fallback"]
+            store["mbac_linear_ready"][0] = 0.0
+    if held:
+        store["mbac_linear_ready"][0] = 1.0
+    return metrics
+
+
+def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: MbacOptions) -> dict[str, Any]:
+    """`linear_start`, after the imagined trials: once ready (`confirm_linear`), a linear feedback designed in
+    the model replaces the learning actor where it does better there; the next real (learning) trial
+    tests it, and the policy (greedy evaluations, policy.npz) takes it only once it has held there."""
+    import numpy as np
+
+    from segctl.rl.linear_start import actor_model_cost, centre_values, linear_design, local_gains
+    from segctl.rl.training import exploration_sequence
+
+    learner, config = interval.learner, interval.config
+    settings, store = learner.settings, learner.arrays
+    if not store["mbac_linear_ready"][0]:
+        return {"linear_taken": False}
+    plant = settings.plant()
+    kept = store["mbac_linear_gains"]
+    start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
+    explorations = np.array([np.zeros(settings.steps + 1)] + [
+        exploration_sequence(config.learning, interval.trials_done, settings.steps, interval.rng)
+        for _ in range(opts.linear_noisy_trials)])
+    design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, plant, model,
+                           opts.linear_restarts, explorations, interval.rng)
+    actor_return = -actor_model_cost(learner, learner.actor, model, start_state, explorations)
+    taken = design.model_return > actor_return
+    if taken:
+        kept[:] = design.gains
+        store["mbac_linear_fallback"][:] = learner.actor
+        store["mbac_linear_pending"][0] = 1.0
+        learner.actor[:] = centre_values(settings.grid, design.gains, plant.u_max)
+    return {"linear_model_return": design.model_return, "actor_model_return": actor_return, "linear_taken": taken}
+
+
+def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict[str, Any]:
+    """`linear_start`'s policy (greedy evaluations, policy.npz): the learning actor as imagination left it
+    (before a design awaiting its test replaced it), or the last design that held in a real trial, whichever
+    the model rates higher (greedy, from the task's start)."""
+    import numpy as np
+
+    from segctl.rl.linear_start import actor_model_cost, centre_values
+
+    learner = interval.learner
+    settings, store = learner.settings, learner.arrays
+    actor = store["mbac_linear_fallback"] if store["mbac_linear_pending"][0] else learner.actor
+    store["policy_actor"][:] = actor
+    confirmed = store["mbac_linear_confirmed"]
+    if not np.any(confirmed):
+        return {"linear_policy": False}
+    greedy = np.zeros((1, settings.steps + 1))
+    plant = settings.plant()
+    design = centre_values(settings.grid, confirmed, plant.u_max)
+    chosen = actor_model_cost(learner, design, model, start_state, greedy) < actor_model_cost(
+        learner, actor, model, start_state, greedy)
+    if chosen:
+        store["policy_actor"][:] = design
+    return {"linear_policy": bool(chosen)}
