@@ -111,6 +111,22 @@ def test_a_sequential_sweep_with_a_fixed_seed_repeats_its_configurations(tmp_pat
     assert chosen[0] == chosen[1] and len(chosen[0]) == 3
 
 
+def test_a_grid_sweep_runs_every_point_of_its_grid(tmp_path: Path) -> None:
+    """Optuna's GridSampler stops its study after the last point, which in a worker's ask-and-tell
+    raised before the last configuration was stored."""
+    config = tmp_path / "grid.toml"
+    config.write_text(TINY.format(trials=10, configurations=2).replace(
+        '"learning.actor_rate" = {low = 0.002, high = 0.02, log = true}\n"learning.trace_decay" = {low = 0.5, high = 0.9}',
+        '"learning.actor_rate" = {choices = [0.005, 0.01]}').replace("[space]", 'sampler = "grid"\n\n[space]'))
+    assert read_toml(config)["space"] == {"learning.actor_rate": {"choices": [0.005, 0.01]}}
+    runs = tmp_path / "runs"
+    result = cli(runs, "sweep", "--config", config, "--set", "holdout_seeds=[]", "--workers", "2", timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "RuntimeError" not in result.stderr
+    study = journal_study(run_dirs(runs, "sweep")[0])
+    assert sorted(float(t.params["learning.actor_rate"]) for t in complete(study)) == [0.005, 0.01]
+
+
 def children(pid: int) -> list[int]:
     """The sweep's worker processes (not multiprocessing's resource tracker)."""
     found = []

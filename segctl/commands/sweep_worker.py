@@ -173,7 +173,11 @@ def fresh_draw_sampler(config: SweepConfig) -> Any:
             return self.inner.sample_independent(study, trial, name, distribution)
 
         def after_trial(self, study: Any, trial: Any, state: Any, values: Any) -> None:
-            self.inner.after_trial(study, trial, state, values)
+            # GridSampler's after_trial only calls study.stop() once the grid is used up, which raises
+            # outside study.optimize (and before tell stores the trial: the last configuration would
+            # never complete); a sweep ends by its own count of configurations
+            if not isinstance(self.inner, optuna.samplers.GridSampler):
+                self.inner.after_trial(study, trial, state, values)
 
         def reseed_rng(self) -> None:
             self.inner.reseed_rng()
