@@ -172,3 +172,23 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     assert_input_error(result, "learner.linear_start designs a feedback of the observed variables")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.actor_average=0.01")
     assert_input_error(result, "learner.linear_start and learner.actor_average both choose the policy")
+
+
+def test_a_policy_is_scored_in_the_model_without_learning() -> None:
+    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml", ["learner.imagined_trials=3"])
+    trainer = Trainer(config, learner_settings(config))
+    trainer.next_trial()
+    learner = trainer.learner
+    grid = RbfGrid.build([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0], [3, 3, 3], [0.5, 0.5, 0.5], [3, 3, 3])
+    weights = np.zeros((1 + 3 + grid.size, 3, 2))
+    model = LearnedModel(weights, grid.record(), np.full(3, -1e9), np.full(3, 1e9), np.zeros(0), np.zeros(0),
+                         np.zeros((0, 3)))  # nothing moves: each step costs the start's reward
+    before = (learner.critic.copy(), learner.actor.copy())
+    other = np.full_like(learner.actor, 0.5)
+    start = np.array(config.trial.start_state)
+    scored = learner.imagined_trial(model, start, np.zeros(401), learn=False, actor=other)
+    np.testing.assert_allclose(scored.inputs, 0.5, rtol=1e-12)  # the actor given (the features sum to 1)
+    np.testing.assert_array_equal(learner.critic, before[0])
+    np.testing.assert_array_equal(learner.actor, before[1])
+    with pytest.raises(ValueError, match="a trial that learns uses the learning actor"):
+        learner.imagined_trial(model, start, np.zeros(401), actor=other)

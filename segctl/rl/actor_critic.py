@@ -357,12 +357,13 @@ class ActorCritic:
 
     def imagined_trial(
         self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray, lookahead: bool = False,
-        learn: bool = True,
+        learn: bool = True, actor: np.ndarray | None = None,
     ) -> TrialResult:
         """A learning trial of len(exploration) - 1 steps in the learned model (the simulator is not called);
         cut where the model leaves its trust box. Costs seconds, no trials. `lookahead`: the actor follows
         the model's lookahead gradient (rl/model_lookahead.py) instead of the exploration; `learn=False`:
-        the weights stay as they are (a policy scored in the model)."""
+        the weights stay as they are (a policy scored in the model), and `actor` may then replace the
+        learning actor, as in `trial`."""
         steps = exploration.shape[0] - 1
         grid, plant, encoder, rates = self._records
         if model.decoder.shape[0] > 0 and encoder.shapes.shape[0] == 0:
@@ -373,7 +374,12 @@ class ActorCritic:
             rates = rates._replace(imagined_lookahead=True)
         out = TrialArrays(np.empty((steps + 1, 4)), np.empty(steps), np.zeros(steps), np.zeros(steps))
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False)
-        end = run_trial(start, self._weights(), grid, plant._replace(steps=steps), encoder, rates, model, out)
+        weights = self._weights()
+        if actor is not None:
+            if learn:
+                raise ValueError("a trial that learns uses the learning actor")
+            weights = weights._replace(actor=actor)
+        end = run_trial(start, weights, grid, plant._replace(steps=steps), encoder, rates, model, out)
         if end >= 0:
             return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, end)
         cut = -end

@@ -148,12 +148,9 @@ def actor_model_cost(
 ) -> float:
     """`design_cost` of the RBF policy `actor` in the model: the mean over imagined trials with the rows of
     `explorations`, none of which learns."""
-    from segctl.rl.actor_critic import ActorCritic
-
     steps = learner.settings.steps
-    scored = ActorCritic(learner.settings, learner.critic, actor)
     costs = []
     for row in explorations:
-        trial = scored.imagined_trial(model, start, row[:steps + 1], learn=False)
+        trial = learner.imagined_trial(model, start, row[:steps + 1], learn=False, actor=actor)
         costs.append(-trial.total_reward + _CUT_COST * (steps - trial.rewards.shape[0]))
     return float(np.mean(costs))

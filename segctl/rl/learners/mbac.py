@@ -158,10 +158,10 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
             # with actor_average only: the averaged actor and how many imagined trials it has seen
             **({"policy_actor": (config.features.size,), "mbac_averaged": (1,)}
                if options(config).actor_average else {}),
-            # with linear_start only: the last design's gains (the next search starts from them)
-            # ready: a learning trial has held the link up; pending: the last design awaits its real trial,
-            # and the fallback is the actor it replaced
-            # and the fallback is the actor it replaced, which the policy stays at until then
+            # with linear_start only: the last design's gains (the next search starts from them); ready: a
+            # learning trial has held the link up; pending: the last design awaits its real trial, and the
+            # fallback is the actor it replaced; confirmed: the gains of the last design that held; the
+            # upright model's least-squares statistics with linear_upright
             **({"mbac_linear_gains": (len(config.features.counts),), "mbac_linear_ready": (1,),
                 "mbac_linear_pending": (1,), "mbac_linear_fallback": (config.features.size,),
                 "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,),
