@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.rl.features import (
     GridRecord,
     RbfGrid,
@@ -33,7 +33,14 @@ from segctl.rl.features import (
     separable_features,
     window_sizes,
 )
-from segctl.rl.learned_model import LearnedModel, filter_input, model_step, model_step_work, no_model
+from segctl.rl.learned_model import (
+    LearnedModel,
+    coded_model_step,
+    filter_input,
+    model_step_work,
+    no_model,
+    observed_model_step,
+)
 from segctl.rl.learners import learner_for
 from segctl.rl.learning_step import actor_step
 from segctl.rl.model_lookahead import lookahead_actor_update, model_input_response
@@ -64,7 +71,7 @@ from segctl.rl.updates import (
 )
 from segctl.sae.encoder_kernel import EncoderArrays, EncoderRecord, EncoderWork, encode_state_into, encoder_work
 from segctl.segway.angles import wrap_angle
-from segctl.segway.dynamics import INTEGRATORS, U_MAX_INDEX, integrate_into
+from segctl.segway.dynamics import INTEGRATORS, RK4, U_MAX_INDEX, dop853_step_into, rk4_step_into
 from segctl.segway.reward import observe, quadratic_reward_into, wrapped
 
 def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
@@ -151,7 +158,7 @@ class TrialResult:
         return float(np.sum(self.rewards))
 
 
-@njit(cache=True)
+@kernel
 def learner_observation(
     state: np.ndarray, observed: np.ndarray, encoder: EncoderRecord, out: np.ndarray, work: EncoderWork
 ) -> None:
@@ -165,7 +172,7 @@ def learner_observation(
         observe(state, observed, out)
 
 
-@njit(cache=True)
+@kernel
 def append_memory(memory: np.ndarray, out: np.ndarray) -> None:
     """The memory as the last entries of what the learner observes (after the observed variables)."""
     first = out.shape[0] - memory.shape[0]
@@ -173,7 +180,7 @@ def append_memory(memory: np.ndarray, out: np.ndarray) -> None:
         out[first + i] = memory[i]
 
 
-@njit(cache=True)
+@kernel
 def learner_observations_of(states: np.ndarray, observed: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> None:
     work = encoder_work(encoder, states.shape[1])
     for k in range(states.shape[0]):
@@ -187,7 +194,7 @@ def learner_observations(states: np.ndarray, settings: LearnerSettings) -> np.nd
     return out
 
 
-@njit(cache=True)
+@kernel
 def run_trial(
     start: TrialStart, weights: Weights, grid: GridRecord, plant: PlantRecord, encoder: EncoderRecord,
     rates: LearnerRecord, model: LearnedModel, out: TrialArrays,
@@ -230,12 +237,20 @@ def run_trial(
     reward_scratch = np.empty(plant.observed.shape[0])
     encoding = encoder_work(encoder, 4)
 
+    # Every record field and array the loop reads, read once here, and the state in one array the
+    # simulator and the model move in place: a record field or a row view read in the loop costs
+    # atomic reference counts every step (segctl/compiled.py).
     exploration = start.exploration
-    out.states[0] = start.state
-    x = out.states[0]
-    memory = np.zeros(plant.memory_poles.shape[0])
-    learner_observation(x, plant.observed, encoder, previous_observation, encoding)
+    observed, state_weights, segway, memory_poles = plant.observed, plant.state_weights, plant.segway, plant.memory_poles
+    active = grid.active
+    rk4 = plant.integrator == RK4
+    states, inputs, rewards, td_errors = out.states, out.inputs, out.rewards, out.td_errors
+    x = start.state.copy()
+    states[0] = x
+    memory = np.zeros(memory_poles.shape[0])
+    learner_observation(x, observed, encoder, previous_observation, encoding)
     append_memory(memory, previous_observation)
+    coded = encoder.shapes.shape[0] > 0
     coded_model = imagined and model.decoder.shape[0] > 0  # the model carries the code itself
     if coded_model:
         step_work.observation[:] = previous_observation
@@ -245,41 +260,52 @@ def run_trial(
     applied_exploration = u - policy  # Delta u_0: the random first input is exploration too
 
     for k in range(1, plant.steps + 1):
-        out.inputs[k - 1] = u
-        filter_input(memory, plant.memory_poles, u)  # the learner's memory of its input (`input_memory`)
-        if imagined:  # the model moves x_{k-1}'s copy in out.states[k] in place: no array per step
-            out.states[k] = x
-            x = out.states[k]
-            if not model_step(x, u, plant, model, model_grid, step_work):
+        inputs[k - 1] = u
+        filter_input(memory, memory_poles, u)  # the learner's memory of its input (`input_memory`)
+        if imagined:  # the model moves x in place: it becomes x_k
+            if coded_model:
+                trusted = coded_model_step(x, u, observed, model, model_grid, step_work)
+            else:
+                trusted = observed_model_step(x, u, observed, model, model_grid, step_work)
+            for i in range(4):
+                states[k, i] = x[i]
+            if not trusted:
                 flush_trace(critic, trace)
                 return -k
         else:
-            integrate_into(x, u, plant.sample_time, plant.substeps, plant.integrator, plant.segway, stages,
-                           out.states[k])
-            x = out.states[k]
-        reward = quadratic_reward_into(x, u, plant.observed, plant.state_weights, plant.input_weight, reward_scratch)
-        out.rewards[k - 1] = reward
+            # integrate_into's dispatch, written out: through it, x, segway and stages cost reference counts
+            if rk4:
+                rk4_step_into(x, u, plant.sample_time, plant.substeps, segway, x)
+            else:
+                dop853_step_into(x, u, plant.sample_time, plant.substeps, segway, stages, x)
+            for i in range(4):
+                states[k, i] = x[i]
+        reward = quadratic_reward_into(x, u, observed, state_weights, plant.input_weight, reward_scratch)
+        rewards[k - 1] = reward
         if coded_model:
             observation[:] = step_work.observation
         else:
-            learner_observation(x, plant.observed, encoder, observation, encoding)
+            if coded:
+                learner_observation(x, observed, encoder, observation, encoding)
+            else:  # observe() directly: the encoder's records, passed every step, cost reference counts
+                observe(x, observed, observation)
             append_memory(memory, observation)
         n = separable_features(observation, grid, indices, values, factors, starts)
         value = linear_value(critic, indices, values, n)  # V(x_k) = theta_k' phi(x_k) (Eq. 2.1.18)
         previous_value = linear_value(critic, prev_indices, prev_values, n_prev)
         if pending:  # theta_k's pending part; for x_{k-1} from the products kept a step before
-            value += pending_value(trace, starts, factors, grid.active, products)
+            value += pending_value(trace, starts, factors, active, products)
             previous_value += pending_value_kept(trace, previous_products)
         delta = td_error(reward, rates.discount, value, previous_value)
         raw_policy = linear_value(actor, indices, values, n)  # pi(x_k, vartheta_{k-1}), before the update
-        out.td_errors[k - 1] = delta
+        td_errors[k - 1] = delta
         if not (math.isfinite(delta) and math.isfinite(raw_policy)):
             flush_trace(critic, trace)
             return k
         if start.learn:
             push_trace(trace, prev_indices, prev_values, n_prev, prev_starts, prev_factors, critic)
             if pending:
-                keep_newest_product(trace, starts, factors, grid.active, products)
+                keep_newest_product(trace, starts, factors, active, products)
                 accumulate_pending(trace, rates.critic_rate * delta, decay)
             else:
                 critic_trace_update(critic, trace, rates.critic_rate * delta, decay)

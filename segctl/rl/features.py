@@ -35,7 +35,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from segctl.compiled import inlined_kernel, kernel
 
 _NORMALISER_REACH = 12.0
 """Centres further than this many standard deviations add nothing to the normaliser in float64."""
@@ -151,16 +152,17 @@ class RbfGrid:
         return float(np.dot(weights[indices], values))
 
 
-@njit(cache=True)
-def dimension_factors(
-    x: float, low: float, spacing: float, count: int, variance: float, active: int, out: np.ndarray
-) -> int:
-    """Normalised 1-D Gaussians of the `active` centres nearest x; returns the first centre's index.
+@inlined_kernel
+def dimension_factors(x: float, grid: GridRecord, d: int, out: np.ndarray) -> int:
+    """Normalised 1-D Gaussians of dimension d's `active` centres nearest x, into out[d]; returns the
+    first centre's index.
 
-    out[j] = exp(-(x - c_{s+j})^2 / (2 B)) / sum_k exp(-(x - c_k)^2 / (2 B)), the factor of
+    out[d, j] = exp(-(x - c_{s+j})^2 / (2 B)) / sum_k exp(-(x - c_k)^2 / (2 B)), the factor of
     dimension d in Eq. 2.1.20 and 2.1.21. Exponents are shifted by the largest, so states far
     outside the grid still give finite, normalised values.
     """
+    low, spacing, count = grid.lows[d], grid.spacings[d], grid.counts[d]
+    variance, active = grid.variances[d], grid.active[d]
     position = (x - low) / spacing
     nearest = min(max(int(math.floor(position + 0.5)), 0), count - 1)
     start = min(max(nearest - active // 2, 0), count - active)
@@ -173,15 +175,14 @@ def dimension_factors(
         total += math.exp(-((x - (low + k * spacing)) ** 2) / (2.0 * variance) - peak)
     for j in range(active):
         centre = low + (start + j) * spacing
-        out[j] = math.exp(-((x - centre) ** 2) / (2.0 * variance) - peak) / total
+        out[d, j] = math.exp(-((x - centre) ** 2) / (2.0 * variance) - peak) / total
     return start
 
 
-@njit(cache=True)
-def tapered_dimension_factors(
-    x: float, low: float, spacing: float, count: int, variance: float, active: int, out: np.ndarray
-) -> int:
-    """The tapered, normalised 1-D factors of the window around x; returns the first centre's index.
+@inlined_kernel
+def tapered_dimension_factors(x: float, grid: GridRecord, d: int, out: np.ndarray) -> int:
+    """The tapered, normalised 1-D factors of dimension d's window around x, into out[d]; returns the
+    first centre's index.
 
     g_j = max(exp(-(x - c_j)^2 / (2 B)) - exp(-R^2 / (2 B)), 0) with R = active / 2 spacings and x
     held in [c_0, c_last]; the window starts at the first centre closer than R, so it holds
@@ -189,6 +190,8 @@ def tapered_dimension_factors(
     Both exponentials are shifted by the nearest centre's exponent, so narrow widths cannot
     underflow to 0 / 0.
     """
+    low, spacing, count = grid.lows[d], grid.spacings[d], grid.counts[d]
+    variance, active = grid.variances[d], grid.active[d]
     held = min(max(x, low), low + (count - 1) * spacing)
     position = (held - low) / spacing
     start = min(max(int(math.floor(position - 0.5 * active)) + 1, 0), count - active)
@@ -200,27 +203,27 @@ def tapered_dimension_factors(
     for j in range(active):
         centre = low + (start + j) * spacing
         value = max(math.exp(-((held - centre) ** 2) / (2.0 * variance) - peak) - floor, 0.0)
-        out[j] = value
+        out[d, j] = value
         total += value
     if total <= 0.0:  # only with one active centre, exactly midway: the nearer centre alone
-        out[min(max(nearest - start, 0), active - 1)] = 1.0
+        out[d, min(max(nearest - start, 0), active - 1)] = 1.0
         return start
     for j in range(active):
-        out[j] /= total
+        out[d, j] /= total
     return start
 
 
-@njit(cache=True)
+@inlined_kernel
 def window_factors(x: float, grid: GridRecord, d: int, out: np.ndarray) -> int:
-    """Dimension d's normalised factors of the window around x (tapered or Eq. 2.1.20's); its first centre."""
+    """Dimension d's normalised factors of the window around x (tapered or Eq. 2.1.20's) into out[d];
+    its first centre. A row, not a view of it: a view in a compiled loop costs two atomic reference
+    counts and keeps numba from dropping the arguments' (segctl/compiled.py)."""
     if grid.taper:
-        return tapered_dimension_factors(
-            x, grid.lows[d], grid.spacings[d], grid.counts[d], grid.variances[d], grid.active[d], out
-        )
-    return dimension_factors(x, grid.lows[d], grid.spacings[d], grid.counts[d], grid.variances[d], grid.active[d], out)
+        return tapered_dimension_factors(x, grid, d, out)
+    return dimension_factors(x, grid, d, out)
 
 
-@njit(cache=True)
+@kernel
 def window_sizes(grid: GridRecord) -> tuple[int, int]:
     """(features in a window, widest dimension of it): prod_d active_d and max_d active_d."""
     max_active = 1
@@ -231,7 +234,7 @@ def window_sizes(grid: GridRecord) -> tuple[int, int]:
     return max_active, widest
 
 
-@njit(cache=True)
+@kernel
 def advance(counter: np.ndarray, active: np.ndarray) -> None:
     """The next window position of a mixed-radix counter over the active centres, last dimension fastest."""
     d = counter.shape[0] - 1
@@ -243,43 +246,45 @@ def advance(counter: np.ndarray, active: np.ndarray) -> None:
         d -= 1
 
 
-@njit(cache=True)
+@kernel
 def active_features(x: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray, scratch: np.ndarray) -> int:
     """Flat indices and values of the active features at x (their outer product); returns how many."""
     return separable_features(x, grid, indices, values, scratch, np.empty(x.shape[0], dtype=np.int64))
 
 
-@njit(cache=True)
+@kernel
 def separable_features(
-    x: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray, factors: np.ndarray, starts: np.ndarray
+    x: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray, factors: np.ndarray, starts: np.ndarray,
+    first: int = 0,
 ) -> int:
     """`active_features`, keeping the separable form too: each dimension's window `starts[d]` and
-    normalised `factors[d]`, whose outer product the flat (indices, values) are."""
+    normalised `factors[d]`, whose outer product the flat (indices, values) are, written from entry
+    `first` on (a model's psi puts them after its other features; an offset, not a view)."""
     dims = x.shape[0]
     active = grid.active
     strides = grid.strides
     for d in range(dims):
-        starts[d] = window_factors(x[d], grid, d, factors[d])
+        starts[d] = window_factors(x[d], grid, d, factors)
     # The outer product, one dimension at a time (the last fastest), in place from the back: entry
     # m of the first d dimensions becomes entries m * active[d] + a. Each value is the same product
     # (1 f_0) f_1 ... f_{d} in the same order as a counter over every dimension would give.
     total = 1
-    indices[0] = 0
-    values[0] = 1.0
+    indices[first] = 0
+    values[first] = 1.0
     for d in range(dims):
         width = active[d]
         offset = starts[d] * strides[d]
         for m in range(total - 1, -1, -1):
-            base_index = indices[m]
-            base_value = values[m]
+            base_index = indices[first + m]
+            base_value = values[first + m]
             for a in range(width - 1, -1, -1):
-                indices[m * width + a] = base_index + (offset + a * strides[d])
-                values[m * width + a] = base_value * factors[d, a]
+                indices[first + m * width + a] = base_index + (offset + a * strides[d])
+                values[first + m * width + a] = base_value * factors[d, a]
         total *= width
     return total
 
 
-@njit(cache=True)
+@kernel
 def linear_value(weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int) -> float:
     """theta' phi(x) over the active features (Eq. 2.1.18 and 2.1.19)."""
     total = 0.0
@@ -288,7 +293,7 @@ def linear_value(weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n
     return total
 
 
-@njit(cache=True)
+@kernel
 def dimension_slopes(x: float, grid: GridRecord, d: int, start: int, factors: np.ndarray, out: np.ndarray) -> None:
     """d f_j / d x of dimension d's normalised window factors `factors` (from the same x and `start`).
 
@@ -339,7 +344,7 @@ def dimension_slopes(x: float, grid: GridRecord, d: int, start: int, factors: np
         out[j] = factors[j] * (-(x - centre) / variance - weighted / total)
 
 
-@njit(cache=True)
+@kernel
 def value_gradient(
     weights: np.ndarray, x: np.ndarray, grid: GridRecord, gradient: np.ndarray, scratch: np.ndarray,
     starts: np.ndarray,
@@ -353,7 +358,7 @@ def value_gradient(
     dims = x.shape[0]
     active = grid.active
     for d in range(dims):
-        starts[d] = window_factors(x[d], grid, d, scratch[d])
+        starts[d] = window_factors(x[d], grid, d, scratch)
         dimension_slopes(x[d], grid, d, starts[d], scratch[d], scratch[dims + d])
         gradient[d] = 0.0
     total, _ = window_sizes(grid)

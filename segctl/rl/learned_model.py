@@ -34,8 +34,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.rl.features import GridRecord, RbfGrid, separable_features, window_sizes
 from segctl.rl.records import PlantRecord
 from segctl.segway.reward import observe, wrapped
@@ -73,7 +73,7 @@ def no_model(dims: int) -> LearnedModel:
                         np.zeros((0, dims)))
 
 
-@njit(cache=True)
+@kernel
 def filter_input(filters: np.ndarray, poles: np.ndarray, u: float) -> None:
     """h_{i,k+1} = rho_i h_{i,k} + (1 - rho_i) u_k, in place: a first-order filter of the input, the
     model's (`learner.input_filters`) and the learner's own memory (`input_memory`) alike."""
@@ -92,7 +92,7 @@ def filtered_inputs(inputs: np.ndarray, poles: np.ndarray, start: np.ndarray | N
     return hidden
 
 
-@njit(cache=True)
+@kernel
 def model_features(
     observation: np.ndarray, hidden: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray,
     scratch: np.ndarray, starts: np.ndarray,
@@ -109,20 +109,20 @@ def model_features(
         indices[1 + dims + i] = 1 + dims + i
         values[1 + dims + i] = hidden[i]
     head = 1 + dims + filters
-    n = separable_features(observation, grid, indices[head:], values[head:], scratch, starts)
+    n = separable_features(observation, grid, indices, values, scratch, starts, head)
     for j in range(n):
         indices[head + j] += head
     return head + n
 
 
-@njit(cache=True)
+@kernel
 def model_scratch_sizes(grid: GridRecord, dims: int, hidden: int) -> tuple[int, int]:
     """(entries of sparse psi, widest window): the scratch a model step needs."""
     max_active, widest = window_sizes(grid)
     return 1 + dims + hidden + max_active, widest
 
 
-@njit(cache=True)
+@kernel
 def predicted_change(
     weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, out: np.ndarray
 ) -> None:
@@ -134,7 +134,7 @@ def predicted_change(
         out[o] = total
 
 
-@njit(cache=True)
+@kernel
 def decoded_observation(decoder: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, out: np.ndarray) -> None:
     """out_o = sum_j psi_j D[j, o]: the reward's variables read from a code."""
     for o in range(out.shape[0]):
@@ -144,7 +144,7 @@ def decoded_observation(decoder: np.ndarray, indices: np.ndarray, values: np.nda
         out[o] = total
 
 
-@njit(cache=True)
+@kernel
 def design_rows(
     observations: np.ndarray, next_observations: np.ndarray, inputs: np.ndarray, hidden: np.ndarray,
     periodic: np.ndarray, grid: GridRecord, rows: np.ndarray, targets: np.ndarray,
@@ -181,7 +181,7 @@ class ModelStepWork(NamedTuple):
     starts: np.ndarray
 
 
-@njit(cache=True)
+@kernel
 def model_step_work(plant: PlantRecord, model: LearnedModel) -> ModelStepWork:
     dims = model.low.shape[0]
     size, widest = model_scratch_sizes(model.grid, dims, model.hidden_start.shape[0])
@@ -190,7 +190,7 @@ def model_step_work(plant: PlantRecord, model: LearnedModel) -> ModelStepWork:
                          np.empty(dims, dtype=np.int64))
 
 
-@njit(cache=True)
+@kernel
 def model_step(
     x: np.ndarray, u: float, plant: PlantRecord, model: LearnedModel, model_grid: GridRecord, work: ModelStepWork
 ) -> bool:
@@ -199,33 +199,65 @@ def model_step(
     the others stay, the model's input filters and history advance. False where the prediction
     leaves the model's trust box. `model_grid` is model.grid, read once per trial (each read of a
     record's record builds it anew)."""
-    coded = model.decoder.shape[0] > 0
-    if not coded:
-        observe(x, plant.observed, work.observation)
-    n = model_features(work.observation, work.hidden, model_grid, work.indices, work.values, work.scratch,
-                       work.starts)
-    predicted_change(model.weights, work.indices, work.values, n, u, work.change)
-    filters = model.poles.shape[0]
-    filter_input(work.hidden[:filters], model.poles, u)
-    for j in range(work.hidden.shape[0] - filters):  # the history: the change just predicted
-        work.hidden[filters + j] = work.change[j]
+    if model.decoder.shape[0] > 0:
+        return coded_model_step(x, u, plant.observed, model, model_grid, work)
+    return observed_model_step(x, u, plant.observed, model, model_grid, work)
+
+
+@kernel
+def observed_model_step(
+    x: np.ndarray, u: float, observed: np.ndarray, model: LearnedModel, model_grid: GridRecord, work: ModelStepWork
+) -> bool:
+    """`model_step` of a model of the observed variables. Every record field is read once, at the top:
+    read where it is used, each costs atomic reference counts every step."""
+    weights, low, high, poles = model.weights, model.low, model.high, model.poles
+    observation, hidden, change = work.observation, work.hidden, work.change
+    indices, values, scratch, starts = work.indices, work.values, work.scratch, work.starts
+    observe(x, observed, observation)
+    n = model_features(observation, hidden, model_grid, indices, values, scratch, starts)
+    predicted_change(weights, indices, values, n, u, change)
+    filters = poles.shape[0]
+    filter_input(hidden, poles, u)  # the first `filters` entries: the loop runs over the poles
+    for j in range(hidden.shape[0] - filters):  # the history: the change just predicted
+        hidden[filters + j] = change[j]
     trusted = True
-    for j in range(work.observation.shape[0]):
-        value = work.observation[j] + work.change[j]
-        if not coded and plant.observed[j] == 0:
+    for j in range(observation.shape[0]):
+        value = observation[j] + change[j]
+        if observed[j] == 0:
             value = wrapped(value)
-        work.observation[j] = value
-        if not (model.low[j] <= value <= model.high[j]):
+        observation[j] = value
+        if not (low[j] <= value <= high[j]):
             trusted = False
-    if coded:
-        n = model_features(work.observation, work.hidden, model_grid, work.indices, work.values, work.scratch,
-                           work.starts)
-        decoded_observation(model.decoder, work.indices, work.values, n, work.decoded)
-        for j in range(plant.observed.shape[0]):
-            x[plant.observed[j]] = work.decoded[j]
-    else:
-        for j in range(plant.observed.shape[0]):
-            x[plant.observed[j]] = work.observation[j]
+    for j in range(observed.shape[0]):
+        x[observed[j]] = observation[j]
+    return trusted
+
+
+@kernel
+def coded_model_step(
+    x: np.ndarray, u: float, observed: np.ndarray, model: LearnedModel, model_grid: GridRecord, work: ModelStepWork
+) -> bool:
+    """`model_step` of a model of a code: the code in `work.observation` moves, the observed entries of x
+    are decoded from it."""
+    weights, low, high, poles, decoder = model.weights, model.low, model.high, model.poles, model.decoder
+    observation, hidden, change, decoded = work.observation, work.hidden, work.change, work.decoded
+    indices, values, scratch, starts = work.indices, work.values, work.scratch, work.starts
+    n = model_features(observation, hidden, model_grid, indices, values, scratch, starts)
+    predicted_change(weights, indices, values, n, u, change)
+    filters = poles.shape[0]
+    filter_input(hidden, poles, u)
+    for j in range(hidden.shape[0] - filters):
+        hidden[filters + j] = change[j]
+    trusted = True
+    for j in range(observation.shape[0]):
+        value = observation[j] + change[j]
+        observation[j] = value
+        if not (low[j] <= value <= high[j]):
+            trusted = False
+    n = model_features(observation, hidden, model_grid, indices, values, scratch, starts)
+    decoded_observation(decoder, indices, values, n, decoded)
+    for j in range(observed.shape[0]):
+        x[observed[j]] = decoded[j]
     return trusted
 
 

@@ -12,8 +12,8 @@ of V (real trials with learning.trace_update = "pending") come with `rates`.
 
 from __future__ import annotations
 
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.rl.features import GridRecord
 from segctl.rl.process_model import (
     ModelWork,
@@ -26,7 +26,7 @@ from segctl.rl.records import LearnerRecord, PlantRecord, SparseFeatures, Transi
 from segctl.rl.updates import Trace, actor_exploration_update
 
 
-@njit(cache=True)
+@kernel
 def actor_step(
     weights: Weights, grid: GridRecord, phi: SparseFeatures, step: Transition, plant: PlantRecord,
     rates: LearnerRecord, work: ModelWork, trace: Trace,

@@ -31,9 +31,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-from numba import njit
 from scipy.optimize import minimize
 
+from segctl.compiled import kernel
 from segctl.rl.features import RbfGrid
 from segctl.rl.learned_model import LearnedModel, filter_input, model_step, model_step_work
 from segctl.rl.records import PlantRecord
@@ -49,7 +49,7 @@ _CUT_COST = 1e3
 more than any step's reward, so a rollout that stays in the box always beats one that does not."""
 
 
-@njit(cache=True)
+@kernel
 def linear_feedback_cost(
     gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel, exploration: np.ndarray
 ) -> float:

@@ -21,8 +21,8 @@ on a code dx'/du would need the encoder's Jacobian.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.rl.features import GridRecord, linear_value
 from segctl.rl.learned_model import ModelStepWork
 from segctl.rl.process_model import ModelWork, add_critic_lookahead, followable
@@ -31,7 +31,7 @@ from segctl.rl.updates import Trace, add_features, saturate
 from segctl.segway.reward import wrapped
 
 
-@njit(cache=True)
+@kernel
 def model_input_response(model_weights: np.ndarray, step_work: ModelStepWork, drift: np.ndarray,
                          slope: np.ndarray) -> None:
     """drift_o = sum_j psi_j W_0[j, o] and slope_o = sum_j psi_j W_1[j, o] at the psi the model's last step
@@ -47,7 +47,7 @@ def model_input_response(model_weights: np.ndarray, step_work: ModelStepWork, dr
         slope[o] = driven
 
 
-@njit(cache=True)
+@kernel
 def reward_input_gradient(following: np.ndarray, slope: np.ndarray, u: float, plant: PlantRecord) -> float:
     """dr/du of r = -y' Q y - P u^2 at y = `following`'s observed entries: -y' (Q + Q') dy/du - 2 P u."""
     gradient = -2.0 * plant.input_weight * u
@@ -58,7 +58,7 @@ def reward_input_gradient(following: np.ndarray, slope: np.ndarray, u: float, pl
     return gradient
 
 
-@njit(cache=True)
+@kernel
 def lookahead_gradient_through_model(
     weights: Weights, grid: GridRecord, phi: SparseFeatures, step: Transition, plant: PlantRecord,
     rates: LearnerRecord, work: ModelWork, trace: Trace,
@@ -83,7 +83,7 @@ def lookahead_gradient_through_model(
     return followable(gradient, raw, plant.u_max)
 
 
-@njit(cache=True)
+@kernel
 def lookahead_actor_update(
     weights: Weights, grid: GridRecord, phi: SparseFeatures, step: Transition, plant: PlantRecord,
     rates: LearnerRecord, work: ModelWork, trace: Trace,

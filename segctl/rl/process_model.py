@@ -21,8 +21,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.rl.features import GridRecord, linear_value, value_gradient
 from segctl.rl.records import LearnerRecord, PlantRecord, SparseFeatures, Weights
 from segctl.rl.updates import Trace, add_features, pending_gradient, saturate
@@ -42,13 +42,13 @@ class ModelWork(NamedTuple):
     dots: np.ndarray  # (2, dims): the pending gradient's per-dimension dot products
 
 
-@njit(cache=True)
+@kernel
 def model_work(dims: int, widest: int) -> ModelWork:
     return ModelWork(np.empty(dims + 1), np.empty(dims + 1), np.empty(dims + 1), np.empty(dims), np.empty(dims),
                      np.empty((2 * dims, widest)), np.empty(dims, dtype=np.int64), np.empty((2, dims)))
 
 
-@njit(cache=True)
+@kernel
 def model_prediction(model: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, out: np.ndarray) -> None:
     """out_o = sum_i phi_i(x) (a_io + b_io u): the predicted change of each observation and r^_x."""
     for o in range(out.shape[0]):
@@ -58,7 +58,7 @@ def model_prediction(model: np.ndarray, indices: np.ndarray, values: np.ndarray,
         out[o] = total
 
 
-@njit(cache=True)
+@kernel
 def model_input_slope(model: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, out: np.ndarray) -> None:
     """out_o = d/du of the prediction: sum_i phi_i(x) b_io."""
     for o in range(out.shape[0]):
@@ -68,7 +68,7 @@ def model_input_slope(model: np.ndarray, indices: np.ndarray, values: np.ndarray
         out[o] = total
 
 
-@njit(cache=True)
+@kernel
 def model_targets(
     observation: np.ndarray, next_observation: np.ndarray, reward: float, u: float, input_weight: float,
     periodic: np.ndarray, out: np.ndarray,
@@ -81,7 +81,7 @@ def model_targets(
     out[dims] = reward + input_weight * u * u
 
 
-@njit(cache=True)
+@kernel
 def model_update(
     model: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, rate: float, work: ModelWork
 ) -> None:
@@ -100,7 +100,7 @@ def model_update(
             model[indices[j], o, 1] += step * values[j] * u
 
 
-@njit(cache=True)
+@kernel
 def predict_next(
     model: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, observation: np.ndarray,
     periodic: np.ndarray, work: ModelWork,
@@ -112,7 +112,7 @@ def predict_next(
         work.next_observation[d] = wrapped(following) if periodic[d] else following
 
 
-@njit(cache=True)
+@kernel
 def add_critic_lookahead(
     gradient: float, critic: np.ndarray, following: np.ndarray, grid: GridRecord, rates: LearnerRecord,
     work: ModelWork, trace: Trace,
@@ -130,7 +130,7 @@ def add_critic_lookahead(
     return gradient
 
 
-@njit(cache=True)
+@kernel
 def followable(gradient: float, raw: float, u_max: float) -> float:
     """The actor's gradient, or 0 where the saturated policy sat(raw) cannot follow it (pushing past u_max)."""
     if (raw >= u_max and gradient > 0.0) or (raw <= -u_max and gradient < 0.0):
@@ -138,7 +138,7 @@ def followable(gradient: float, raw: float, u_max: float) -> float:
     return gradient
 
 
-@njit(cache=True)
+@kernel
 def lookahead_gradient(
     weights: Weights, grid: GridRecord, phi: SparseFeatures, observation: np.ndarray, plant: PlantRecord,
     rates: LearnerRecord, work: ModelWork, trace: Trace,
@@ -154,7 +154,7 @@ def lookahead_gradient(
     return followable(gradient, raw, plant.u_max)
 
 
-@njit(cache=True)
+@kernel
 def critic_model_update(
     weights: Weights, grid: GridRecord, phi: SparseFeatures, observation: np.ndarray, plant: PlantRecord,
     rates: LearnerRecord, work: ModelWork,
@@ -175,7 +175,7 @@ def critic_model_update(
     add_features(weights.critic, phi.indices, phi.values, phi.size, rates.model_critic_rate * delta)
 
 
-@njit(cache=True)
+@kernel
 def actor_model_update(
     weights: Weights, grid: GridRecord, phi: SparseFeatures, observation: np.ndarray, plant: PlantRecord,
     rates: LearnerRecord, work: ModelWork, trace: Trace,

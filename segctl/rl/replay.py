@@ -19,8 +19,8 @@ seconds, no trials: the simulator is never called.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.rl.features import GridRecord, active_features, linear_value, window_sizes
 from segctl.rl.learning_step import actor_step
 from segctl.rl.process_model import ModelWork, model_work
@@ -41,7 +41,7 @@ def empty_buffer(capacity: int, dims: int) -> ReplayBuffer:
                         np.zeros(2, dtype=np.int64))
 
 
-@njit(cache=True)
+@kernel
 def store_transition(
     buffer: ReplayBuffer, observation: np.ndarray, u: float, reward: float, next_observation: np.ndarray
 ) -> None:
@@ -58,7 +58,7 @@ def store_transition(
     buffer.counters[0] = min(buffer.counters[0] + 1, capacity)
 
 
-@njit(cache=True)
+@kernel
 def replay_updates(
     weights: Weights, grid: GridRecord, picks: np.ndarray, plant: PlantRecord, rates: LearnerRecord
 ) -> None:

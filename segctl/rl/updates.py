@@ -29,8 +29,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.rl.features import linear_value
 
 
@@ -46,13 +46,13 @@ class Trace(NamedTuple):
     pending: np.ndarray  # (window,): c_j, not yet in theta ("pending" updates)
 
 
-@njit(cache=True)
+@kernel
 def older_slot(slot: int, window: int) -> int:
     """The ring's slot one step older than `slot` (a branch, not a modulo: this runs every entry every step)."""
     return slot - 1 if slot > 0 else window - 1
 
 
-@njit(cache=True)
+@kernel
 def empty_trace(window: int, max_active: int, dims: int, widest: int) -> Trace:
     return Trace(
         np.empty((window, max_active), dtype=np.int64), np.empty((window, max_active)),
@@ -61,7 +61,7 @@ def empty_trace(window: int, max_active: int, dims: int, widest: int) -> Trace:
     )
 
 
-@njit(cache=True)
+@kernel
 def pending_gradient(
     trace: Trace, starts: np.ndarray, factors: np.ndarray, slopes: np.ndarray, active: np.ndarray,
     gradient: np.ndarray, dots_scratch: np.ndarray,
@@ -93,13 +93,13 @@ def pending_gradient(
         slot = older_slot(slot, window)
 
 
-@njit(cache=True)
+@kernel
 def td_error(reward: float, discount: float, value: float, previous_value: float) -> float:
     """delta_k = r_k + gamma V(x_k) - V(x_{k-1}) (Eq. 2.1.10)."""
     return reward + discount * value - previous_value
 
 
-@njit(cache=True)
+@kernel
 def push_trace(
     trace: Trace, indices: np.ndarray, values: np.ndarray, n: int, starts: np.ndarray, factors: np.ndarray,
     critic: np.ndarray,
@@ -110,8 +110,10 @@ def push_trace(
     """
     window = trace.sizes.shape[0]
     head = trace.cursor[0] + 1 if trace.cursor[0] + 1 < window else 0
-    if trace.cursor[1] == window:
-        apply_entry(critic, trace, head)
+    # Until the ring is full, `head` is a slot never filled this trial (no features, nothing pending):
+    # applying it changes nothing, and doing so unconditionally keeps `critic` out of a branch, where
+    # the compiled step would pay reference counts for it.
+    apply_entry(critic, trace, head)
     trace.cursor[0] = head
     trace.cursor[1] = min(trace.cursor[1] + 1, window)
     trace.sizes[head] = n
@@ -125,14 +127,18 @@ def push_trace(
     trace.pending[head] = 0.0
 
 
-@njit(cache=True)
+@kernel
 def apply_entry(critic: np.ndarray, trace: Trace, slot: int) -> None:
-    """theta += c_j phi_j for one entry, which then holds nothing pending."""
-    add_features(critic, trace.indices[slot], trace.values[slot], trace.sizes[slot], trace.pending[slot])
+    """theta += c_j phi_j for one entry, which then holds nothing pending (`add_features` on the
+    entry's row, read in place: a row view would cost reference counts every step). With c_j = 0
+    it adds +0 to each weight, which changes none (no weight is -0: they start at +0 and are sums)."""
+    step = trace.pending[slot]
+    for j in range(trace.sizes[slot]):
+        critic[trace.indices[slot, j]] += step * trace.values[slot, j]
     trace.pending[slot] = 0.0
 
 
-@njit(cache=True)
+@kernel
 def flush_trace(critic: np.ndarray, trace: Trace) -> None:
     """Every pending coefficient into theta (at the end of a trial): theta is then complete."""
     window = trace.sizes.shape[0]
@@ -142,7 +148,7 @@ def flush_trace(critic: np.ndarray, trace: Trace) -> None:
         slot = older_slot(slot, window)
 
 
-@njit(cache=True)
+@kernel
 def accumulate_pending(trace: Trace, step: float, decay: float) -> None:
     """Eq. 2.1.13 without touching theta: c_j += alpha_c delta_k (lambda gamma)^age_j."""
     window = trace.sizes.shape[0]
@@ -154,7 +160,7 @@ def accumulate_pending(trace: Trace, step: float, decay: float) -> None:
         slot = older_slot(slot, window)
 
 
-@njit(cache=True)
+@kernel
 def separable_dot(trace: Trace, slot: int, starts: np.ndarray, factors: np.ndarray, active: np.ndarray) -> float:
     """phi_j' phi(x) = prod_d f_{j,d}' f_d(x), each factor a dot product over the two windows' overlap."""
     product = 1.0
@@ -169,7 +175,7 @@ def separable_dot(trace: Trace, slot: int, starts: np.ndarray, factors: np.ndarr
     return product
 
 
-@njit(cache=True)
+@kernel
 def pending_value(
     trace: Trace, starts: np.ndarray, factors: np.ndarray, active: np.ndarray, products: np.ndarray
 ) -> float:
@@ -188,7 +194,7 @@ def pending_value(
     return total
 
 
-@njit(cache=True)
+@kernel
 def pending_value_kept(trace: Trace, products: np.ndarray) -> float:
     """`pending_value` of the x whose products were kept a step before: the same sum, term for term."""
     window = trace.sizes.shape[0]
@@ -201,7 +207,7 @@ def pending_value_kept(trace: Trace, products: np.ndarray) -> float:
     return total
 
 
-@njit(cache=True)
+@kernel
 def keep_newest_product(
     trace: Trace, starts: np.ndarray, factors: np.ndarray, active: np.ndarray, products: np.ndarray
 ) -> None:
@@ -210,7 +216,7 @@ def keep_newest_product(
     products[head] = separable_dot(trace, head, starts, factors, active)
 
 
-@njit(cache=True)
+@kernel
 def critic_trace_update(critic: np.ndarray, trace: Trace, step: float, decay: float) -> None:
     """theta_k = theta_{k-1} + alpha_c delta_k e_k (Eq. 2.1.13); `step` is alpha_c delta_k, decay lambda gamma."""
     window = trace.sizes.shape[0]
@@ -223,13 +229,13 @@ def critic_trace_update(critic: np.ndarray, trace: Trace, step: float, decay: fl
         slot = older_slot(slot, window)
 
 
-@njit(cache=True)
+@kernel
 def saturate(u: float, u_max: float) -> float:
     """sat(u): the input clipped to [-u_max, u_max]."""
     return min(max(u, -u_max), u_max)
 
 
-@njit(cache=True)
+@kernel
 def explore(policy: float, noise: float, u_max: float) -> tuple[float, float]:
     """u_k = sat(pi(x_k) + Delta u_k) (Eq. 2.1.15), and the exploration actually applied, u_k - pi(x_k).
 
@@ -239,7 +245,7 @@ def explore(policy: float, noise: float, u_max: float) -> tuple[float, float]:
     return u, u - policy
 
 
-@njit(cache=True)
+@kernel
 def add_features(weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, step: float) -> None:
     """weights = weights + step phi(x), over the active features: the shape of every update below."""
     if step != 0.0:
@@ -247,13 +253,13 @@ def add_features(weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n
             weights[indices[j]] += step * values[j]
 
 
-@njit(cache=True)
+@kernel
 def actor_exploration_update(actor: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, step: float) -> None:
     """vartheta_k = vartheta_{k-1} + alpha_a delta_k Delta u_{k-1} phi(x_{k-1}) (Eq. 2.1.16); `step` is the scalar."""
     add_features(actor, indices, values, n, step)
 
 
-@njit(cache=True)
+@kernel
 def critic_td0_update(critic: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, step: float) -> None:
     """theta = theta + alpha_c delta phi(x): Eq. 2.1.13 with lambda = 0 (a replayed transition has no trace)."""
     add_features(critic, indices, values, n, step)

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.sae.activations import activation_code
 from segctl.sae.transform import asinh_scalar
 
@@ -88,7 +88,7 @@ class EncoderArrays:
         return out
 
 
-@njit(cache=True)
+@kernel
 def _activate(value: float, activation: int) -> float:
     if activation == 1:
         return 1.0 / (1.0 + math.exp(-value))
@@ -110,7 +110,7 @@ class EncoderWork(NamedTuple):
     standardised: np.ndarray
 
 
-@njit(cache=True)
+@kernel
 def encoder_work(encoder: EncoderRecord, inputs: int) -> EncoderWork:
     width = inputs
     for i in range(encoder.shapes.shape[0]):
@@ -118,13 +118,13 @@ def encoder_work(encoder: EncoderRecord, inputs: int) -> EncoderWork:
     return EncoderWork(np.empty(inputs), np.empty(width), np.empty(width), np.empty(inputs))
 
 
-@njit(cache=True)
+@kernel
 def encode_state(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray) -> None:
     """out = encoder(state): transform (if any) and standardise, then each layer act(W x + b), the last linear."""
     encode_state_into(state, encoder, out, encoder_work(encoder, state.shape[0]))
 
 
-@njit(cache=True)
+@kernel
 def encode_state_into(state: np.ndarray, encoder: EncoderRecord, out: np.ndarray, work: EncoderWork) -> None:
     """`encode_state` in `work`'s scratch."""
     weights, biases, shapes, activation = encoder.weights, encoder.biases, encoder.shapes, encoder.activation

@@ -17,7 +17,8 @@ import math
 
 import numpy as np
 import torch
-from numba import njit
+
+from segctl.compiled import kernel
 
 
 def asinh_forward(x: torch.Tensor, scales: torch.Tensor) -> torch.Tensor:
@@ -35,7 +36,7 @@ def asinh_forward_array(x: np.ndarray, scales: np.ndarray) -> np.ndarray:
     return scales * np.arcsinh(x / scales)
 
 
-@njit(cache=True)
+@kernel
 def asinh_scalar(x: float, scale: float) -> float:
     """One variable of asinh_forward, inside the learner's compiled encoder."""
     return scale * math.asinh(x / scale)

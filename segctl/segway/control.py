@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.segway.dynamics import U_MAX_INDEX, integrate, state_derivative
 from segctl.segway.parameters import SegwayParameters
 
@@ -98,7 +98,7 @@ def design_controller(
     return FeedbackController(sample_time, ad, bd, gain, observer)
 
 
-@njit(cache=True)
+@kernel
 def simulate_closed_loop(
     initial_state: np.ndarray,
     initial_estimate: np.ndarray,

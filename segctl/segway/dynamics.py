@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.segway import dop853_tableau
 from segctl.segway.parameters import (
     DEFAULT_INTEGRATOR,
@@ -21,6 +21,8 @@ from segctl.segway.parameters import (
 )
 
 INTEGRATORS = ("dop853", "rk4")
+RK4 = INTEGRATORS.index("rk4")
+"""The integrator code of RK4 (the compiled kernels take an integrator's index in INTEGRATORS)."""
 DOP853_MAX_STEP = 0.01
 """Two 8th-order steps per 0.02 s keep one sample within 3e-5 of a tight DOP853 reference over the
 required range (|alpha_dot| <= 8, |beta_dot| <= 20, any input): 24 derivative evaluations where RK4
@@ -36,14 +38,14 @@ U_MAX_INDEX = _UMAX
 """Where the parameter array holds u_max (for compiled code that is given only that array)."""
 
 
-@njit(cache=True)
+@kernel
 def motor_voltage(u: float, p: np.ndarray) -> float:
     """V = (N_s / u_max) * clip(u, -u_max, u_max): the input scaling of segway-model.md."""
     u_max = p[_UMAX]
     return p[_NS] / u_max * min(max(u, -u_max), u_max)
 
 
-@njit(cache=True)
+@kernel
 def accelerations(
     alpha: float, alpha_dot: float, beta_dot: float, u: float, p: np.ndarray
 ) -> tuple[float, float]:
@@ -55,7 +57,7 @@ def accelerations(
     return held_accelerations(alpha, alpha_dot, beta_dot, held_terms(u, p))
 
 
-@njit(cache=True)
+@kernel
 def held_terms(u: float, p: np.ndarray) -> tuple[float, float, float, float, float, float, float, float, float]:
     """The parts of Eq. 3.1.4 that stay fixed while the input is held over a sample, computed once:
     (V, M_11, m_b r l, M_22, N_g K_t / R_m, N_g k_e, 2 b_j, m_b g l, 2 b_g). Each is the very
@@ -65,7 +67,7 @@ def held_terms(u: float, p: np.ndarray) -> tuple[float, float, float, float, flo
             p[_NG] * p[_KT] / p[_RM], p[_NG] * p[_KE], 2.0 * p[_BJ], m_b * p[_G] * l, 2.0 * p[_BG])
 
 
-@njit(cache=True)
+@kernel
 def held_accelerations(
     alpha: float, alpha_dot: float, beta_dot: float,
     terms: tuple[float, float, float, float, float, float, float, float, float],
@@ -87,7 +89,7 @@ def held_accelerations(
     return (m22 * rhs1 - m12 * rhs2) / det, (m11 * rhs2 - m12 * rhs1) / det
 
 
-@njit(cache=True)
+@kernel
 def state_derivative(state: np.ndarray, u: float, p: np.ndarray) -> np.ndarray:
     """x_dot = f(x, u) for x = [alpha, beta, alpha_dot, beta_dot] (Eq. 3.1.4 as a first-order system).
     For linearisation and tests; the integrators call `accelerations` and allocate nothing per stage."""
@@ -95,7 +97,7 @@ def state_derivative(state: np.ndarray, u: float, p: np.ndarray) -> np.ndarray:
     return np.array([state[2], state[3], alpha_dd, beta_dd])
 
 
-@njit(cache=True)
+@kernel
 def rk4_step_into(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarray, out: np.ndarray) -> None:
     """Advance one sample time dt with `substeps` classic RK4 steps, input held (zero-order hold), into `out`."""
     h = dt / substeps
@@ -116,7 +118,7 @@ def rk4_step_into(state: np.ndarray, u: float, dt: float, substeps: int, p: np.n
     out[0], out[1], out[2], out[3] = a, b, ad, bd
 
 
-@njit(cache=True)
+@kernel
 def rk4_step(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarray) -> np.ndarray:
     """`rk4_step_into` returning a new state."""
     out = np.empty(4)
@@ -124,7 +126,7 @@ def rk4_step(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarra
     return out
 
 
-@njit(cache=True)
+@kernel
 def dop853_step_into(
     state: np.ndarray, u: float, dt: float, steps: int, p: np.ndarray, stages: np.ndarray, out: np.ndarray
 ) -> None:
@@ -154,7 +156,7 @@ def dop853_step_into(
             x[j] += h * total
 
 
-@njit(cache=True)
+@kernel
 def dop853_step(state: np.ndarray, u: float, dt: float, steps: int, p: np.ndarray) -> np.ndarray:
     """`dop853_step_into` returning a new state."""
     out = np.empty(4)
@@ -162,19 +164,19 @@ def dop853_step(state: np.ndarray, u: float, dt: float, steps: int, p: np.ndarra
     return out
 
 
-@njit(cache=True)
+@kernel
 def integrate_into(
     state: np.ndarray, u: float, dt: float, steps: int, integrator: int, p: np.ndarray, stages: np.ndarray,
     out: np.ndarray,
 ) -> None:
     """x_{k+1} = F(x_k, u_k) into `out`, allocating nothing: `stages` is DOP853's (13, 4) scratch."""
-    if integrator == 1:
+    if integrator == RK4:
         rk4_step_into(state, u, dt, steps, p, out)
     else:
         dop853_step_into(state, u, dt, steps, p, stages, out)
 
 
-@njit(cache=True)
+@kernel
 def integrate(state: np.ndarray, u: float, dt: float, steps: int, integrator: int, p: np.ndarray) -> np.ndarray:
     """x_{k+1} = F(x_k, u_k): one sample with the integrator INTEGRATORS[integrator] and its step count."""
     out = np.empty(4)
@@ -189,7 +191,7 @@ def integrator_steps(dt: float, integrator: str, max_substep: float = DEFAULT_MA
     return substeps_for(dt, max_substep) if integrator == "rk4" else max(1, math.ceil(dt / DOP853_MAX_STEP - 1e-9))
 
 
-@njit(cache=True)
+@kernel
 def integrate_batch(
     states: np.ndarray, inputs: np.ndarray, dt: float, steps: int, integrator: int, p: np.ndarray
 ) -> np.ndarray:

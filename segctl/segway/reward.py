@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from segctl.compiled import kernel
 from segctl.errors import InputError
 from segctl.segway.parameters import STATE_NAMES
 
@@ -21,13 +21,13 @@ def observed_indices(observed: list[str] | tuple[str, ...]) -> np.ndarray:
     return np.array([STATE_NAMES.index(name) for name in observed], dtype=np.int64)
 
 
-@njit(cache=True)
+@kernel
 def wrapped(value: float) -> float:
     """An angle wrapped to [-pi, pi)."""
     return (value + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
+@kernel
 def observe(state: np.ndarray, indices: np.ndarray, out: np.ndarray) -> None:
     """The observed variables of a full state, with alpha wrapped to [-pi, pi)."""
     for j in range(indices.shape[0]):
@@ -35,13 +35,13 @@ def observe(state: np.ndarray, indices: np.ndarray, out: np.ndarray) -> None:
         out[j] = wrapped(value) if indices[j] == 0 else value
 
 
-@njit(cache=True)
+@kernel
 def quadratic_reward(next_state: np.ndarray, u: float, indices: np.ndarray, q: np.ndarray, p: float) -> float:
     """r(x_{k+1}, u_k) = -x_{k+1}' Q x_{k+1} - P u_k^2 (Eq. 3.1.6) on the observed, wrapped state."""
     return quadratic_reward_into(next_state, u, indices, q, p, np.empty(indices.shape[0]))
 
 
-@njit(cache=True)
+@kernel
 def quadratic_reward_into(
     next_state: np.ndarray, u: float, indices: np.ndarray, q: np.ndarray, p: float, observed: np.ndarray
 ) -> float:
