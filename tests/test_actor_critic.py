@@ -81,6 +81,23 @@ def test_kernel_matches_dense_algorithm_1() -> None:
     np.testing.assert_allclose(learner.actor, vartheta, rtol=1e-10, atol=1e-13)
 
 
+@pytest.mark.parametrize("integrator", INTEGRATORS)
+def test_a_learning_trial_steps_exactly_as_the_simulator(integrator: str) -> None:
+    # The trial moves its state in place (no row view per step): every sample must still be the
+    # simulator's own step from the one before, to the last bit, with either integrator.
+    config = validate_config(TrainAcConfig, {**SMALL, "integrator": integrator, "trial": {"duration": 1.0,
+                                                                                           "sample_time": 0.02}})
+    settings = learner_settings(config)
+    result = ActorCritic(settings).trial(np.array(config.trial.start_state),
+                                         np.random.default_rng(4).normal(0, 1.0, settings.steps + 1), 1.5, learn=True)
+    code = INTEGRATORS.index(integrator)
+    for k in range(settings.steps):
+        expected = integrate(result.states[k], result.inputs[k], settings.sample_time, settings.substeps, code,
+                             settings.segway)
+        assert np.array_equal(result.states[k + 1], expected), f"step {k + 1} of {integrator}"
+    assert np.ptp(result.states[:, 0]) > 0.05  # the link moved
+
+
 def test_kernel_with_an_input_memory_matches_dense_algorithm_1_on_the_filtered_inputs() -> None:
     """The learner observes (alpha, alpha_dot, h) with h_k = rho h_{k-1} + (1 - rho) u_{k-1}, h_0 = 0."""
     data = {**SMALL, "input_memory": [0.6],
