@@ -260,16 +260,6 @@ def separable_features(
     """`active_features`, keeping the separable form too: each dimension's window `starts[d]` and
     normalised `factors[d]`, whose outer product the flat (indices, values) are, written from entry
     `first` on (a model's psi puts them after its other features; an offset, not a view)."""
-    return separable_features_inlined(x, grid, indices, values, factors, starts, first)
-
-
-@inlined_kernel
-def separable_features_inlined(
-    x: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray, factors: np.ndarray, starts: np.ndarray,
-    first: int,
-) -> int:
-    """`separable_features`, inlined where it is called: for a per-step function that must call
-    nothing (the learned model's step; segctl/compiled.py)."""
     dims = x.shape[0]
     active = grid.active
     strides = grid.strides

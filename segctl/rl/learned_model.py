@@ -35,8 +35,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from segctl.compiled import inlined_kernel, kernel
-from segctl.rl.features import GridRecord, RbfGrid, separable_features_inlined, window_sizes
+from segctl.compiled import kernel
+from segctl.rl.features import GridRecord, RbfGrid, separable_features, window_sizes
 from segctl.rl.records import PlantRecord
 from segctl.segway.reward import observe, wrapped
 
@@ -73,7 +73,7 @@ def no_model(dims: int) -> LearnedModel:
                         np.zeros((0, dims)))
 
 
-@inlined_kernel
+@kernel
 def filter_input(filters: np.ndarray, poles: np.ndarray, u: float) -> None:
     """h_{i,k+1} = rho_i h_{i,k} + (1 - rho_i) u_k, in place: a first-order filter of the input, the
     model's (`learner.input_filters`) and the learner's own memory (`input_memory`) alike."""
@@ -92,7 +92,7 @@ def filtered_inputs(inputs: np.ndarray, poles: np.ndarray, start: np.ndarray | N
     return hidden
 
 
-@inlined_kernel
+@kernel
 def model_features(
     observation: np.ndarray, hidden: np.ndarray, grid: GridRecord, indices: np.ndarray, values: np.ndarray,
     scratch: np.ndarray, starts: np.ndarray,
@@ -109,7 +109,7 @@ def model_features(
         indices[1 + dims + i] = 1 + dims + i
         values[1 + dims + i] = hidden[i]
     head = 1 + dims + filters
-    n = separable_features_inlined(observation, grid, indices, values, scratch, starts, head)
+    n = separable_features(observation, grid, indices, values, scratch, starts, head)
     for j in range(n):
         indices[head + j] += head
     return head + n
@@ -122,7 +122,7 @@ def model_scratch_sizes(grid: GridRecord, dims: int, hidden: int) -> tuple[int, 
     return 1 + dims + hidden + max_active, widest
 
 
-@inlined_kernel
+@kernel
 def predicted_change(
     weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, out: np.ndarray
 ) -> None:
