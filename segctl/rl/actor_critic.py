@@ -71,7 +71,7 @@ from segctl.rl.updates import (
 )
 from segctl.sae.encoder_kernel import EncoderArrays, EncoderRecord, EncoderWork, encode_state_into, encoder_work
 from segctl.segway.angles import wrap_angle
-from segctl.segway.dynamics import INTEGRATORS, RK4, U_MAX_INDEX, dop853_step_into, rk4_step_into
+from segctl.segway.dynamics import INTEGRATORS, U_MAX_INDEX, integrate_into
 from segctl.segway.reward import observe, quadratic_reward_into, wrapped
 
 def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
@@ -243,7 +243,6 @@ def run_trial(
     exploration = start.exploration
     observed, state_weights, segway, memory_poles = plant.observed, plant.state_weights, plant.segway, plant.memory_poles
     active = grid.active
-    rk4 = plant.integrator == RK4
     states, inputs, rewards, td_errors = out.states, out.inputs, out.rewards, out.td_errors
     x = start.state.copy()
     states[0] = x
@@ -262,7 +261,8 @@ def run_trial(
     for k in range(1, plant.steps + 1):
         inputs[k - 1] = u
         filter_input(memory, memory_poles, u)  # the learner's memory of its input (`input_memory`)
-        if imagined:  # the model moves x in place: it becomes x_k
+        if imagined:  # the model moves x in place: it becomes x_k (model_step's dispatch, written
+            # out: through model_step its four records would cost reference counts every step)
             if coded_model:
                 trusted = coded_model_step(x, u, observed, model, model_grid, step_work)
             else:
@@ -273,11 +273,7 @@ def run_trial(
                 flush_trace(critic, trace)
                 return -k
         else:
-            # integrate_into's dispatch, written out: through it, x, segway and stages cost reference counts
-            if rk4:
-                rk4_step_into(x, u, plant.sample_time, plant.substeps, segway, x)
-            else:
-                dop853_step_into(x, u, plant.sample_time, plant.substeps, segway, stages, x)
+            integrate_into(x, u, plant.sample_time, plant.substeps, plant.integrator, segway, stages, x)
             for i in range(4):
                 states[k, i] = x[i]
         reward = quadratic_reward_into(x, u, observed, state_weights, plant.input_weight, reward_scratch)

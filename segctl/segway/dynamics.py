@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from segctl.compiled import kernel
+from segctl.compiled import inlined_kernel, kernel
 from segctl.segway import dop853_tableau
 from segctl.segway.parameters import (
     DEFAULT_INTEGRATOR,
@@ -97,7 +97,7 @@ def state_derivative(state: np.ndarray, u: float, p: np.ndarray) -> np.ndarray:
     return np.array([state[2], state[3], alpha_dd, beta_dd])
 
 
-@kernel
+@inlined_kernel
 def rk4_step_into(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarray, out: np.ndarray) -> None:
     """Advance one sample time dt with `substeps` classic RK4 steps, input held (zero-order hold), into `out`."""
     h = dt / substeps
@@ -126,7 +126,7 @@ def rk4_step(state: np.ndarray, u: float, dt: float, substeps: int, p: np.ndarra
     return out
 
 
-@kernel
+@inlined_kernel
 def dop853_step_into(
     state: np.ndarray, u: float, dt: float, steps: int, p: np.ndarray, stages: np.ndarray, out: np.ndarray
 ) -> None:
