@@ -35,7 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from segctl.compiled import kernel
+from segctl.compiled import inlined_kernel, kernel
 from segctl.rl.features import GridRecord, RbfGrid, separable_features, window_sizes
 from segctl.rl.records import PlantRecord
 from segctl.segway.reward import observe, wrapped
@@ -204,6 +204,16 @@ def model_step(
     return observed_model_step(x, u, plant.observed, model, model_grid, work)
 
 
+@inlined_kernel
+def advance_hidden(hidden: np.ndarray, poles: np.ndarray, change: np.ndarray, u: float) -> None:
+    """h_{k+1}: the input filters take u (the first len(poles) entries) and the history, if kept, the
+    change just predicted."""
+    filters = poles.shape[0]
+    filter_input(hidden, poles, u)  # the loop runs over the poles: the filters only
+    for j in range(hidden.shape[0] - filters):
+        hidden[filters + j] = change[j]
+
+
 @kernel
 def observed_model_step(
     x: np.ndarray, u: float, observed: np.ndarray, model: LearnedModel, model_grid: GridRecord, work: ModelStepWork
@@ -216,10 +226,7 @@ def observed_model_step(
     observe(x, observed, observation)
     n = model_features(observation, hidden, model_grid, indices, values, scratch, starts)
     predicted_change(weights, indices, values, n, u, change)
-    filters = poles.shape[0]
-    filter_input(hidden, poles, u)  # the first `filters` entries: the loop runs over the poles
-    for j in range(hidden.shape[0] - filters):  # the history: the change just predicted
-        hidden[filters + j] = change[j]
+    advance_hidden(hidden, poles, change, u)
     trusted = True
     for j in range(observation.shape[0]):
         value = observation[j] + change[j]
@@ -244,10 +251,7 @@ def coded_model_step(
     indices, values, scratch, starts = work.indices, work.values, work.scratch, work.starts
     n = model_features(observation, hidden, model_grid, indices, values, scratch, starts)
     predicted_change(weights, indices, values, n, u, change)
-    filters = poles.shape[0]
-    filter_input(hidden, poles, u)
-    for j in range(hidden.shape[0] - filters):
-        hidden[filters + j] = change[j]
+    advance_hidden(hidden, poles, change, u)
     trusted = True
     for j in range(observation.shape[0]):
         value = observation[j] + change[j]
