@@ -13,11 +13,14 @@ import sys
 from types import ModuleType
 from typing import Any
 
+from segctl import cpu_profile
 from segctl.threads import fix_library_threads
 
 __version__ = "0.1.0"
 
-fix_library_threads()  # before torch or numpy load in any segctl process
+# before torch or numpy load in any segctl process: the CPU profile, then the thread settings
+CPU_PROFILE = cpu_profile.apply()
+fix_library_threads()
 
 ENV_ID = "segctl/Segway-v1"
 """The observation is the observed variables; `segctl/Segway-v0` gives the full state (segway/env.py)."""

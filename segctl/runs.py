@@ -24,6 +24,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from segctl import cpu_profile
 from segctl.errors import InputError, StoreError, shorten
 from segctl.files import (
     append_line,
@@ -287,6 +288,7 @@ def claim_run(
         "packages": _package_versions(),
         "host": socket.gethostname(),
         "platform": platform.platform(),
+        "cpu": cpu_profile.current(),  # why another machine's numbers may differ (docs/reproducibility.md)
         "pid": os.getpid(),
         "seed": seed,
         "parents": parents or [],
