@@ -33,6 +33,16 @@ SetOption = Annotated[
     Optional[list[str]], typer.Option("--set", help="Override a config key: --set key.sub=value (repeatable).")
 ]
 SeedOption = Annotated[Optional[int], typer.Option("--seed", help="Random seed (overrides the config's).")]
+PlantOption = Annotated[
+    Optional[Path], typer.Option("--plant", help="A plant file's [plant] table (configs/plant-realistic.toml); --set plant.key=... after it.")
+]
+
+
+def _with_plant(plant: Path | None, overrides: list[str] | None) -> list[str]:
+    """--plant's settings, then the user's --set overrides (which win)."""
+    from segctl.config import plant_file_overrides
+
+    return plant_file_overrides(plant) + list(overrides or [])
 
 _state: dict[str, Any] = {"runs_dir": None, "memory_budget": None}
 
@@ -160,7 +170,7 @@ RunReference = Annotated[str, typer.Argument(help="Run path, id, unique id prefi
 @app.command("train-ac")
 def train_ac(
     config: ConfigOption = None,
-    set_: SetOption = None,
+    set_option: SetOption = None,
     seed: SeedOption = None,
     resume: Annotated[Optional[str], typer.Option("--resume", help="Continue this train-ac run from its checkpoint (--set trials=N extends a completed one).")] = None,
     encoder: Annotated[
@@ -170,6 +180,7 @@ def train_ac(
         Optional[str], typer.Option("--seeds", help="Several seeds at once, each its own run: 0-9, 1,4,7 or a mix.")
     ] = None,
     jobs: Annotated[Optional[int], typer.Option("--jobs", help="Processes for --seeds (default: every core).")] = None,
+    plant: PlantOption = None,
 ) -> None:
     """Learn to balance with the actor-critic of Algorithm 1 (Algorithm 3 with --encoder)."""
 
@@ -177,6 +188,9 @@ def train_ac(
         from segctl.commands import train_ac
         from segctl.errors import InputError
 
+        if plant is not None and resume is not None:
+            raise InputError("--plant is for a new run: a resumed run keeps its own plant")
+        set_ = _with_plant(plant, set_option)
         if seeds is None:
             if jobs is not None:
                 raise InputError("--jobs goes with --seeds")
@@ -248,13 +262,19 @@ def evaluate(
     config: ConfigOption = None,
     set_: SetOption = None,
     seed: SeedOption = None,
+    horizon: Annotated[Optional[float], typer.Option("--horizon", help="Seconds per rollout (60: a minute); the trial's figure is reported too.")] = None,
+    plant: PlantOption = None,
+    plant_draws: Annotated[Optional[int], typer.Option("--plant-draws", help="Plants drawn from --plant per start.")] = None,
 ) -> None:
     """Evaluate a train-ac policy (rollouts against the LQR) or a train-sae model (--data)."""
 
     def body() -> None:
         from segctl.commands import evaluate
 
-        _print_summary(*_launch(evaluate.prepare, reference, data, config, set_, seed))
+        options = [f"horizon={horizon!r}"] if horizon is not None else []
+        options += [f"plant_draws={plant_draws}"] if plant_draws is not None else []
+        overrides = _with_plant(plant, options + list(set_ or []))
+        _print_summary(*_launch(evaluate.prepare, reference, data, config, overrides, seed))
 
     _guarded(body)
 
@@ -322,6 +342,12 @@ def runs_show(reference: Annotated[str, typer.Argument(help="Run path, id, id pr
 
 def main() -> None:
     """Console-script entry point."""
+    from segctl import cpu_profile
+
+    problem = cpu_profile.profile_problem(cpu_profile.chosen_profile())
+    if problem:  # before any command: its numbers would not be the profile's
+        typer.echo(f"error: {problem}", err=True)
+        sys.exit(2)
     try:
         app()
     except SegctlError as error:  # raised outside a command body

@@ -6,6 +6,7 @@ silently ignored setting. Validation happens before any run directory is claimed
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -24,6 +25,7 @@ from segctl.segway.parameters import (
     STATE_NAMES,
     SegwayParameters,
 )
+from segctl.segway.plant import PlantConfig
 from segctl.segway.references import Reference, StepsReference
 
 NonNegative = Annotated[float, Field(ge=0)]
@@ -241,6 +243,17 @@ def validate_config(model: type[ConfigT], data: dict[str, Any]) -> ConfigT:
         raise InputError(f"invalid config: nests more than {MAX_NESTING} levels deep") from None
 
 
+def plant_file_overrides(path: Path | None) -> list[str]:
+    """`--plant FILE`: the [plant] table of a TOML file (configs/plant-*.toml) as `--set plant.key=value`
+    overrides, to go before the user's own (InputError if the file has no [plant] table)."""
+    if path is None:
+        return []
+    table = read_toml(path).get("plant")
+    if not isinstance(table, dict):
+        raise InputError(f"{path} has no [plant] table")
+    return [f"plant.{key}={json.dumps(value)}" for key, value in table.items()]
+
+
 def load_config(
     model: type[ConfigT],
     path: Path | None,
@@ -405,6 +418,7 @@ class TrainAcConfig(StrictModel):
     trial: TrialConfig = Field(default_factory=TrialConfig)
     balance: BalanceConfig = Field(default_factory=BalanceConfig)
     segway: SegwayParameters = Field(default_factory=SegwayParameters)
+    plant: PlantConfig = Field(default_factory=PlantConfig, description="the real trials' imperfections (segway/plant.py)")
     max_substep: Annotated[float, Field(ge=1e-7, le=1.0)] = Field(DEFAULT_MAX_SUBSTEP, description="largest RK4 sub-step (s)")
     integrator: Literal["dop853", "rk4"] = Field(
         DEFAULT_INTEGRATOR, description="'dop853': two 8th-order steps per 0.02 s (24 evaluations); 'rk4': 18 sub-steps (72)"
@@ -455,6 +469,12 @@ class EvaluateConfig(StrictModel):
     lqr_beta_weight: NonNegative = Field(
         0.0, description="LQR only: weight on beta (0 drops it, as the reward does)"
     )
+    horizon: Annotated[float, Field(gt=0, le=3600)] | None = Field(
+        None, description="seconds per rollout (default: the training trial's); the trial's figure is reported too")
+    plant: PlantConfig = Field(default_factory=PlantConfig, description="the plant rolled out on (segway/plant.py)")
+    plant_draws: Annotated[int, Field(ge=1, le=10_000)] = Field(1, description="plants drawn per start")
+    hold_after: Annotated[float, Field(ge=0, le=3600)] = Field(
+        10.0, description="held: inside the balance band throughout, after this many seconds")
 
 
 class SaePhase(StrictModel):

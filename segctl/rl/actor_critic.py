@@ -72,6 +72,7 @@ from segctl.rl.updates import (
 from segctl.sae.encoder_kernel import EncoderArrays, EncoderRecord, EncoderWork, encode_state_into, encoder_work
 from segctl.segway.angles import wrap_angle
 from segctl.segway.dynamics import INTEGRATORS, U_MAX_INDEX, integrate_into
+from segctl.segway.plant import PlantDraw, applied_input, ideal_draw, measure_into
 from segctl.segway.reward import observe, quadratic_reward_into, wrapped
 
 def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
@@ -87,6 +88,12 @@ class TrialArrays(NamedTuple):
     inputs: np.ndarray  # (steps,), u_0 .. u_{N-1}
     rewards: np.ndarray  # (steps,), r_1 .. r_N
     td_errors: np.ndarray  # (steps,), delta_1 .. delta_N
+    measured: np.ndarray  # (steps + 1, 4), what the sensors reported of x_0 .. x_N (the states, on the ideal plant)
+
+    @classmethod
+    def empty(cls, steps: int) -> "TrialArrays":
+        return cls(np.empty((steps + 1, 4)), np.empty(steps), np.zeros(steps), np.zeros(steps),
+                   np.empty((steps + 1, 4)))
 
 
 @dataclass(frozen=True)
@@ -146,12 +153,18 @@ class LearnerSettings:
 
 @dataclass
 class TrialResult:
-    states: np.ndarray  # (steps + 1, 4), x_0 .. x_N
-    inputs: np.ndarray  # (steps,), u_0 .. u_{N-1}
-    rewards: np.ndarray  # (steps,), r_1 .. r_N
+    states: np.ndarray  # (steps + 1, 4), x_0 .. x_N: the true states
+    inputs: np.ndarray  # (steps,), u_0 .. u_{N-1}: the commands (the motor gets them through the plant's input path)
+    rewards: np.ndarray  # (steps,), r_1 .. r_N: the learner's, on what it measured
     td_errors: np.ndarray  # (steps,), delta_1 .. delta_N
     failed_step: int  # 0, or the first step whose values became non-finite
     cut_step: int = 0  # an imagined trial: 0, or the step where it left the model's trust box (arrays end before)
+    measured: np.ndarray | None = None  # (steps + 1, 4): what the sensors reported; None: the states themselves
+
+    @property
+    def sensed(self) -> np.ndarray:
+        """The full state as the learner's sensors reported it: what a learner may fit a model to."""
+        return self.states if self.measured is None else self.measured
 
     @property
     def total_reward(self) -> float:
@@ -241,13 +254,28 @@ def run_trial(
     # simulator and the model move in place: a record field or a row view read in the loop costs
     # atomic reference counts every step (segctl/compiled.py).
     exploration = start.exploration
-    observed, state_weights, segway, memory_poles = plant.observed, plant.state_weights, plant.segway, plant.memory_poles
+    observed, state_weights, memory_poles = plant.observed, plant.state_weights, plant.memory_poles
     active = grid.active
-    states, inputs, rewards, td_errors = out.states, out.inputs, out.rewards, out.td_errors
+    states, inputs, rewards, td_errors, measured = out.states, out.inputs, out.rewards, out.td_errors, out.measured
+    # the trial's plant (segway/plant.py): its parameters, sensors and input path; the ideal draw takes none
+    # of their branches, so the ideal plant's numbers stay bit for bit
+    draw = start.plant
+    segway, noise, bias, quantum, difference = draw.segway, draw.noise, draw.bias, draw.quantum, draw.difference
+    sensing = draw.sensing and not imagined
+    dead_band, delay_line = draw.dead_band, np.zeros(draw.delay)
+    shapes_input = (draw.delay > 0 or dead_band > 0.0) and not imagined
+    plant_u_max = segway[U_MAX_INDEX]
+    previous_angles = np.zeros(2)
     x = start.state.copy()
     states[0] = x
+    seen = np.empty(4)
+    if sensing:
+        measure_into(x, 0, noise, bias, quantum, difference, previous_angles, plant.sample_time, seen)
+    sensed = seen if sensing else x  # what the sensors report of x (x itself on an exact plant)
+    for i in range(4):
+        measured[0, i] = sensed[i]
     memory = np.zeros(memory_poles.shape[0])
-    learner_observation(x, observed, encoder, previous_observation, encoding)
+    learner_observation(sensed, observed, encoder, previous_observation, encoding)
     append_memory(memory, previous_observation)
     coded = encoder.shapes.shape[0] > 0
     coded_model = imagined and model.decoder.shape[0] > 0  # the model carries the code itself
@@ -273,18 +301,23 @@ def run_trial(
                 flush_trace(critic, trace)
                 return -k
         else:
-            integrate_into(x, u, plant.sample_time, plant.substeps, plant.integrator, segway, stages, x)
+            motor_input = applied_input(u, k - 1, delay_line, dead_band, plant_u_max) if shapes_input else u
+            integrate_into(x, motor_input, plant.sample_time, plant.substeps, plant.integrator, segway, stages, x)
             for i in range(4):
                 states[k, i] = x[i]
-        reward = quadratic_reward_into(x, u, observed, state_weights, plant.input_weight, reward_scratch)
+            if sensing:
+                measure_into(x, k, noise, bias, quantum, difference, previous_angles, plant.sample_time, seen)
+        for i in range(4):
+            measured[k, i] = sensed[i]
+        reward = quadratic_reward_into(sensed, u, observed, state_weights, plant.input_weight, reward_scratch)
         rewards[k - 1] = reward
         if coded_model:
             observation[:] = step_work.observation
         else:
             if coded:
-                learner_observation(x, observed, encoder, observation, encoding)
+                learner_observation(sensed, observed, encoder, observation, encoding)
             else:  # observe() directly: the encoder's records, passed every step, cost reference counts
-                observe(x, observed, observation)
+                observe(sensed, observed, observation)
             append_memory(memory, observation)
         n = separable_features(observation, grid, indices, values, factors, starts)
         value = linear_value(critic, indices, values, n)  # V(x_k) = theta_k' phi(x_k) (Eq. 2.1.18)
@@ -351,6 +384,7 @@ class ActorCritic:
                        if settings.replay_capacity else empty_buffer(0, settings.grid.dimensions))
         self._records = (settings.grid.record(), settings.plant(), settings.encoder.record(), settings.learner())
         self._no_model = no_model(len(settings.observed_indices))
+        self._ideal_draw = ideal_draw(settings.segway)
 
     def trial(
         self,
@@ -359,23 +393,32 @@ class ActorCritic:
         first_input: float | None,
         learn: bool,
         actor: np.ndarray | None = None,
+        plant_draw: PlantDraw | None = None,
     ) -> TrialResult:
         """Run one trial; `first_input=None` starts with the policy's own input (greedy). `actor`
-        replaces the learning actor for a trial that does not learn."""
+        replaces the learning actor for a trial that does not learn. `plant_draw`: the trial's plant
+        (segway/plant.py), of len(exploration) - 1 steps; the ideal plant of the settings by default."""
         s = self.settings
-        out = TrialArrays(np.empty((s.steps + 1, 4)), np.empty(s.steps), np.zeros(s.steps), np.zeros(s.steps))
-        if exploration.shape != (s.steps + 1,):
-            raise ValueError(f"exploration must have {s.steps + 1} entries")
+        steps = exploration.shape[0] - 1
+        draw = self._ideal_draw if plant_draw is None else plant_draw
+        if exploration.ndim != 1 or steps < 1:
+            raise ValueError(f"exploration must have one entry per step and one more ({s.steps + 1} for a trial)")
+        if draw.noise.shape[0] not in (0, steps + 1):
+            raise ValueError(f"the plant draw's noise has {draw.noise.shape[0]} samples for {steps + 1}")
+        out = TrialArrays.empty(steps)
         grid, plant, encoder, rates = self._records
+        if steps != s.steps:
+            plant = plant._replace(steps=steps)
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
-                           exploration, learn, first_input is not None)
+                           exploration, learn, first_input is not None, draw)
         weights = self._weights()
         if actor is not None:
             if learn:
                 raise ValueError("a trial that learns uses the learning actor")
             weights = weights._replace(actor=actor)
         failed = run_trial(start, weights, grid, plant, encoder, rates, self._no_model, out)
-        return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, failed)
+        return TrialResult(out.states, out.inputs, out.rewards, out.td_errors, failed,
+                           measured=out.measured if draw.sensing else None)
 
     def imagined_trial(
         self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray, lookahead: bool = False,
@@ -394,8 +437,8 @@ class ActorCritic:
             if encoder.shapes.shape[0] > 0 or rates.model_actor:
                 raise ValueError("the lookahead actor needs the observed variables and an exploration actor")
             rates = rates._replace(imagined_lookahead=True)
-        out = TrialArrays(np.empty((steps + 1, 4)), np.empty(steps), np.zeros(steps), np.zeros(steps))
-        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False)
+        out = TrialArrays.empty(steps)
+        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False, self._ideal_draw)
         weights = self._weights()
         if actor is not None:
             if learn:
@@ -427,9 +470,13 @@ class ActorCritic:
         kept = self.arrays.get("policy_actor")
         return kept if kept is not None and kept.size else self.actor
 
-    def greedy_trial(self, start_state: np.ndarray) -> TrialResult:
-        """No exploration, no learning: the policy as it stands (`policy_actor`)."""
-        return self.trial(start_state, np.zeros(self.settings.steps + 1), None, learn=False, actor=self.policy_actor)
+    def greedy_trial(self, start_state: np.ndarray, plant_draw: PlantDraw | None = None, steps: int | None = None
+                     ) -> TrialResult:
+        """No exploration, no learning: the policy as it stands (`policy_actor`), for the trial's steps
+        or `steps` (a longer horizon), on the ideal plant or `plant_draw`."""
+        steps = self.settings.steps if steps is None else steps
+        return self.trial(start_state, np.zeros(steps + 1), None, learn=False, actor=self.policy_actor,
+                          plant_draw=plant_draw)
 
 
 def first_balanced_index(balanced_flags: list[bool]) -> int | None:

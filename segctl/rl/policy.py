@@ -22,9 +22,10 @@ from segctl.rl.features import RbfGrid
 from segctl.rl.learned_model import filter_input
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.angles import with_wrapped_link_angle
-from segctl.segway.control import discrete_lqr, discretise, linearise
+from segctl.segway.control import discrete_lqr, discretise, kalman_gain, linearise
 from segctl.segway.env import SegwayEnv
 from segctl.segway.parameters import STATE_NAMES, SegwayParameters
+from segctl.segway.plant import PlantConfig
 from segctl.segway.reward import observe, observed_indices, weight_matrix
 
 POLICY_FORMAT = 1
@@ -123,6 +124,90 @@ class LqrPolicy:
 
 
 @dataclass
+class ObserverLqrPolicy:
+    """The LQR of `LqrPolicy.for_reward` on what a learner sees: a steady-state Kalman filter estimates the
+    design's state from the measured observed variables, and the design knows the plant's input delay (its
+    state carries the inputs still on their way, so the gain acts on them too). The control engineer's
+    answer to a plant with sensors: exact model, measured signals, no knowledge of the draw."""
+
+    gain: np.ndarray  # on [x_kept, u_{k-1} .. u_{k-d}]
+    kept: np.ndarray  # indices of the design's states in the full state
+    measured: np.ndarray  # rows of the measured (observed) variables in the kept state
+    ad: np.ndarray
+    bd: np.ndarray
+    filter_gain: np.ndarray  # L of x = x- + L (y - C x-)
+    u_max: float
+    delay: int
+    estimate: np.ndarray = field(init=False)
+    pending: np.ndarray = field(init=False)  # the commands not yet applied, newest first
+    started: bool = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.estimate = np.zeros(len(self.kept))
+        self.pending = np.zeros(self.delay)
+        self.started = False
+
+    @classmethod
+    def design(cls, trained: TrainAcConfig, plant: PlantConfig, beta_weight: float = 0.0) -> "ObserverLqrPolicy":
+        observed = observed_indices(trained.observed)
+        weights = weight_matrix(trained.reward.state_weights, len(observed))
+        q_full = np.zeros((4, 4))
+        q_full[np.ix_(observed, observed)] = weights
+        q_full[1, 1] += beta_weight
+        kept = np.array([i for i in range(4) if i != 1 or q_full[1, 1] > 0 or 1 in observed], dtype=np.int64)
+        a_matrix, b_vector = linearise(trained.segway)
+        ad, bd = discretise(a_matrix[np.ix_(kept, kept)], b_vector[kept], trained.trial.sample_time)
+        delay, n = plant.delay_samples(trained.trial.sample_time), len(kept)
+        # the delayed design: z = [x, u_{k-1} .. u_{k-d}], x+ = Ad x + bd u_{k-d}
+        a_aug = np.zeros((n + delay, n + delay))
+        a_aug[:n, :n] = ad
+        b_aug = np.zeros(n + delay)
+        if delay:
+            a_aug[:n, n + delay - 1] = bd
+            a_aug[n + 1:, n:n + delay - 1] = np.eye(delay - 1)
+            b_aug[n] = 1.0
+        else:
+            b_aug[:n] = bd
+        q_aug = np.zeros((n + delay, n + delay))
+        q_aug[:n, :n] = q_full[np.ix_(kept, kept)]
+        gain = discrete_lqr(a_aug, b_aug, q_aug + 1e-9 * np.eye(n + delay), max(trained.reward.input_weight, 1e-8))
+        measured = np.array([int(np.where(kept == i)[0][0]) for i in observed if i in kept], dtype=np.int64)
+        c = np.zeros((len(measured), n))
+        c[np.arange(len(measured)), measured] = 1.0
+        quantum = np.array([2 * np.pi / counts if counts else 0.0 for counts in plant.encoder_counts])
+        sensor_variance = np.asarray(plant.noise_std) ** 2 + np.concatenate([quantum ** 2 / 12, np.zeros(2)])
+        for axis, source in enumerate(plant.rates):
+            if source == "difference":
+                sensor_variance[2 + axis] += quantum[axis] ** 2 / 6 / trained.trial.sample_time ** 2
+        sensor_variance[2] += plant.gyro_bias ** 2 / 3
+        variances = sensor_variance[kept[measured]] + 1e-8
+        process = 1e-6 * np.eye(n) + 1e-3 * np.outer(bd, bd)  # the input's path is where the plant is least known
+        filter_gain = kalman_gain(ad, c, process, np.diag(variances))
+        return cls(gain, kept, measured, ad, bd, filter_gain, trained.segway.max_input, delay)
+
+    def input(self, state: np.ndarray) -> float:
+        """The input for the measured full state `state` (only its observed variables are read)."""
+        y = with_wrapped_link_angle(state)[self.kept[self.measured]]
+        if not self.started:  # the first measurement: what is seen is taken as it is, the rest from rest
+            prior = np.zeros(len(self.kept))
+            prior[self.measured] = y
+            self.started = True
+        else:
+            prior = self.estimate  # already predicted after the last input
+        self.estimate = prior + self.filter_gain @ (y - prior[self.measured])
+        z = np.concatenate([self.estimate, self.pending])
+        u = float(np.clip(-self.gain @ z, -self.u_max, self.u_max))
+        applied = u if self.delay == 0 else self.pending[-1]
+        if self.delay:
+            self.pending = np.concatenate([[u], self.pending[:-1]])
+        self.estimate = self.ad @ self.estimate + self.bd * applied
+        return u
+
+
+@dataclass
 class Trajectory:
     states: np.ndarray  # (steps + 1, 4)
     inputs: np.ndarray  # (steps,)
@@ -140,17 +225,20 @@ def lqr_baseline(trained: TrainAcConfig, beta_weight: float = 0.0) -> LqrPolicy:
                                 trained.segway, beta_weight)
 
 
-def env_for(trained: TrainAcConfig) -> SegwayEnv:
-    """The environment of a training config: same reward, sampling time, trial length, model."""
+def env_for(trained: TrainAcConfig, plant: PlantConfig | None = None, horizon: float | None = None) -> SegwayEnv:
+    """The environment of a training config: same reward, sampling time, model; its trial length or
+    `horizon` seconds, on its own plant or `plant`."""
+    duration = trained.trial.duration if horizon is None else horizon
     return SegwayEnv(
         observed=trained.observed,
         state_weights=trained.reward.state_weights,
         input_weight=trained.reward.input_weight,
         sample_time=trained.trial.sample_time,
-        max_steps=int(round(trained.trial.duration / trained.trial.sample_time)),
+        max_steps=max(1, int(round(duration / trained.trial.sample_time))),
         parameters=trained.segway,
         max_substep=trained.max_substep,
         integrator=trained.integrator,
+        plant=trained.plant if plant is None else plant,
     )
 
 
@@ -168,20 +256,21 @@ def lqr_return(trained: TrainAcConfig) -> float:
     return _LQR_RETURNS[key]
 
 
-def rollout(policy: Policy, env: SegwayEnv, start_state: np.ndarray) -> Trajectory:
-    """One greedy episode of `policy` in `env` from `start_state`."""
-    env.reset(options={"state": np.asarray(start_state, dtype=np.float64)})
+def rollout(policy: Policy, env: SegwayEnv, start_state: np.ndarray, seed: int | None = None) -> Trajectory:
+    """One greedy episode of `policy` in `env` from `start_state`, the policy acting on what the sensors
+    report and the rewards on the true state; `seed` draws the episode's plant (segway/plant.py)."""
+    env.reset(seed=seed, options={"state": np.asarray(start_state, dtype=np.float64)})
     if hasattr(policy, "reset"):  # a policy with a memory starts each episode from rest
         policy.reset()
     states = [env.state.copy()]
     inputs, rewards = [], []
     truncated = False
     while not truncated:
-        u = policy.input(env.state)
-        _, reward, _, truncated, info = env.step(np.array([u / env.u_max]))
+        u = policy.input(env.measured)  # what the sensors report (the state itself on an exact plant)
+        _, _, _, truncated, info = env.step(np.array([u / env.u_max]))
         states.append(info["state"])
         inputs.append(info["u"])
-        rewards.append(reward)
+        rewards.append(info["true_reward"])
     return Trajectory(np.array(states), np.array(inputs), np.array(rewards))
 
 

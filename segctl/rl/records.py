@@ -7,6 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from segctl.rl.replay_buffer import ReplayBuffer
+from segctl.segway.plant import PlantDraw
 
 
 class PlantRecord(NamedTuple):
@@ -76,3 +77,4 @@ class TrialStart(NamedTuple):
     exploration: np.ndarray  # Delta u_0 .. Delta u_N
     learn: bool
     random_first: bool
+    plant: PlantDraw  # this trial's segway, sensors and input path (segway/plant.py); ideal_draw for the ideal plant

@@ -27,6 +27,7 @@ from segctl.rl.learners import BetweenTrials, learner_for
 from segctl.rl.replay import replay_shapes
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.dynamics import integrator_steps
+from segctl.segway.plant import PlantDraw, draw_plant
 from segctl.segway.reward import observed_indices, weight_matrix
 
 
@@ -155,6 +156,19 @@ def exploration_sequence(
     return noise * mask
 
 
+PLANT_STREAMS = {"trial": 1, "evaluation": 2}
+"""The plant's own random streams, apart from the trainer's generator: the ideal plant draws nothing, so
+its runs stay bit for bit, and a trial's plant depends only on the seed and the trial's number."""
+
+
+def trial_plant(config: TrainAcConfig, purpose: str, trial: int, steps: int) -> PlantDraw | None:
+    """The plant of real trial `trial` (or of the greedy evaluation after it); None on the ideal plant."""
+    if config.plant.ideal:
+        return None
+    rng = np.random.default_rng([config.seed, PLANT_STREAMS[purpose], trial])
+    return draw_plant(config.segway, config.plant, config.trial.sample_time, steps, rng)
+
+
 class Trainer:
     """Runs trials one at a time and keeps what a checkpoint needs."""
 
@@ -187,7 +201,8 @@ class Trainer:
         exploration = self._exploration()
         first_input = self.rng.uniform(-u_max, u_max) if self.config.trial.random_first_input else None
         started = time.perf_counter()
-        result = self.learner.trial(self.start_state, exploration, first_input, learn=True)
+        plant = trial_plant(self.config, "trial", self.trials_done + 1, self.settings.steps)
+        result = self.learner.trial(self.start_state, exploration, first_input, learn=True, plant_draw=plant)
         extra_metrics: dict[str, Any] = {}
         if not result.failed_step:
             if self.settings.replay_updates:
@@ -216,7 +231,8 @@ class Trainer:
         }
         if trial % self.config.eval_every == 0 or trial == self.config.trials:
             started = time.perf_counter()
-            greedy = self.learner.greedy_trial(self.start_state)
+            greedy = self.learner.greedy_trial(self.start_state, trial_plant(self.config, "evaluation", trial,
+                                                                             self.settings.steps))
             self.evaluation_seconds += time.perf_counter() - started
             if greedy.failed_step:
                 raise FloatingPointError(f"non-finite values in the greedy evaluation after trial {trial}")

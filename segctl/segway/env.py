@@ -23,6 +23,13 @@ a fallen link swings down and hangs at |alpha| = pi.
 `integrator`: "rk4" (18 sub-steps per 0.02 s, the default) or "dop853" (two fixed 8th-order
 steps, a third of the derivative evaluations); both within 1e-4 of a tight DOP853 reference.
 
+## Plant
+`plant`: a `PlantConfig` (or its dict; segway/plant.py), the ideal plant by default. Each reset
+draws the episode's parameters, gyro bias and measurement noise from the env's generator (seed it
+with `reset(seed=...)`); the observation and the reward are then of what the sensors report, the
+input reaches the motor through the delay and the dead zone, and `info["state"]` stays the true
+state. On the ideal plant nothing is drawn and every number is as before.
+
 ## Version history
 - v1: the observation is the `observed` variables (v0 gave the full state for every task, so an
   agent asked to balance with link-only sensing also saw the wheel velocity).
@@ -46,10 +53,12 @@ from segctl.segway.dynamics import (
     DEFAULT_INTEGRATOR,
     DEFAULT_MAX_SUBSTEP,
     INTEGRATORS,
+    U_MAX_INDEX,
     integrate,
     integrator_steps,
 )
 from segctl.segway.parameters import SegwayParameters
+from segctl.segway.plant import PlantConfig, PlantDraw, applied_input, draw_plant, ideal_draw, measure_into
 from segctl.segway.reward import (
     observed_indices,
     quadratic_reward,
@@ -78,6 +87,7 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         max_substep: float = DEFAULT_MAX_SUBSTEP,
         integrator: str = DEFAULT_INTEGRATOR,
         observation: str = "observed",
+        plant: PlantConfig | dict[str, Any] | None = None,
     ) -> None:
         if observation not in ("observed", "state"):
             raise ValueError(f"observation must be 'observed' (v1) or 'state' (v0), got {observation!r}")
@@ -104,11 +114,30 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         if observation == "observed":
             high = high[self.indices]
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float64)
+        self.plant = PlantConfig.model_validate(plant) if isinstance(plant, dict) else (plant or PlantConfig())
+        self.draw: PlantDraw = ideal_draw(self._p)
         self.state = self.start_state.copy()
+        self.measured = self.state.copy()
         self.steps = 0
+        self._start_plant()
+
+    def _start_plant(self) -> None:
+        """The episode's plant: a fresh draw (none on the ideal plant), its delay line empty, its sensors started."""
+        if not self.plant.ideal:
+            self.draw = draw_plant(self.parameters, self.plant, self.sample_time, self.max_steps, self.np_random)
+        self._delay_line = np.zeros(self.draw.delay)
+        self._previous_angles = np.zeros(2)
+        self._measure()
+
+    def _measure(self) -> None:
+        if self.draw.sensing:
+            measure_into(self.state, self.steps, self.draw.noise, self.draw.bias, self.draw.quantum,
+                         self.draw.difference, self._previous_angles, self.sample_time, self.measured)
+        else:
+            self.measured = self.state.copy()
 
     def _observation(self) -> np.ndarray:
-        state = self.state.copy()
+        state = self.measured.copy()
         state[0] = wrapped(state[0])
         return state[self.indices] if self.observation == "observed" else state
 
@@ -122,12 +151,23 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError("options['state'] must be 4 finite numbers [alpha, beta, alpha_dot, beta_dot]")
         self.state = start.copy()
         self.steps = 0
+        self._start_plant()
         return self._observation(), {"state": self.state.copy()}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         u = self.u_max * float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
-        self.state = integrate(self.state, u, self.sample_time, self._substeps, self._integrator, self._p)
+        draw = self.draw
+        motor = applied_input(u, self.steps, self._delay_line, draw.dead_band, draw.segway[U_MAX_INDEX]) if (
+            draw.delay or draw.dead_band) else u
+        self.state = integrate(self.state, motor, self.sample_time, self._substeps, self._integrator, draw.segway)
         self.steps += 1
-        reward = quadratic_reward(self.state, u, self.indices, self.q, self.input_weight)
+        if self.steps >= self.draw.noise.shape[0] and self.draw.noise.shape[0]:  # past the drawn noise: draw more
+            extra = self.np_random.standard_normal(self.draw.noise.shape) * np.asarray(self.plant.noise_std)
+            self.draw = self.draw._replace(noise=np.concatenate([self.draw.noise, extra]))
+        self._measure()
+        reward = quadratic_reward(self.measured, u, self.indices, self.q, self.input_weight)
+        true_reward = quadratic_reward(self.state, u, self.indices, self.q, self.input_weight) if (
+            self.draw.sensing) else reward
         truncated = self.steps >= self.max_steps
-        return self._observation(), float(reward), False, truncated, {"state": self.state.copy(), "u": u}
+        info = {"state": self.state.copy(), "u": u, "true_reward": float(true_reward)}
+        return self._observation(), float(reward), False, truncated, info

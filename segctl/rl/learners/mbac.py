@@ -258,10 +258,10 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     settings = learner.settings
     grid = model_grid(config, settings.grid)
     poles = np.array(opts.input_filters, dtype=np.float64)
-    observed = observed_variables(trial.states, settings.observed_indices)
+    observed = observed_variables(trial.sensed, settings.observed_indices)  # what the sensors reported
     coded = settings.encoder.enabled and opts.model_space == "code"
     if coded:  # the model lives in the code's space; the decoder reads the reward's variables from it
-        variables, periodic = learner_observations(trial.states, settings), np.zeros(grid.dimensions, dtype=np.bool_)
+        variables, periodic = learner_observations(trial.sensed, settings), np.zeros(grid.dimensions, dtype=np.bool_)
     else:
         variables, periodic = observed, settings.observed_indices == 0
     observations, hidden, rows, targets = trial_rows(variables, trial.inputs, periodic, grid, poles, opts.history)
@@ -281,8 +281,8 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     imagined_returns, imagined_steps = [], 0
     for _ in range(opts.imagined_trials):
         if interval.rng.random() < opts.visited_starts:
-            k = interval.rng.integers(0, trial.states.shape[0])
-            start, started_model = trial.states[k], model._replace(hidden_start=hidden[k])
+            k = interval.rng.integers(0, trial.sensed.shape[0])
+            start, started_model = trial.sensed[k], model._replace(hidden_start=hidden[k])
         else:
             start, started_model = start_state, model
         exploration = exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)

@@ -42,7 +42,7 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
 
     learner, config = interval.learner, interval.config
     store = learner.arrays
-    held = held_upright(interval.trial.states, learner.settings.sample_time, config.balance.window,
+    held = held_upright(interval.trial.sensed, learner.settings.sample_time, config.balance.window,
                         config.balance.threshold)
     metrics: dict[str, Any] = {}
     if store["mbac_linear_pending"][0]:

@@ -1,0 +1,82 @@
+"""`segctl evaluate --horizon --plant --plant-draws`: held, fell and drift over a minute, on many plants."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from segctl.commands.evaluate import judge
+from segctl.config import TrainAcConfig, load_config, plant_file_overrides
+from segctl.rl.policy import ObserverLqrPolicy, Trajectory, env_for, rollout
+from segctl.segway.plant import PlantConfig
+
+from conftest import CONFIGS, in_process, run_dirs
+
+REALISTIC = CONFIGS / "plant-realistic.toml"
+
+
+def trajectory(alphas: np.ndarray, beta_dot: float) -> Trajectory:
+    steps = len(alphas) - 1
+    states = np.zeros((steps + 1, 4))
+    states[:, 0] = alphas
+    states[:, 3] = beta_dot
+    states[:, 1] = beta_dot * 0.02 * np.arange(steps + 1)
+    return Trajectory(states, np.zeros(steps), -np.ones(steps))
+
+
+def test_a_policy_that_rolls_away_is_held_with_its_drift_and_one_that_falls_is_fell() -> None:
+    steps = 3000  # 60 s
+    rolling = judge(trajectory(np.full(steps + 1, 0.02), -0.35), 0.02, 0.1, 10.0, 400)
+    assert rolling["held"] and not rolling["fell"]
+    assert abs(rolling["drift_wheel_rate"] - 0.35) < 1e-12
+    assert abs(rolling["drift_wheel_angle"] - 0.35 * 60) < 1e-9  # over a metre at r = 0.055 m
+    assert rolling["return"] == -3000 and rolling["trial_return"] == -400
+    falling = judge(trajectory(np.linspace(-0.4, -3.0, steps + 1), 0.0), 0.02, 0.1, 10.0, 400)
+    assert falling["fell"] and not falling["held"]
+    wobbly = np.full(steps + 1, 0.02)
+    wobbly[2000] = 0.2  # out of the band once, after 10 s: not held, not fallen
+    assert not judge(trajectory(wobbly, 0.0), 0.02, 0.1, 10.0, 400)["held"]
+    settling = np.full(steps + 1, 0.02)
+    settling[:400] = 0.3  # outside the band only in the first 10 s: held
+    assert judge(trajectory(settling, 0.0), 0.02, 0.1, 10.0, 400)["held"]
+
+
+def test_the_observer_lqr_holds_the_realistic_plant_for_a_minute() -> None:
+    trained = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml")
+    plant = load_config(TrainAcConfig, None, plant_file_overrides(REALISTIC)).plant
+    lqr = ObserverLqrPolicy.design(trained, plant)
+    assert lqr.delay == 1 and lqr.gain.shape == (4,)  # alpha, alpha_dot, beta_dot and the input on its way
+    env = env_for(trained, plant, horizon=60.0)
+    for seed in range(3):
+        states = rollout(lqr, env, np.array(trained.trial.start_state), seed).states
+        assert states.shape == (3001, 4)
+        assert np.all(np.abs(states[500:, 0]) < 0.1)  # inside the band after 10 s
+    ideal = rollout(ObserverLqrPolicy.design(trained, PlantConfig()), env_for(trained, horizon=60.0),
+                    np.array(trained.trial.start_state))
+    assert abs(ideal.states[-1, 3]) < 1e-3  # no drift on the ideal plant
+
+
+def test_evaluate_over_a_minute_on_drawn_plants(runs_dir: Path) -> None:
+    trained = in_process(runs_dir, "train-ac", "--config", CONFIGS / "ac-link.toml", "--set", "trials=5")
+    assert trained.returncode == 0, trained.stderr
+    result = in_process(runs_dir, "evaluate", "latest", "--horizon", "60", "--plant", REALISTIC,
+                        "--plant-draws", "2", "--set", "random_starts=1")
+    assert result.returncode == 0, result.stderr
+    (evaluation,) = run_dirs(runs_dir, "evaluate")
+    summary = json.loads((evaluation / "summary.json").read_text())
+    assert summary["horizon"] == 60.0 and summary["draws"] == 2 and summary["rollouts"] == 4
+    assert summary["policy_fell_fraction"] == 1.0 and summary["policy_held_fraction"] == 0.0  # 5 trials: it falls
+    assert summary["lqr_held_fraction"] == 1.0 and summary["lqr_fell_fraction"] == 0.0
+    assert summary["worst_return_ratio"] >= summary["median_return_ratio"] > 1.0
+    rows = summary["table"]
+    assert {row["draw"] for row in rows} == {0, 1}
+    assert rows[0]["lqr_return"] != rows[2]["lqr_return"]  # another draw, another plant
+    config = json.loads((evaluation / "config.json").read_text())
+    assert config["plant"]["input_delay"] == 0.02 and config["plant_draws"] == 2
+    with h5py.File(evaluation / "rollouts.h5") as handle:
+        assert handle["lqr/states"].shape == (2, 3001, 4)  # the first draw's rollouts, a minute each
+    refused = in_process(runs_dir, "evaluate", "latest", "--plant", CONFIGS / "ac-link.toml")
+    assert refused.returncode == 2 and "has no [plant] table" in refused.stderr
