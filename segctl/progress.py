@@ -44,3 +44,13 @@ def progress_bar(description: str, total: int) -> Iterator[Callable[..., None]]:
             progress.update(task, advance=steps, status=status)
 
         yield advance
+
+
+@contextmanager
+def working(description: str) -> Iterator[None]:
+    """A spinner with `description` on stderr while the block runs (work with no steps to count)."""
+    if not _ENABLED[0]:
+        yield
+        return
+    with Console(stderr=True).status(description):
+        yield

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import segctl  # noqa: F401  (first: its CPU profile must be set before numpy loads; segctl/cpu_profile.py)
+
 import os
 import subprocess
 import sys

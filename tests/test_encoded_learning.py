@@ -88,6 +88,7 @@ def test_auto_layout_covers_the_stored_code_range(encoder) -> None:
         build_grid(config, None)
 
 
+@pytest.mark.learning
 def test_short_encoded_learning_run_improves(encoder) -> None:
     model, ranges = encoder
     # the link-only reward learns within tens of trials, also through the code
@@ -108,6 +109,7 @@ def sae_run(segctl, runs_dir: Path) -> Path:
     return run
 
 
+@pytest.mark.learning
 @pytest.mark.parametrize("algorithm", ["er-ac", "mlac"])
 def test_every_algorithm_learns_on_the_code_with_the_true_reward(encoder, algorithm: str) -> None:
     """er-ac and mlac through the encoder: rewards of the true state, the model in the code's space, learning."""

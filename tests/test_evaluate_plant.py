@@ -7,6 +7,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import pytest
 
 from segctl.commands.evaluate import judge
 from segctl.config import TrainAcConfig, load_config, plant_file_overrides
@@ -44,6 +45,7 @@ def test_a_policy_that_rolls_away_is_held_with_its_drift_and_one_that_falls_is_f
     assert judge(trajectory(settling, 0.0), 0.02, 0.1, 10.0, 400)["held"]
 
 
+@pytest.mark.learning
 def test_the_observer_lqr_holds_the_realistic_plant_for_a_minute() -> None:
     trained = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml")
     plant = load_config(TrainAcConfig, None, plant_file_overrides(REALISTIC)).plant
@@ -59,6 +61,7 @@ def test_the_observer_lqr_holds_the_realistic_plant_for_a_minute() -> None:
     assert abs(ideal.states[-1, 3]) < 1e-3  # no drift on the ideal plant
 
 
+@pytest.mark.learning
 def test_evaluate_over_a_minute_on_drawn_plants(runs_dir: Path) -> None:
     trained = in_process(runs_dir, "train-ac", "--config", CONFIGS / "ac-link.toml", "--set", "trials=5")
     assert trained.returncode == 0, trained.stderr

@@ -232,6 +232,7 @@ def test_resume_is_bit_for_bit_and_seeds_are_deterministic(variant: str) -> None
     assert without_timings(run(other, 24)[1]) != without_timings(straight_records)
 
 
+@pytest.mark.learning
 def test_mlac_with_replay_balances_the_link_within_40_trials() -> None:
     """Seed 0 of the link-only task: MLAC with replay balances from trial 20 (AC needs about 60)."""
     data = {**LINK, **VARIANTS["mlac+replay"], "trials": 40,

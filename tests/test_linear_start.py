@@ -66,6 +66,7 @@ def test_the_compiled_rollout_is_the_direct_one_in_a_known_linear_model() -> Non
     assert 1e3 < falling < 1e3 * record.steps
 
 
+@pytest.mark.learning
 def test_the_design_finds_a_feedback_that_balances_the_model() -> None:
     record = plant()
     start = np.array([-0.3, 0.0, 0.0, 0.0])

@@ -160,6 +160,7 @@ def test_mbac_resumes_bit_for_bit_and_repeats(runs_dir: Path) -> None:
     assert (page / "run0-imagination.png").stat().st_size > 10_000
 
 
+@pytest.mark.learning
 def test_mbac_balances_link_and_wheel_in_a_few_trials() -> None:
     config = load_config(TrainAcConfig, LINK_WHEEL, ["trials=4", "learner.imagined_trials=200"])
     trainer = Trainer(config, learner_settings(config))

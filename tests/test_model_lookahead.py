@@ -98,21 +98,27 @@ def test_the_lookahead_gradient_is_the_derivative_of_q_through_the_model() -> No
     assert abs(gradient) > 1e-3  # a gradient that could be told from zero
 
 
+@pytest.mark.learning
 def test_a_run_with_the_lookahead_actor_balances_link_and_wheel_in_a_few_trials() -> None:
-    """On a 20 x 12 x 12 grid with 200 imagined trials a real trial: balanced by trial 4 (measured: from 3;
-    the exploration actor with the same budget had not balanced), and not the exploration actor's weights."""
-    base = ["trials=4", "learner.imagined_trials=200", "features.counts=[20,12,12]", 'features.widths="auto"',
-            "features.active=5"]
-    runs = {}
-    for actor in ("exploration", "lookahead"):
-        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml", [*base, f"learner.imagined_actor=\"{actor}\""])
+    """On a 20 x 12 x 12 grid with 200 imagined trials a real trial: balanced by trial 8, and not the
+    exploration actor's weights. The margin is from runs under three CPU profiles (native AVX-512,
+    x86-64-v3, x86-64-v2; docs/reproducibility.md): seed 0 balanced from trial 3, 7 and 3, seeds 0-3
+    never later than 7; the old bound of 4 held only where it was tuned."""
+    base = ["learner.imagined_trials=200", "features.counts=[20,12,12]", 'features.widths="auto"', "features.active=5",
+            "eval_every=1"]
+    trainers = {}
+    for actor, trials in (("exploration", 2), ("lookahead", 8)):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml",
+                             [*base, f"trials={trials}", f"learner.imagined_actor=\"{actor}\""])
         trainer = Trainer(config, learner_settings(config))
-        for _ in range(config.trials):
+        for trial in range(config.trials):
             trainer.next_trial()
-        runs[actor] = trainer
-    lookahead = runs["lookahead"]
-    assert lookahead.first_balanced_trial() is not None and lookahead.first_balanced_trial() <= 4
-    assert not np.array_equal(lookahead.learner.actor, runs["exploration"].learner.actor)
+            if trial == 1:
+                trainers[f"{actor} after 2"] = trainer.learner.actor.copy()
+        trainers[actor] = trainer
+    lookahead = trainers["lookahead"]
+    assert lookahead.first_balanced_trial() is not None and lookahead.first_balanced_trial() <= 8
+    assert not np.array_equal(trainers["lookahead after 2"], trainers["exploration after 2"])
 
 
 def test_the_lookahead_actor_is_refused_on_a_code() -> None:

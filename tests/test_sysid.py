@@ -41,6 +41,7 @@ def recipe(preset: str, seed: int) -> SysidLqr:
                     config.reward.input_weight, np.array(config.trial.start_state), seed)
 
 
+@pytest.mark.learning
 def test_link_wheel_balances_from_the_first_identification_trial() -> None:
     for seed in range(3):
         learner = recipe("ac-link-wheel.toml", seed)
@@ -51,6 +52,7 @@ def test_link_wheel_balances_from_the_first_identification_trial() -> None:
         assert not second["identification"] and second["greedy_balanced"]
 
 
+@pytest.mark.learning
 def test_link_only_fails_where_the_wheel_velocity_is_not_observed() -> None:
     learner = recipe("ac-link.toml", 0)
     records = [learner.next_trial() for _ in range(5)]

@@ -15,7 +15,7 @@ from segctl.encoder import load_encoder
 from segctl.errors import InputError, RunFailed
 from segctl.files import load_npz, path_exists, write_npz_atomic
 from segctl.memory import Need, learner_needs
-from segctl.progress import progress_bar
+from segctl.progress import progress_bar, working
 from segctl.rl.actor_critic import trace_window
 from segctl.rl.features import RbfGrid
 from segctl.rl.learners import learner_for
@@ -175,7 +175,9 @@ def run_train_ac(
 ) -> dict[str, Any]:
     grid = build_grid(config, code_ranges)
     settings = learner_settings(config, encoder, grid)
-    trainer = Trainer(config, settings)
+    with working("loading the compiled kernels (a fresh checkout without `python -m segctl.warm` compiles them: "
+                 "half a minute or more)"):
+        trainer = Trainer(config, settings)
     checkpoint_path = run.artifact(CHECKPOINT)
     if checkpoint is not None:
         trainer.restore(checkpoint)

@@ -1,0 +1,61 @@
+"""Compile segctl's kernels once, into numba's on-disk cache, before anyone waits for them.
+
+A fresh checkout has no compiled kernels: the first train-ac of a learner compiles its trial kernel,
+the imagined trials and the learner's own work (about a minute on a 2-core machine), and every process
+that starts before the cache is written compiles them again. `scripts/setup.sh` runs this module once,
+so a user's first command and the test suite's parallel workers load the kernels instead. It trains
+one short run of each kind of learner (the kernels' types differ between them) on the ideal and the
+realistic plant, and rolls out the Gymnasium env and the policies `evaluate` uses.
+
+    .venv/bin/python -m segctl.warm
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+PRESETS = ("ac-link.toml", "er-ac-link.toml", "mlac-link.toml", "mbac-link-wheel.toml", "mbac-link-memory.toml")
+"""One of each kind of kernel: plain, with replay, MLAC's model actor, mbac's imagined trials, mbac's
+linear start with the input memory."""
+SHORT = ["trials=2", "eval_every=1", "replay.capacity=400", "learner.imagined_trials=2"]
+
+
+def warm_kernels(configs: Path) -> dict[str, float]:
+    """Seconds each kind took to compile (or to load, once cached)."""
+    import numpy as np
+
+    from segctl.config import TrainAcConfig, load_config, plant_file_overrides
+    from segctl.rl.policy import LqrPolicy, ObserverLqrPolicy, env_for, rollout
+    from segctl.rl.training import Trainer, learner_settings
+
+    seconds: dict[str, float] = {}
+    for preset in PRESETS:
+        started = time.perf_counter()
+        data = load_config(TrainAcConfig, configs / preset).model_dump()
+        overrides = [o for o in SHORT if not o.startswith("replay") or data["replay"]["updates"] > 0]
+        overrides = [o for o in overrides if not o.startswith("learner") or data["learner"]]
+        for plant in ([], plant_file_overrides(configs / "plant-realistic.toml")):
+            config = load_config(TrainAcConfig, configs / preset, overrides + plant)
+            trainer = Trainer(config, learner_settings(config))
+            while trainer.trials_done < config.trials:
+                trainer.next_trial()
+        seconds[preset] = time.perf_counter() - started
+    started = time.perf_counter()
+    config = load_config(TrainAcConfig, configs / "ac-link.toml", plant_file_overrides(configs / "plant-realistic.toml"))
+    for policy in (ObserverLqrPolicy.design(config, config.plant), LqrPolicy(np.zeros(4), 5.0)):
+        rollout(policy, env_for(config, horizon=0.1), np.array(config.trial.start_state), 0)
+    seconds["evaluate"] = time.perf_counter() - started
+    return seconds
+
+
+def main() -> None:
+    repo = Path(__file__).resolve().parents[1]
+    started = time.perf_counter()
+    seconds = warm_kernels(repo / "configs")
+    parts = ", ".join(f"{name} {value:.0f} s" for name, value in seconds.items())
+    print(f"kernels compiled or loaded in {time.perf_counter() - started:.0f} s ({parts})")
+
+
+if __name__ == "__main__":
+    main()
