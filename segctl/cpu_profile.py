@@ -100,10 +100,12 @@ def profile_problem(name: str) -> str | None:
 
 def apply() -> str:
     """Set the chosen profile's variables for this process and what it starts (before numpy and torch
-    load); a profile that cannot be used changes nothing (`profile_problem` says why; the CLI refuses)."""
+    load), each unless the user set it already (theirs wins; `current` shows what is in effect); a
+    profile that cannot be used changes nothing (`profile_problem` says why; the CLI refuses)."""
     name = chosen_profile()
     if profile_problem(name) is None:
-        os.environ.update(PROFILES[name])
+        for variable, value in PROFILES[name].items():
+            os.environ.setdefault(variable, value)
     return name
 
 

@@ -21,7 +21,7 @@ from segctl.runner import Context
 
 MODELS = {"collect": CollectConfig, "sae": SaeConfig, "ac": TrainAcConfig, "er": TrainAcConfig, "mlac": TrainAcConfig,
           "mbac": TrainAcConfig,
-          "drl": TrainAcConfig, "sweep": SweepConfig}
+          "drl": TrainAcConfig, "sweep": SweepConfig, "plant": TrainAcConfig}  # a plant file: a train-ac [plant]
 
 
 @pytest.mark.parametrize("preset", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.name)

@@ -9,6 +9,8 @@ import sys
 
 from conftest import REPO
 
+from segctl.cpu_profile import PROFILES, chosen_profile
+
 SHOW = "import json, os, segctl; print(json.dumps({k: os.environ.get(k) for k in ('MKL_CBWR', 'MKL_DYNAMIC', 'OMP_DYNAMIC')}))"
 
 
@@ -20,7 +22,9 @@ def settings(**environment: str) -> dict[str, str | None]:
 
 
 def test_a_segctl_process_fixes_mkl_and_openmp_for_reproducible_sums() -> None:
-    assert settings() == {"MKL_CBWR": "AUTO", "MKL_DYNAMIC": "FALSE", "OMP_DYNAMIC": "FALSE"}
+    branch = PROFILES[chosen_profile()].get("MKL_CBWR", "AUTO")  # the CPU profile's branch, else AUTO
+    assert settings() == {"MKL_CBWR": branch, "MKL_DYNAMIC": "FALSE", "OMP_DYNAMIC": "FALSE"}
+    assert settings(SEGCTL_CPU_PROFILE="native")["MKL_CBWR"] == "AUTO"
 
 
 def test_a_users_own_setting_is_kept() -> None:
