@@ -431,6 +431,13 @@ def main() -> None:
                         help="write the README's comparison tables (between its compare-table markers) at the end")
     parser.add_argument("--report-only", action="store_true", help="write the outputs from partial.jsonl, run nothing")
     args = parser.parse_args()
+    if args.fresh and args.report_only:
+        parser.error("--fresh forgets finished jobs and --report-only runs none: together they would only "
+                     "delete partial.jsonl")
+    if args.jobs < 1:
+        parser.error(f"--jobs {args.jobs}: at least 1")
+    if args.seeds is not None and args.seeds < 1:
+        parser.error(f"--seeds {args.seeds}: at least one seed")
     scale = "full" if args.full else "quick"
     settings = SCALES[scale]
     overridden = any(v is not None for v in (args.seeds, args.peer_trials, args.ac_trials))
@@ -448,8 +455,10 @@ def main() -> None:
     started = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
     partial = args.out / "partial.jsonl"  # each finished job, so a long run that is stopped keeps what it did
-    if args.fresh:
-        partial.write_text("")
+    if args.fresh and partial.exists() and partial.stat().st_size:
+        kept = partial.with_name(f"partial.jsonl.before-fresh-{int(time.time())}")
+        partial.rename(kept)  # forgotten, not lost
+        print(f"--fresh: the finished jobs are set aside in {kept}; every job runs again", flush=True)
     jobs = plan_jobs(args, methods, settings, seeds)
     finished = load_partial(partial)
     pending = [job for job in jobs if job.key not in finished]

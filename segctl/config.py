@@ -441,7 +441,9 @@ class TrainAcConfig(StrictModel):
                              "its updates run on replayed states")
         if learner.options is None and self.learner:
             raise ValueError(f"[learner] is for a learner's own options; {algorithm!r} has none")
-        learner.parsed_options(self)
+        options = learner.parsed_options(self)
+        if options is not None:  # every option written out, defaults included (config.json: fully resolved)
+            self.learner = options.model_dump(mode="json")
         if learner.check is not None:
             learner.check(self)
         check_time_grid(self.trial.duration, self.trial.sample_time, self.max_substep, MAX_STEPS_PER_TRIAL, "trial.duration")

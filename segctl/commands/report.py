@@ -13,7 +13,6 @@ from segctl.report.figures import (
     Figure,
     algorithm_curve_figure,
     collect_figures,
-    evaluate_figures,
     learning_curve_figure,
     median_curve_figure,
     run_algorithm,
@@ -22,6 +21,7 @@ from segctl.report.figures import (
     train_ac_figures,
     train_sae_figures,
 )
+from segctl.report.evaluation_figures import evaluate_figures
 from segctl.report.sweep_figures import sweep_figures
 from segctl.runner import Context, Plan
 from segctl.runs import Run, display_status

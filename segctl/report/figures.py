@@ -329,50 +329,6 @@ def _validation_alpha(model: Any, train_states: np.ndarray, states: np.ndarray, 
             "(the small angles the thesis's code lost, Section 4.2).")
 
 
-def evaluate_figures(run: Run, folder: Path, prefix: str) -> list[Figure]:
-    rollouts = run.artifact("rollouts.h5")
-    if rollouts.exists():
-        import h5py
-
-        with h5py.File(rollouts) as handle:
-            policy = handle["policy/states"][()]
-            lqr = handle["lqr/states"][()]
-        fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-        for k in range(len(policy)):
-            for ax, states, colour in ((axes[0], policy, "tab:blue"), (axes[1], lqr, "tab:orange")):
-                alpha = wrap_angle(states[k, :, 0])
-                ax.plot(np.arange(len(alpha)) * 0.02, alpha, color=colour, lw=1.5 if k == 0 else 0.6, alpha=1 if k == 0 else 0.5)
-        axes[0].set_ylabel("α, learned policy [rad]")
-        axes[1].set_ylabel("α, saturated LQR [rad]")
-        axes[1].set_xlabel("time [s] (thick: the thesis start state)")
-        return [(_save(fig, folder, f"{prefix}-rollouts.png"), "Link angle from every evaluated start state: the learned policy against the saturated discrete LQR.")]
-    codes_path = run.artifact("reconstruction.npy")
-    if codes_path.exists():
-        summary = run.summary() or {}
-        fig, ax = plt.subplots(figsize=(7, 3.2))
-        names = list(STATE_NAMES)
-        probe = summary.get("probe_r2", {})
-        recon = summary.get("per_variable", {})
-        x = np.arange(len(names))
-        for offset, values, label in (
-            (-0.2, [recon.get(n, {}).get("r2") or 0.0 for n in names], "reconstruction R²"),
-            (0.2, [probe.get(n, 0.0) for n in names], "probe from code R²"),
-        ):
-            bars = ax.bar(x + offset, np.maximum(values, -1.0), 0.4, label=label)
-            for bar, value in zip(bars, values):
-                if value < -1.0:  # clipped: say the real value
-                    ax.annotate(f"{value:.1f}", (bar.get_x() + bar.get_width() / 2, -1.0), ha="center", va="top", fontsize=7)
-        ax.set_xticks(x, [LABELS[n] for n in names])
-        ax.set_ylim(-1.15, 1.05)
-        ax.axhline(0.0, color="k", lw=0.5)
-        ax.legend(fontsize=8)
-        caption = ("What the code keeps: R² of the reconstruction and of a probe fitted on the code alone, relative to "
-                   "the evaluated data's own variance, so a variable that barely moves in it scores low for small errors "
-                   "(Section 4.2).")
-        return [(_save(fig, folder, f"{prefix}-code-evidence.png"), caption)]
-    return []
-
-
 def same_config_groups(runs: list[Run]) -> list[list[Run]]:
     """train-ac runs whose configs differ only in the seed, in groups of two or more."""
     groups: dict[str, list[Run]] = {}

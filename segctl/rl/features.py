@@ -80,6 +80,25 @@ class RbfGrid:
             bool(taper),
         )
 
+    def check(self) -> None:
+        """ValueError unless the geometry is one the compiled kernels can index safely: every array one
+        entry per dimension, finite, highs above lows, positive widths, 1 <= active <= counts. A grid read
+        from a file passes here before any kernel sees it (the kernels do no bounds checks)."""
+        dims = len(self.counts)
+        for name in ("lows", "highs", "widths", "active"):
+            values = getattr(self, name)
+            if values.ndim != 1 or values.shape[0] != dims:
+                raise ValueError(f"the feature {name} have shape {values.shape}, not ({dims},) for a {dims}-D grid")
+            if not np.issubdtype(values.dtype, np.number) or not np.isfinite(values).all():
+                raise ValueError(f"the feature {name} are not finite numbers")
+        if not (self.highs > self.lows).all():
+            raise ValueError(f"the feature ranges are empty: highs {self.highs.tolist()} not above lows {self.lows.tolist()}")
+        if not (self.widths > 0).all():
+            raise ValueError(f"the feature widths {self.widths.tolist()} are not all positive")
+        if not ((self.active >= 1) & (self.active <= self.counts) & (self.active <= 64)).all():
+            raise ValueError(f"the active centres {self.active.tolist()} are not within 1..counts {self.counts.tolist()}"
+                             " (and at most 64)")
+
     @property
     def dimensions(self) -> int:
         return len(self.counts)

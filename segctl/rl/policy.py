@@ -310,15 +310,28 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray]) -> RbfPolicy:
     """Rebuild a policy from policy.npz's arrays, checking what the rollout relies on (ValueError)."""
     if int(arrays["format"]) != POLICY_FORMAT:
         raise ValueError(f"policy format {int(arrays['format'])}; this segctl reads {POLICY_FORMAT}")
+    if not np.issubdtype(arrays["counts"].dtype, np.integer):
+        raise ValueError(f"feature counts are {arrays['counts'].dtype}, not integers")
     counts = arrays["counts"].astype(np.int64)
     if counts.ndim != 1 or not 1 <= len(counts) <= 8 or (counts < 1).any() or np.prod(counts.astype(float)) > 1e9:
         raise ValueError(f"feature counts {arrays['counts'].tolist()} are not a grid segctl makes")
     taper = bool(arrays["taper"]) if "taper" in arrays else False  # files before the taper used the nearest centres
-    grid = RbfGrid(arrays["lows"], arrays["highs"], counts, arrays["widths"], arrays["active"].astype(np.int64), taper)
+    active = arrays["active"]
+    if not np.issubdtype(active.dtype, np.integer):
+        raise ValueError(f"the active centres are {active.dtype}, not integers")
+    geometry = [np.asarray(arrays[name]) for name in ("lows", "highs", "widths")]
+    if not all(np.issubdtype(values.dtype, np.floating) for values in geometry):
+        raise ValueError("the feature lows, highs and widths must be floating-point arrays")
+    grid = RbfGrid(*(values.astype(np.float64) for values in geometry[:2]), counts, geometry[2].astype(np.float64),
+                   active.astype(np.int64), taper)
+    grid.check()
     if arrays["actor"].shape != (grid.size,) or arrays["critic"].shape != (grid.size,):
         raise ValueError(f"weights do not match the feature layout ({grid.size} features)")
     if not (np.isfinite(arrays["actor"]).all() and np.isfinite(arrays["critic"]).all()):
         raise ValueError("the weights hold non-finite values")
+    u_max = arrays["u_max"]
+    if u_max.shape != () or not np.issubdtype(u_max.dtype, np.floating) or not 0 < float(u_max) <= 1e9:
+        raise ValueError(f"u_max {u_max.tolist()} is not one positive number")
     observed = tuple(str(name) for name in arrays["observed"])
     if any(name not in STATE_NAMES for name in observed):
         raise ValueError(f"unknown observed variables {observed}")

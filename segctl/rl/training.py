@@ -134,6 +134,9 @@ def check_extra_state(state: dict[str, np.ndarray], config: TrainAcConfig) -> No
             raise ValueError(f"it has no {name!r} array (written by another learning.algorithm or replay setting)")
         if state[name].shape != shape:
             raise ValueError(f"its {name!r} has shape {state[name].shape}; this config needs {shape}")
+        expected = np.int64 if name == "replay_counters" else np.float64
+        if state[name].dtype != expected:  # another dtype would be cast silently, and a model wiped
+            raise ValueError(f"its {name!r} holds {state[name].dtype}, not {np.dtype(expected)}")
         if not np.isfinite(state[name]).all():
             raise ValueError(f"its {name!r} holds non-finite values")
     if "replay_counters" in state:

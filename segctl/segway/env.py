@@ -44,6 +44,7 @@ Gymnasium 1.x has no entry-point plugins (they were removed in 1.0), so from ano
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -93,12 +94,18 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"observation must be 'observed' (v1) or 'state' (v0), got {observation!r}")
         self.observation = observation
         self.observed = tuple(observed)
+        if not self.observed:
+            raise ValueError("observed must name at least one of alpha, beta, alpha_dot, beta_dot")
         self.indices = observed_indices(self.observed)
         default_q = {3: [3.0, 0.1, 0.1], 2: [3.0, 0.3]}.get(len(self.indices), [1.0] * len(self.indices))
         self.q = weight_matrix(state_weights if state_weights is not None else default_q, len(self.indices))
         self.input_weight = float(input_weight)
-        if sample_time <= 0 or max_steps < 1:
-            raise ValueError("sample_time must be positive and max_steps at least 1")
+        if not (math.isfinite(self.input_weight) and self.input_weight >= 0):
+            raise ValueError(f"input_weight must be a finite number >= 0, got {input_weight!r}")
+        if not (math.isfinite(sample_time) and sample_time > 0):
+            raise ValueError(f"sample_time must be a finite number > 0, got {sample_time!r}")
+        if int(max_steps) != max_steps or max_steps < 1:
+            raise ValueError(f"max_steps must be a whole number >= 1, got {max_steps!r}")
         self.sample_time = float(sample_time)
         self.max_steps = int(max_steps)
         self.start_state = np.asarray(start_state, dtype=np.float64)
@@ -117,6 +124,7 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         self.plant = PlantConfig.model_validate(plant) if isinstance(plant, dict) else (plant or PlantConfig())
         self.draw: PlantDraw = ideal_draw(self._p)
         self.state = self.start_state.copy()
+        self._episode_start = self.state.copy()
         self.measured = self.state.copy()
         self.steps = 0
         self._start_plant()
@@ -145,21 +153,31 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be a dict such as {{'state': [alpha, beta, alpha_dot, beta_dot]}}, "
+                             f"got {type(options).__name__}")
         start = (options or {}).get("state", self.start_state)
         start = np.asarray(start, dtype=np.float64)
         if start.shape != (4,) or not np.all(np.isfinite(start)):
             raise ValueError("options['state'] must be 4 finite numbers [alpha, beta, alpha_dot, beta_dot]")
         self.state = start.copy()
+        self._episode_start = start.copy()
         self.steps = 0
         self._start_plant()
         return self._observation(), {"state": self.state.copy()}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        u = self.u_max * float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
+        values = np.asarray(action, dtype=np.float64).reshape(-1)
+        if values.shape != (1,) or not np.isfinite(values[0]):
+            raise ValueError(f"action must be one finite number in [-1, 1] (the input over u_max), got {action!r}")
+        u = self.u_max * float(np.clip(values[0], -1.0, 1.0))
         draw = self.draw
         motor = applied_input(u, self.steps, self._delay_line, draw.dead_band, draw.segway[U_MAX_INDEX]) if (
             draw.delay or draw.dead_band) else u
         self.state = integrate(self.state, motor, self.sample_time, self._substeps, self._integrator, draw.segway)
+        if not np.isfinite(self.state).all():
+            raise ValueError(f"the segway's state became non-finite after {self.steps + 1} steps from "
+                             f"{self._episode_start.tolist()}: a start or an action beyond what it can integrate")
         self.steps += 1
         if self.steps >= self.draw.noise.shape[0] and self.draw.noise.shape[0]:  # past the drawn noise: draw more
             extra = self.np_random.standard_normal(self.draw.noise.shape) * np.asarray(self.plant.noise_std)
