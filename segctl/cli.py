@@ -153,13 +153,14 @@ def _per_variable_tables(summary: dict[str, Any]) -> list[Any]:
 
 
 @app.command()
-def collect(config: ConfigOption = None, set_: SetOption = None, seed: SeedOption = None) -> None:
+def collect(config: ConfigOption = None, set_: SetOption = None, seed: SeedOption = None,
+            plant: PlantOption = None) -> None:
     """Run the observer-based feedback controller and write data.h5 (Section 4.1.2)."""
 
     def body() -> None:
         from segctl.commands import collect
 
-        _print_summary(*_launch(collect.prepare, config, set_, seed))
+        _print_summary(*_launch(collect.prepare, config, _with_plant(plant, set_), seed))
 
     _guarded(body)
 

@@ -18,7 +18,11 @@ from segctl.segway.control import (
     simulate_closed_loop,
 )
 from segctl.segway.dynamics import INTEGRATORS, integrator_steps
+from segctl.segway.plant import PlantDraw, draw_plant
 from segctl.segway.references import reference_with_rate
+
+PLANT_STREAM = 3
+"""The collection's plant stream (train-ac's trials and evaluations use 1 and 2): the ideal plant draws nothing."""
 
 
 def controller_for(config: CollectConfig) -> FeedbackController:
@@ -37,6 +41,15 @@ def held_noise(rng: np.random.Generator, samples: int, std: float, hold: int) ->
     """Gaussian excitation with each value held for `hold` samples (zero-order hold)."""
     values = rng.normal(0.0, std, size=-(-samples // hold)) if std > 0 else np.zeros(-(-samples // hold))
     return np.repeat(values, hold)[:samples]
+
+
+def episode_plant(config: CollectConfig, episode: int, samples: int) -> PlantDraw | None:
+    """Episode `episode`'s plant (segway/plant.py), from its own stream of the seed; None on the ideal plant.
+    The observer measures the angles only: the plant's rates, and its gyro bias, play no part here."""
+    if config.plant.ideal:
+        return None
+    rng = np.random.default_rng([config.seed, PLANT_STREAM, episode])
+    return draw_plant(config.segway, config.plant, config.sample_time, samples - 1, rng)
 
 
 def collect(
@@ -59,10 +72,15 @@ def collect(
         noise = rng.normal(size=(samples, 2)) * np.array(c.measurement_noise_std)
         excitation = held_noise(rng, samples, c.excitation_std, c.excitation_hold)
         controller_on = np.full(samples, episode not in falling, dtype=np.bool_)
+        plant = episode_plant(config, episode, samples)
+        if plant is not None:
+            noise = noise + plant.noise[:samples, :2]
         states, estimates, inputs = simulate_closed_loop(
             initial, np.zeros(4), reference, reference_rate, noise, excitation, controller_on,
             controller.ad, controller.bd, controller.lqr_gain, controller.observer_gain,
-            config.sample_time, substeps, p, INTEGRATORS.index(config.integrator),
+            config.sample_time, substeps, p if plant is None else plant.segway, INTEGRATORS.index(config.integrator),
+            np.zeros(2) if plant is None else plant.quantum, np.zeros(0 if plant is None else plant.delay),
+            0.0 if plant is None else plant.dead_band,
         )
         parts.append(
             CollectedData(time, states, estimates, inputs, reference, np.full(samples, episode, dtype=np.int32))

@@ -83,6 +83,7 @@ class CollectConfig(StrictModel):
     reference: Reference = Field(default_factory=StepsReference)
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     segway: SegwayParameters = Field(default_factory=SegwayParameters)
+    plant: PlantConfig = Field(default_factory=PlantConfig, description="each episode's imperfections (segway/plant.py)")
     max_substep: Annotated[float, Field(ge=1e-7, le=1.0)] = Field(DEFAULT_MAX_SUBSTEP, description="largest RK4 sub-step (s)")
     integrator: Literal["dop853", "rk4"] = Field(
         "rk4", description="at 1 ms samples one RK4 step (4 evaluations) is already exact enough; 'dop853' takes 12"

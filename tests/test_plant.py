@@ -179,3 +179,20 @@ def test_the_env_with_a_plant_passes_check_env_and_draws_from_its_seed() -> None
     ideal = SegwayEnv()
     observation, _ = ideal.reset(seed=5)
     assert np.array_equal(observation, ideal.state[[0, 2, 3]])
+
+
+def test_collect_on_an_imperfect_plant_measures_through_its_encoders(runs_dir) -> None:
+    from conftest import in_process, run_dirs
+    import h5py
+
+    base = ["--set", "duration=2", "--set", "sample_time=0.002"]
+    ideal = in_process(runs_dir, "collect", *base)
+    real = in_process(runs_dir, "collect", *base, "--plant", REALISTIC)
+    assert ideal.returncode == 0 and real.returncode == 0, real.stderr
+    plain, drawn = run_dirs(runs_dir, "collect")
+    config = __import__("json").loads((drawn / "config.json").read_text())
+    assert config["plant"]["encoder_counts"] == [2048, 2048]
+    with h5py.File(plain / "data.h5") as a, h5py.File(drawn / "data.h5") as b:
+        assert a["state"].shape == b["state"].shape
+        assert not np.array_equal(a["state"][()], b["state"][()])  # another segway, another loop
+        assert np.abs(b["state"][:, 0]).max() < 0.5  # the observer-based LQR still holds it

@@ -15,6 +15,7 @@ import scipy.linalg
 from segctl.compiled import kernel
 from segctl.segway.dynamics import U_MAX_INDEX, integrate, state_derivative
 from segctl.segway.parameters import SegwayParameters
+from segctl.segway.plant import applied_input, quantised
 
 MEASURED_STATES = (0, 1)
 """The observer measures the link angle alpha and the wheel angle beta."""
@@ -114,14 +115,18 @@ def simulate_closed_loop(
     dt: float,
     substeps: int,
     p: np.ndarray,
-    integrator: int = 1,
+    integrator: int,
+    quantum: np.ndarray,
+    delay_line: np.ndarray,
+    dead_band: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run the observer-based tracking LQR on the nonlinear segway for len(reference) samples.
 
-    At sample k: measure y = [alpha, beta] + noise, correct the estimate, apply
-    u = clip(-K (x_hat - x_ref) + excitation) (zero when the controller is off, leaving
-    only the excitation), step the plant, and predict the estimate with the linear model.
-    x_ref = [0, reference, 0, reference_rate]. Returns states, estimates and inputs at each k.
+    At sample k: measure y = [alpha, beta] + noise (each angle through its encoder's `quantum`,
+    segway/plant.py), correct the estimate, apply u = clip(-K (x_hat - x_ref) + excitation) (zero
+    when the controller is off, leaving only the excitation), step the plant (the motor getting u
+    through the plant's delay line and dead zone), and predict the estimate with the linear model.
+    x_ref = [0, reference, 0, reference_rate]. Returns states, estimates and inputs (as commanded) at each k.
     """
     n = reference.shape[0]
     u_max = p[U_MAX_INDEX]
@@ -130,9 +135,10 @@ def simulate_closed_loop(
     inputs = np.empty(n)
     x = initial_state.copy()
     prior = initial_estimate.copy()
+    shapes_input = delay_line.shape[0] > 0 or dead_band > 0.0
     for k in range(n):
-        innovation_alpha = x[0] + measurement_noise[k, 0] - prior[0]
-        innovation_beta = x[1] + measurement_noise[k, 1] - prior[1]
+        innovation_alpha = quantised(x[0], quantum[0]) + measurement_noise[k, 0] - prior[0]
+        innovation_beta = quantised(x[1], quantum[1]) + measurement_noise[k, 1] - prior[1]
         estimate = prior.copy()
         for i in range(4):
             estimate[i] += observer_gain[i, 0] * innovation_alpha + observer_gain[i, 1] * innovation_beta
@@ -148,6 +154,7 @@ def simulate_closed_loop(
         states[k] = x
         estimates[k] = estimate
         inputs[k] = u
-        x = integrate(x, u, dt, substeps, integrator, p)
+        x = integrate(x, applied_input(u, k, delay_line, dead_band, u_max) if shapes_input else u, dt, substeps,
+                      integrator, p)
         prior = ad @ estimate + bd * u
     return states, estimates, inputs
