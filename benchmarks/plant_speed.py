@@ -57,7 +57,10 @@ def main() -> None:
     medians = {name: statistics.median(values) for name, values in times.items()}
     result = {"preset": args.preset, "ms_per_trial": medians, "blocks": times,
               "realistic_over_ideal": medians["realistic"] / medians["ideal"]}
-    (REPO / "benchmarks" / "results" / "plant_speed.json").write_text(json.dumps(result, indent=2) + "\n")
+    path = REPO / "benchmarks" / "results" / "plant_speed.json"
+    kept = json.loads(path.read_text()) if path.exists() else {}
+    kept[args.preset] = result  # one entry per preset measured
+    path.write_text(json.dumps(kept, indent=2) + "\n")
     print(f"{args.preset}: ideal {medians['ideal']:.3f} ms, realistic {medians['realistic']:.3f} ms a trial "
           f"({result['realistic_over_ideal']:.2f}x)")
 

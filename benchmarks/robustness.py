@@ -92,6 +92,19 @@ def write_results(out: Path, records: list[dict]) -> None:
     (out / "results.md").write_text("\n".join(lines) + "\n")
 
 
+def trained_runs(store: Path) -> dict[tuple[str, int], Path]:
+    """The completed train-ac runs of a store, by (preset file name, seed), as run.json's argv and seed say."""
+    found: dict[tuple[str, int], Path] = {}
+    for info_path in sorted((store / "train-ac").glob("*/run.json")):
+        info = json.loads(info_path.read_text())
+        argv = info.get("argv") or []
+        if info.get("status") != "completed" or "--config" not in argv:
+            continue
+        preset = Path(argv[argv.index("--config") + 1]).name
+        found[(preset, int(info["seed"]))] = info_path.parent
+    return found
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=list(PRESETS))
@@ -101,6 +114,8 @@ def main() -> None:
     parser.add_argument("--conditions", nargs="+", default=list(CONDITIONS))
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "robustness")
     parser.add_argument("--report-only", action="store_true", help="write the tables from partial.jsonl, run nothing")
+    parser.add_argument("--trained", type=Path,
+                        help="a run store whose completed train-ac runs (by preset and seed) are evaluated instead of trained")
     args = parser.parse_args()
     try:
         seeds = parse_seeds(args.seeds)
@@ -117,6 +132,7 @@ def main() -> None:
         write_results(args.out, records)
         return
     done = {(r["preset"], r["seed"], r["condition"]) for r in records}
+    existing = trained_runs(args.trained) if args.trained else {}
     with tempfile.TemporaryDirectory() as scratch:
         runs = Path(scratch)
         for preset in args.presets:
@@ -124,8 +140,10 @@ def main() -> None:
                 todo = [c for c in args.conditions if (preset, seed, c) not in done]
                 if not todo:
                     continue
-                segctl(runs, "train-ac", "--config", str(REPO / "configs" / preset), "--seed", str(seed))
-                trained = newest(runs, "train-ac")
+                trained = existing.get((preset, seed))
+                if trained is None:
+                    segctl(runs, "train-ac", "--config", str(REPO / "configs" / preset), "--seed", str(seed))
+                    trained = newest(runs, "train-ac")
                 for condition in todo:
                     overrides = [item for o in CONDITIONS[condition] for item in ("--set", o)]
                     segctl(runs, "evaluate", str(trained), "--horizon", str(args.horizon), "--plant-draws",

@@ -148,9 +148,9 @@ def actor_model_cost(
 ) -> float:
     """`design_cost` of the RBF policy `actor` in the model: the mean over imagined trials with the rows of
     `explorations`, none of which learns."""
-    steps = learner.settings.steps
+    steps = explorations.shape[1] - 1  # the trial's, or linear_start's longer horizon
     costs = []
     for row in explorations:
-        trial = learner.imagined_trial(model, start, row[:steps + 1], learn=False, actor=actor)
+        trial = learner.imagined_trial(model, start, row, learn=False, actor=actor)
         costs.append(-trial.total_reward + _CUT_COST * (steps - trial.rewards.shape[0]))
     return float(np.mean(costs))

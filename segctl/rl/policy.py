@@ -251,7 +251,9 @@ def lqr_return(trained: TrainAcConfig) -> float:
     key = json.dumps(trained.model_dump(mode="json", exclude={"seed", "trials", "eval_every", "checkpoint_every"}),
                      sort_keys=True)
     if key not in _LQR_RETURNS:
-        trajectory = rollout(lqr_baseline(trained), env_for(trained), np.array(trained.trial.start_state))
+        # an imperfect plant: one fixed draw (seed 0), so the figure is a number of the config, not of the moment
+        seed = None if trained.plant.ideal else 0
+        trajectory = rollout(lqr_baseline(trained), env_for(trained), np.array(trained.trial.start_state), seed)
         _LQR_RETURNS[key] = trajectory.total_reward
     return _LQR_RETURNS[key]
 

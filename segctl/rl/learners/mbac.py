@@ -96,6 +96,9 @@ class MbacOptions(StrictModel):
                                   "own model")
     linear_noisy_trials: int = Field(0, ge=0, le=100, description="imagined trials with the next real trial's "
                                      "exploration noise that linear_start's design is scored on, beside the greedy one")
+    linear_horizon: float = Field(0.0, ge=0, le=600, description="seconds of the model linear_start scores a "
+                                  "design (and chooses the policy) over; 0: the trial's. A longer look sees what a "
+                                  "minute costs: a wheel that rolls or is parked off zero")
 
     imagined_actor: Literal["exploration", "lookahead"] = Field(
         "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "

@@ -58,6 +58,11 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
     return metrics
 
 
+def design_steps(opts: MbacOptions, sample_time: float, trial_steps: int) -> int:
+    """The steps of the model a linear design is scored over: `linear_horizon`'s, or the trial's."""
+    return max(1, int(round(opts.linear_horizon / sample_time))) if opts.linear_horizon > 0 else trial_steps
+
+
 def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: MbacOptions) -> dict[str, Any]:
     """`linear_start`, after the imagined trials: once ready (`confirm_linear`), a linear feedback designed in
     the model replaces the learning actor where it does better there; the next real (learning) trial
@@ -71,11 +76,12 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
     settings, store = learner.settings, learner.arrays
     if not store["mbac_linear_ready"][0]:
         return {"linear_taken": False}
-    plant = settings.plant()
+    steps = design_steps(opts, settings.sample_time, settings.steps)
+    plant = settings.plant()._replace(steps=steps)
     kept = store["mbac_linear_gains"]
     start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
-    explorations = np.array([np.zeros(settings.steps + 1)] + [
-        exploration_sequence(config.learning, interval.trials_done, settings.steps, interval.rng)
+    explorations = np.array([np.zeros(steps + 1)] + [
+        exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
         for _ in range(opts.linear_noisy_trials)])
     design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, plant, model,
                            opts.linear_restarts, explorations, interval.rng)
@@ -104,7 +110,9 @@ def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict
     confirmed = store["mbac_linear_confirmed"]
     if not np.any(confirmed):
         return {"linear_policy": False}
-    greedy = np.zeros((1, settings.steps + 1))
+    from segctl.rl.learners.mbac import options
+
+    greedy = np.zeros((1, design_steps(options(interval.config), settings.sample_time, settings.steps) + 1))
     plant = settings.plant()
     design = centre_values(settings.grid, confirmed, plant.u_max)
     chosen = actor_model_cost(learner, design, model, start_state, greedy) < actor_model_cost(
