@@ -158,6 +158,15 @@ def test_encoder_bad_input(segctl_in_process, runs_dir: Path, sae_run: Path) -> 
         assert_input_error(result, message)
     assert segctl("train-ac", *drl).returncode == 2  # auto ranges without an encoder
 
+    # what cannot run on a code is refused with explicit ranges too, before a run exists (issue 37)
+    mbac = ["--config", CONFIGS / "drl-mbac.toml", "--encoder", sae_run.name, "--set", "trials=1",
+            "--set", "features.ranges=[[-3.0, 3.0], [-3.0, 3.0], [-3.0, 3.0]]"]
+    before = len(run_dirs(runs_dir, "train-ac"))
+    for option, message in (("learner.linear_start=true", "does not run on a code"),
+                            ('learner.imagined_actor="lookahead"', "needs the observed variables")):
+        assert_input_error(segctl("train-ac", *mbac, "--set", option), message)
+    assert len(run_dirs(runs_dir, "train-ac")) == before
+
     description = json.loads((sae_run / "model.json").read_text())
     description.pop("code_ranges")
     (sae_run / "model.json").write_text(json.dumps(description))

@@ -151,8 +151,12 @@ def _needs(config: TrainAcConfig) -> list[Need]:
 
 
 def _check_layout(config: TrainAcConfig, on_code: bool) -> None:
+    """The observation layout, and on a code what the learner cannot run there (before a run exists)."""
     try:
         check_observation_layout(config, on_code)
+        check_on_code = learner_for(config.learning.algorithm).check_on_code
+        if on_code and check_on_code is not None:
+            check_on_code(config)
     except ValueError as error:
         raise InputError(str(error)) from None
 

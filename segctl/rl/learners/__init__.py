@@ -61,6 +61,7 @@ class Learner:
     replay: Literal["never", "optional", "required"] = "never"  # the shared [replay] section (rl/replay.py)
     options: type[BaseModel] | None = None  # its own [learner] table
     check: Callable[[TrainAcConfig], None] | None = None  # raises ValueError for a config it cannot run
+    check_on_code: Callable[[TrainAcConfig], None] | None = None  # the same, for a run on a code (--encoder)
     arrays: Callable[[TrainAcConfig], dict[str, tuple[int, ...]]] | None = None  # its checkpoint arrays
     memory: Callable[[TrainAcConfig], list[Need]] | None = None  # their (and its scratch's) memory
     between_trials: Callable[[BetweenTrials], dict[str, Any]] | None = None  # returns extra metrics

@@ -198,6 +198,20 @@ def check(config: TrainAcConfig) -> None:
                          "variables' ranges; the features' ranges are the code's)")
 
 
+def check_on_code(config: TrainAcConfig) -> None:
+    """What cannot run on a code (`--encoder`), whatever way the features' ranges were written: `check`
+    sees only the config, where 'auto' ranges are the one sign of a code."""
+    opts = options(config)
+    if opts.linear_start:
+        raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
+    if opts.imagined_actor == "lookahead":
+        raise ValueError("learner.imagined_actor = 'lookahead' needs the observed variables: its gradient does not "
+                         "pass through an encoder")
+    if opts.model_space == "observed" and opts.model_ranges is None:
+        raise ValueError("learner.model_space = 'observed' on a code needs learner.model_ranges (the observed "
+                         "variables' ranges; the features' ranges are the code's)")
+
+
 def memory(config: TrainAcConfig) -> list[Need]:
     from segctl.memory import FLOAT, Need
 
@@ -313,6 +327,7 @@ LEARNER = register(Learner(
     options=MbacOptions,
     arrays=arrays,
     check=check,
+    check_on_code=check_on_code,
     memory=memory,
     between_trials=between_trials,
 ))
