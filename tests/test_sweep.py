@@ -18,7 +18,7 @@ from pathlib import Path
 
 import optuna
 import pytest
-from conftest import REPO, assert_input_error, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs
 from test_bad_input_catalogue import snapshot
 
 from segctl.config import read_toml
@@ -497,3 +497,11 @@ def test_refusals_write_nothing_to_a_storage(tmp_path: Path, postgres: Postgres)
     engine = sqlalchemy.create_engine(empty)
     assert sqlalchemy.inspect(engine).get_table_names() == []
     engine.dispose()
+
+
+def test_a_sweep_whose_base_exceeds_the_memory_budget_is_refused_before_a_run_exists(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    result = in_process(runs, "--memory-budget", "0.000001", "sweep", "--config", CONFIGS / "sweep-link.toml")
+    assert result.returncode == 2, result.stderr
+    assert "refused by train-ac" in result.stderr and "of memory" in result.stderr
+    assert not (runs / "sweep").exists() or not any((runs / "sweep").iterdir())

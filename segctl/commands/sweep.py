@@ -118,11 +118,14 @@ def check_base_prepares(config: SweepConfig, context: Context, base: dict[str, A
     """InputError unless the command accepts the base with the sweep's `set` (it is prepared, not run)."""
     from segctl.commands import train_ac, train_sae
 
+    from segctl.memory import check_memory
+
     try:
         if config.command == "train-ac":
-            train_ac.prepare(context, None, list(config.set), None, encoder=encoder_run, preset=base)
+            plan = train_ac.prepare(context, None, list(config.set), None, encoder=encoder_run, preset=base)
         else:
-            train_sae.prepare(context, config.data, config.validation, None, list(config.set), None, preset=base)
+            plan = train_sae.prepare(context, config.data, config.validation, None, list(config.set), None, preset=base)
+        check_memory(plan.needs, context.memory_budget)  # the runner would refuse every configuration alike
     except InputError as error:
         raise InputError(f"{config.base} with the sweep's `set` is refused by {config.command}: {error}") from None
 
