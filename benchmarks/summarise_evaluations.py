@@ -1,0 +1,80 @@
+"""Figures of the evaluate runs in a store, over the seeds of their train-ac runs: the minute-long view.
+
+    segctl train-ac --config configs/mbac-link-wheel.toml --seeds 1000-1009 --jobs 2
+    for run in runs/train-ac/*; do segctl evaluate $run --horizon 60; done
+    .venv/bin/python benchmarks/summarise_evaluations.py runs [--json benchmarks/results/....json]
+
+Per group of evaluated train-ac runs with the same config (all but the seed) and the same evaluation
+(horizon, plant, draws): the median, the IQM and 95 % bootstrap intervals over seeds of the thesis
+start's return ratio (the evaluation's horizon, and the training trial's length), of the median ratio
+over every start and draw, of the held fraction, and of the drift at the end (|beta_dot|, |beta|),
+beside the training run's first balanced trial.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from segctl.stats import describe  # noqa: E402
+
+FIGURES = ("return_ratio", "trial_return_ratio", "median_return_ratio", "worst_return_ratio", "policy_held_fraction",
+           "policy_fell_fraction", "policy_drift_wheel_rate", "policy_drift_wheel_angle")
+IGNORED = ("seed", "trials", "eval_every", "checkpoint_every")
+
+
+def read(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def groups(store: Path) -> dict[str, list[dict]]:
+    """Evaluations by (training config without the seed, evaluation config): one record per seed."""
+    found: dict[str, dict[int, dict]] = {}
+    for run in sorted((store / "evaluate").glob("*/")):
+        info, summary = read(run / "run.json"), run / "summary.json"
+        if info.get("status") != "completed" or not summary.exists() or not info.get("parents"):
+            continue
+        trained = store / "train-ac" / info["parents"][0]
+        if not (trained / "summary.json").exists():
+            continue
+        training = {k: v for k, v in read(trained / "config.json").items() if k not in IGNORED}
+        evaluation = {k: v for k, v in read(run / "config.json").items() if k != "seed"}
+        key = json.dumps({"training": training, "evaluation": evaluation}, sort_keys=True)
+        record = {figure: read(summary).get(figure) for figure in FIGURES}
+        record["first_balanced_trial"] = read(trained / "summary.json").get("first_balanced_trial")
+        found.setdefault(key, {})[int(read(trained / "run.json")["seed"])] = record  # the newest per seed
+    return {key: list(by_seed.values()) for key, by_seed in found.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("store", type=Path)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    if not (args.store / "evaluate").is_dir():
+        parser.error(f"{args.store} holds no evaluate runs")
+    results = []
+    for key, records in groups(args.store).items():
+        setting = json.loads(key)
+        row = {"learner": setting["training"].get("learner"), "plant": setting["evaluation"].get("plant"),
+               "horizon": setting["evaluation"].get("horizon"), "seeds": len(records)}
+        for figure in (*FIGURES, "first_balanced_trial"):
+            values = [r[figure] for r in records if r[figure] is not None]
+            row[figure] = describe(values)
+        results.append(row)
+        print(f"{len(records)} seeds, horizon {row['horizon']}:")
+        for figure in (*FIGURES, "first_balanced_trial"):
+            d = row[figure]
+            if d["n"]:
+                print(f"  {figure}: median {d['median']:.4g}, IQM {d['iqm']:.4g}, 95 % CI of the IQM {d['iqm_ci95']}")
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
