@@ -90,6 +90,42 @@ def write_results(out: Path, records: list[dict]) -> None:
             lines.append(f"| {preset} | {condition} | {row['seeds']} | {cells[0]} | {cells[1]} | {cells[2]} | "
                          f"{cells[3]} | {cells[4]} | {cells[5]} | {cells[7]} |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
+    figure(out, results)
+
+
+def figure(out: Path, results: dict[str, dict[str, dict[str, float]]]) -> None:
+    """results.png: per condition, the median return ratio (bars, log scale) and the held fraction (dots)
+    of each preset, the LQR at 1 by construction and its held fraction beside."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    conditions = [c for c in CONDITIONS if any(c in rows for rows in results.values())]
+    fig, (ratio_ax, held_ax) = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    width = 0.8 / max(len(results), 1)
+    x = np.arange(len(conditions))
+    for i, (preset, rows) in enumerate(results.items()):
+        ratios = [rows.get(c, {}).get("median_return_ratio") or np.nan for c in conditions]
+        held = [rows.get(c, {}).get("policy_held_fraction") for c in conditions]
+        ratio_ax.bar(x + i * width - 0.4 + width / 2, ratios, width, label=preset.removesuffix(".toml"))
+        held_ax.plot(x + i * width - 0.4 + width / 2, [np.nan if h is None else h for h in held], "o",
+                     label=preset.removesuffix(".toml"))
+    lqr_held = [np.nanmedian([rows.get(c, {}).get("lqr_held_fraction", np.nan) or np.nan for rows in results.values()])
+                for c in conditions]
+    held_ax.plot(x, lqr_held, "k_", markersize=14, label="LQR")
+    ratio_ax.axhline(1.0, color="k", lw=0.8)
+    ratio_ax.set_yscale("log")
+    ratio_ax.set_ylabel("60-s return / LQR's (median over seeds)")
+    held_ax.set_ylabel("held fraction")
+    held_ax.set_ylim(-0.05, 1.05)
+    held_ax.set_xticks(x, conditions, rotation=35, ha="right")
+    ratio_ax.legend(fontsize=8)
+    held_ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "results.png", dpi=90)
+    plt.close(fig)
 
 
 def trained_runs(store: Path) -> dict[tuple[str, int], Path]:
