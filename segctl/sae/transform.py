@@ -14,21 +14,24 @@ amplitude, per variable, with the scale c of `transform_scales`.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from segctl.compiled import kernel
+
+if TYPE_CHECKING:  # torch is imported by the auto-encoder, not by the learner's compiled encoder (1.5 s)
+    import torch
 
 
 def asinh_forward(x: torch.Tensor, scales: torch.Tensor) -> torch.Tensor:
     """y = c asinh(x / c), variable by variable (the last axis)."""
-    return scales * torch.asinh(x / scales)
+    return scales * x.div(scales).asinh()
 
 
 def asinh_inverse(y: torch.Tensor, scales: torch.Tensor) -> torch.Tensor:
     """x = c sinh(y / c): the inverse of asinh_forward."""
-    return scales * torch.sinh(y / scales)
+    return scales * y.div(scales).sinh()
 
 
 def asinh_forward_array(x: np.ndarray, scales: np.ndarray) -> np.ndarray:
