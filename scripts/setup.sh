@@ -10,6 +10,9 @@ fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check "torch==2.13.0" 2>&1 | grep -v "is ignored" || true
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -e ".[dev]" 2>&1 | grep -v "is ignored" || true
 .venv/bin/python -c "import segctl, torch, numba, h5py" || { echo "setup failed" >&2; exit 1; }
+# segctl's own bytecode once: where PYTHONDONTWRITEBYTECODE is set, every process (the tests start
+# hundreds) would otherwise compile its sources again
+.venv/bin/python -m compileall -q segctl
 # compile the kernels once, into numba's cache: the first command (and every parallel test worker)
 # then loads them instead of compiling (segctl/warm.py)
 .venv/bin/python -m segctl.warm
