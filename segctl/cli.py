@@ -34,7 +34,7 @@ SetOption = Annotated[
 ]
 SeedOption = Annotated[Optional[int], typer.Option("--seed", help="Random seed (overrides the config's).")]
 PlantOption = Annotated[
-    Optional[Path], typer.Option("--plant", help="A plant file's [plant] table (configs/plant-realistic.toml); --set plant.key=... after it.")
+    Optional[Path], typer.Option("--plant", help="A plant file (configs/plant-realistic.toml): its plant table; --set plant.key=... after it.")
 ]
 
 

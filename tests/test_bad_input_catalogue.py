@@ -303,6 +303,16 @@ CATALOGUE: list[tuple[list[str], int, str]] = [
     (["evaluate", "{encoder}", "--data", "{columns}"], 2, "must have 4 columns"),
     (["evaluate", "{corrupt_model}", "--data", "{collect}"], 2, "corrupt or not a plain state_dict"),
     (["evaluate", "{learner}", "--set", "random_starts=-1"], 2, "random_starts"),
+    # the realistic plant (issue 38) and its evaluation
+    (["evaluate", "{learner}", "--horizon", "-1"], 2, "horizon"),
+    (["evaluate", "{learner}", "--plant-draws", "0"], 2, "plant_draws"),
+    (["evaluate", "{learner}", "--set", "plant.noise_std=[0.1]"], 2, "plant.noise_std"),
+    (["evaluate", "{learner}", "--plant", "/nonexistent/plant.toml"], 2, "plant.toml"),
+    (["train-ac", "--set", "plant.parameter_spread=1.5"], 2, "plant.parameter_spread"),
+    (["train-ac", "--set", 'plant.spread_parameters=["colour"]'], 2, "unknown parameters"),
+    (["train-ac", "--set", 'plant.rates=["sensor", "tachometer"]'], 2, "plant.rates"),
+    (["train-ac", "--resume", "{learner}", "--plant", "configs/plant-realistic.toml"], 2, "a resumed run keeps its own plant"),
+    (["collect", "--set", "plant.encoder_counts=[-1, 0]"], 2, "plant.encoder_counts"),
     (["evaluate", "{learner}", "--set", "max_start_angle=4"], 2, "max_start_angle"),
     (["evaluate", "{running}"], 2, "not completed"),
     # report and runs
