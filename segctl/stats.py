@@ -11,15 +11,18 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 
 def iqm(values: np.ndarray | list[float]) -> float:
     """Interquartile mean: the mean after dropping the lowest and highest 25 %."""
+    from scipy import stats  # here, not at the top: scipy.stats costs a second of every command's start
+
     return float(stats.trim_mean(np.asarray(values, dtype=np.float64), 0.25))
 
 
 def _iqm_statistic(sample: np.ndarray, axis: int = -1) -> np.ndarray:
+    from scipy import stats
+
     return stats.trim_mean(sample, 0.25, axis=axis)
 
 
@@ -33,6 +36,8 @@ def bootstrap_interval(
         return None
     if np.all(sample == sample[0]):  # no spread: the interval is the value itself
         return float(sample[0]), float(sample[0])
+    from scipy import stats
+
     function = _iqm_statistic if statistic == "iqm" else np.median
     result = stats.bootstrap((sample,), function, confidence_level=confidence, n_resamples=resamples,
                              method="percentile", vectorized=True, rng=np.random.default_rng(seed))

@@ -382,12 +382,18 @@ def start_sweep(store: Path, *args: object) -> subprocess.Popen:
                             start_new_session=True)
 
 
-def wait_for_study(url: str) -> str:
+def wait_for_study(url: str, sweep: subprocess.Popen) -> str:
+    """The name of the study the sweep makes in `url` (the sweep's own words if it ends first)."""
     storage = optuna.storages.RDBStorage(url)
     deadline = time.time() + 120
     while time.time() < deadline and not optuna.get_all_study_summaries(storage):
+        if sweep.poll() is not None:
+            summaries = optuna.get_all_study_summaries(storage)
+            assert summaries, f"the sweep ended (exit {sweep.returncode}) with no study: {sweep.communicate()}"
         time.sleep(0.2)
-    (study_summary,) = optuna.get_all_study_summaries(storage)
+    summaries = optuna.get_all_study_summaries(storage)
+    assert summaries, f"no study in {url} after 120 s"
+    (study_summary,) = summaries
     return study_summary.study_name
 
 
@@ -407,7 +413,7 @@ def test_tiny_sweep_on_postgresql_joined_by_a_second_machine(tmp_path: Path, pos
     config = tiny_config(tmp_path, trials=60, configurations=6)
     first, second = tmp_path / "machine-a", tmp_path / "machine-b"
     sweep = start_sweep(first, "--config", config, "--storage", url, "--set", "holdout_seeds=[1000, 1001]")
-    name = wait_for_study(url)
+    name = wait_for_study(url, sweep)
     joined = cli(second, "sweep", "--join", name, "--storage", url)
     _, stderr = sweep.communicate(timeout=600)
     assert sweep.returncode == 0, stderr
@@ -438,7 +444,7 @@ def test_a_whole_machine_killed_mid_configuration_is_retried_elsewhere(tmp_path:
     first, second = tmp_path / "machine-a", tmp_path / "machine-b"
     sweep = start_sweep(first, "--config", config, "--storage", url, "--set", "holdout_seeds=[]",
                         "--set", "heartbeat_seconds=1", "--set", "stale_seconds=4")
-    name = wait_for_study(url)
+    name = wait_for_study(url, sweep)
     join = start_sweep(second, "--join", name, "--storage", url)
     deadline = time.time() + 120
     while time.time() < deadline and not list(second.glob("train-ac/*/run.json")):

@@ -4,6 +4,7 @@ journal mended, outages waited out, probes that write nothing."""
 from __future__ import annotations
 
 import errno
+import socket
 import json
 import threading
 import time
@@ -18,8 +19,10 @@ from segctl.commands.sweep_storage import (
     CONNECT_TIMEOUT_S,
     StorageOutage,
     patient,
+    permanent,
     probe_storage,
     repair_journal,
+    transient,
 )
 from segctl.commands.sweep_worker import (
     fresh_draw_sampler,
@@ -225,3 +228,32 @@ def test_a_worker_that_asked_one_too_many_waits_for_the_others() -> None:
     study.tell(other, 1.0)
     worker.join(timeout=5.0)
     assert ended == [None]
+
+
+def test_a_server_that_accepts_and_never_answers_is_named_within_ten_seconds() -> None:
+    with socket.create_server(("127.0.0.1", 0)) as silent:  # listens; the kernel accepts; nobody speaks
+        port = silent.getsockname()[1]
+        started = time.perf_counter()
+        with pytest.raises(InputError, match=f"cannot use the storage postgresql://nobody@127.0.0.1:{port}/none"):
+            probe_storage(f"postgresql://nobody@127.0.0.1:{port}/none")
+        assert time.perf_counter() - started < 10
+
+
+def test_a_read_only_database_ends_at_once_naming_the_storage(tmp_path: Path) -> None:
+    """sqlite reports a read-only file as an OperationalError, like a busy one: it is not waited for."""
+    database = tmp_path / "study.db"
+    optuna.create_study(study_name="s", storage=f"sqlite:///{database}")
+    read_only = f"sqlite:///file:{database}?mode=ro&uri=true"
+    storage = patient(lambda: optuna.storages.RDBStorage(read_only), read_only, patience=60.0)
+    started = time.perf_counter()
+    with pytest.raises(StorageOutage, match=r"cannot use the storage sqlite:///file:.*readonly database"):
+        storage.create_new_study([optuna.study.StudyDirection.MINIMIZE], "another")
+    assert time.perf_counter() - started < 5
+    assert storage.get_all_studies()[0].study_name == "s"  # reading it still works
+
+
+def test_a_missing_database_file_or_a_read_only_folder_is_refused_by_the_probe(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="no study database"):
+        probe_storage(f"sqlite:///{tmp_path / 'none.db'}", must_hold_studies=True)
+    assert permanent(OSError(errno.EROFS, "Read-only file system")) is not None and not transient(OSError(errno.EROFS, "x"))
+    assert permanent(KeyError("Record does not exist.")) is None  # Optuna's own: a missing study, not a fault

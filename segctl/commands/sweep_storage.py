@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import errno
 import json
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -27,7 +28,8 @@ from typing import Any
 from segctl.errors import InputError, RunFailed, shorten
 
 JOURNAL = "journal.log"
-CONNECT_TIMEOUT_S = 8
+CONNECT_TIMEOUT_S = 5
+"""A database silent this long is refused: with the command's start, the user hears within 10 s."""
 JOURNAL_LINE_START = b'{"op_code":'
 """How Optuna's journal writes every operation (json.dumps of a dict whose first key is op_code)."""
 
@@ -74,6 +76,9 @@ def probe_storage(url: str, must_hold_studies: bool = False) -> None:
             raise InputError(f"no study database at {redacted(url)} (the file {database} does not exist)")
         if not database.parent.is_dir():
             raise InputError(f"cannot use the storage {redacted(url)}: the folder {database.parent} does not exist")
+        if not must_hold_studies and not os.access(database if database.is_file() else database.parent, os.W_OK):
+            raise InputError(f"cannot use the storage {redacted(url)}: "
+                             f"{database if database.is_file() else database.parent} is read-only")
         if not database.is_file():
             return  # Optuna creates it when the sweep starts
     try:
@@ -121,13 +126,43 @@ def open_storage(spec: dict[str, Any]) -> Any:
 
 
 class StorageOutage(RunFailed):
-    """The storage did not answer within the patience; the message names it and the last error."""
+    """The storage did not answer within the patience, or refused with a fault no wait mends (a
+    read-only file, a missing database): the message names it and the error."""
+
+
+PERMANENT = ("readonly database", "read-only file system", "unable to open database file", "permission denied",
+             "file is not a database", "disk image is malformed", "does not exist", "authentication failed",
+             "no such table")
+"""What a database says of a fault that waiting does not mend (sqlite's and PostgreSQL's words): a
+read-only file, a missing database or folder, refused rights, a damaged file."""
+
+
+def permanent(error: BaseException) -> BaseException | None:
+    """The error (or one it was raised from) in which a database or the file system reports a fault no
+    retry can mend; None if there is none (Optuna's own KeyErrors, a missing study or trial, are not)."""
+    import sqlite3
+
+    import sqlalchemy.exc
+
+    seen: BaseException | None = error
+    while seen is not None:
+        if isinstance(seen, OSError) and seen.errno in (errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOENT):
+            return seen
+        from_database = isinstance(seen, (sqlalchemy.exc.DBAPIError, sqlite3.Error)) or (
+            type(seen).__module__.startswith("psycopg"))
+        if from_database and any(words in str(seen).lower() for words in PERMANENT):
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
 
 
 def transient(error: BaseException) -> bool:
-    """Whether an error (or one it was raised from) says the storage is unreachable for now."""
+    """Whether an error (or one it was raised from) says the storage is unreachable for now: a
+    permanent fault (`permanent`) never is, though sqlite reports both as OperationalError."""
     import sqlalchemy.exc
 
+    if permanent(error) is not None:
+        return False
     seen: BaseException | None = error
     while seen is not None:
         if isinstance(seen, (sqlalchemy.exc.OperationalError, sqlalchemy.exc.InterfaceError,
@@ -175,6 +210,9 @@ def retry(function: Callable[..., Any], name: str, patience: float) -> Callable[
                 try:
                     return function(*args, **kwargs)
                 except Exception as error:
+                    fault = permanent(error)
+                    if fault is not None:
+                        raise StorageOutage(f"cannot use the storage {name}: {_reason(fault)}") from None
                     if not transient(error):
                         raise
                     if time.monotonic() + delay > deadline:
