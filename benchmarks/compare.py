@@ -326,11 +326,13 @@ def machine_info() -> dict[str, Any]:
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
 
 
+PAGE = Path("docs") / "peers.md"
+"""The page whose comparison tables --readme rewrites, between these markers."""
 README_START, README_END = "<!-- compare-table-start -->", "<!-- compare-table-end -->"
 
 
 def readme_section(rows: list[dict[str, Any]], finished: int, jobs: int, cpu_hours: float) -> str:
-    """The README's comparison tables and per-task verdicts, from the results (printed by --readme)."""
+    """docs/peers.md's comparison tables and per-task verdicts, from the results (printed by --readme)."""
     progress = f"all {jobs} jobs" if finished == jobs else f"{finished} of {jobs} jobs so far"
     lines = [f"Measured: {progress}, {cpu_hours:.1f} CPU-hours.", ""]
     for task in dict.fromkeys(r["task"] for r in rows):
@@ -404,7 +406,7 @@ def write_outputs(args: argparse.Namespace, jobs: list[Job], finished: dict[tupl
     (args.out / "results.md").write_text(text)
     if args.readme:
         section = readme_section(rows, len(results), len(jobs), cpu_hours)
-        readme = REPO / "README.md"
+        readme = REPO / PAGE
         before, rest = readme.read_text().split(README_START, 1)
         _, after = rest.split(README_END, 1)
         readme.write_text(f"{before}{README_START}\n{section}\n{README_END}{after}")
@@ -428,7 +430,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "out")
     parser.add_argument("--fresh", action="store_true", help="forget the finished jobs in --out/partial.jsonl")
     parser.add_argument("--readme", action="store_true",
-                        help="write the README's comparison tables (between its compare-table markers) at the end")
+                        help="write docs/peers.md's comparison tables (between its compare-table markers) at the end")
     parser.add_argument("--report-only", action="store_true", help="write the outputs from partial.jsonl, run nothing")
     args = parser.parse_args()
     if args.fresh and args.report_only:

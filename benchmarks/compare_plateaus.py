@@ -4,7 +4,7 @@ three quarters of its evaluations against the best in the last quarter, per run.
     .venv/bin/python benchmarks/compare_plateaus.py [benchmarks/results/compare/partial.jsonl] [--task link]
 
 A run that is still improving has a clearly lower best in its last quarter; one that has
-stopped has about the same or a higher one. The README's comparison quotes these figures for
+stopped has about the same or a higher one. docs/peers.md's comparison quotes these figures for
 the deep-RL peers on link-only, the task where none balanced for good.
 """
 

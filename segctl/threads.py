@@ -7,13 +7,10 @@ the environment for spawned processes, and in torch directly where torch is alre
 MKL's and OpenMP's dynamic choice of threads is switched off: it can change the summation order under
 load. MKL runs in its conditional-numerical-reproducibility mode (MKL_CBWR=AUTO: the same code path
 whatever the alignment of the arrays): without it the float32 auto-encoder's reconstruction once
-differed in the fifth digit between two processes with the same weights and data (a busy CI machine;
-the asinh inverse amplifies float32's last bits), and on this machine AUTO gives the same weights
-as before, bit for bit (sae-wide.toml, 20 fine-tuning iterations).
-OpenMP threads wait passively (sleep rather than spin between parallel regions): measured on 2
-cores, `train-sae --config configs/sae-wide.toml` took 12.1 s alone and 47.5 s beside two busy
-processes with spinning threads, 14.8 s and 27.0 s with passive ones. Set OMP_WAIT_POLICY=ACTIVE
-for the last 20 % on a machine that does nothing else.
+differed between two processes with the same weights and data on a busy machine.
+OpenMP threads wait passively (sleep rather than spin between parallel regions): spinning threads
+beside busy processes made train-sae several times slower (docs/speed.md has the figures). Set
+OMP_WAIT_POLICY=ACTIVE for the last few per cent on a machine that does nothing else.
 """
 
 from __future__ import annotations

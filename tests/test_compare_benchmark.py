@@ -92,9 +92,9 @@ def committed_results() -> list[Path]:
 
 
 @pytest.mark.skipif(not committed_results(), reason="no committed comparison results yet")
-def test_readme_quotes_the_committed_results() -> None:
-    """README quotes, per task, the method with the fewest trials to balance and its figure, as committed."""
-    readme = (REPO / "README.md").read_text()
+def test_the_peers_page_quotes_the_committed_results() -> None:
+    """docs/peers.md quotes, per task, the method with the fewest trials to balance and its figure, as committed."""
+    readme = (REPO / "docs" / "peers.md").read_text()
     for path in committed_results():
         results = json.loads(path.read_text())
         for task in dict.fromkeys(r["task"] for r in results["rows"]):
@@ -104,7 +104,7 @@ def test_readme_quotes_the_committed_results() -> None:
                 continue
             fewest = min(r["trials_to_balance"] for r in measured)
             quoted = re.search(rf"<!-- {task}-fewest-trials -->\s*`([\w-]+)`, median ([\d.]+) trials?", readme)
-            assert quoted, f"README does not say which method balances {task} in the fewest trials"
+            assert quoted, f"docs/peers.md does not say which method balances {task} in the fewest trials"
             assert quoted.group(1) in {r["method"] for r in measured if r["trials_to_balance"] == fewest}
             assert float(quoted.group(2)) == pytest.approx(fewest)
 

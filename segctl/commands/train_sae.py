@@ -32,7 +32,7 @@ def against_pca3(mse: float, pca3_mse: float) -> str:
     if mse <= pca3_mse:
         return f"{pca3_mse / max(mse, 1e-300):.3g}x below PCA-3's validation error"
     return (f"{mse / max(pca3_mse, 1e-300):.3g}x PCA-3's validation error: the code learned from these data does not "
-            "carry over to the validation data (README, 'The stacked auto-encoder')")
+            "carry over to the validation data (docs/sae.md)")
 
 
 CHECKPOINT = "checkpoint.pt"

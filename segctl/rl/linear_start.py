@@ -18,12 +18,11 @@ How mbac uses it (when, and how a real trial tests it) is in rl/learners/mbac.py
 
 Why: on the link-only task with one input memory, Algorithm 1's exploration gradient can settle
 on a rolling equilibrium (the link leaning, the wheel rolling at a held input) that costs little
-a step but 2-3x the LQR's return over a trial, while a linear feedback of the same inputs reaches
-1.03x, and mbac-link-memory.toml's own 30 x 30 x 7 grid holds it (as centre values) at 1.07x. The
-learned model and the critic reproduce the equilibrium (seed 7: imagined return -27.1, real
--27.6), and even the discounted objective prefers leaving it (gamma 0.97: -0.78 against -1.06):
-it is a local optimum of the actor, which a search over a small global class in the model can
-step over (README, "Learning from imagined trials", item 11, has what it gained and lost).
+a step but much over a trial, while a linear feedback of the same inputs regulates, and the
+preset's own grid can hold it as centre values. The learned model and the critic reproduce the
+equilibrium, and even the discounted objective prefers leaving it: it is a local optimum of the
+actor, which a search over a small global class in the model can step over (the figures, and
+what it gained and lost: docs/mbac.md, item 11).
 """
 
 from __future__ import annotations

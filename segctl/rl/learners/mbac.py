@@ -8,7 +8,7 @@ After every real trial (which learns as Algorithm 1 does):
 2. `imagined_trials` trials run in the model, from the task's start state or (a fraction
    `visited_starts` of them) from a state of the last real trial (the model's input filters as
    they were there; the learner's own `input_memory` at zero, as at any trial's start: resuming
-   it too was measured and not kept, README "Learning from imagined trials"), with Algorithm 1's own
+   it too was measured and not kept: docs/mbac.md), with Algorithm 1's own
    updates and exploration; each is cut where the model leaves its trust box. The reward
    is the task's reward of the predicted observation: without an encoder it is a known
    function of what the model predicts, so no reward model is needed.
@@ -23,11 +23,9 @@ compiled trial without the network.
 Why Algorithm 1's updates rather than MLAC's actor in imagination: imagined trials are
 cheap, so the plain exploration gradient, which needs many trials but no model gradient,
 is affordable, and the same updates run in real and imagined trials (one kernel). MLAC's
-actor through this model is `imagined_actor = "lookahead"` (rl/model_lookahead.py): on
-mbac-link-memory.toml's tuning seeds 0-2 it balances as early (median trial 4-5) but ends
-at 5.4-6.4x the LQR's return against the exploration actor's 1.33x (actor rates 0.005 and
-0.015; 0.05 balances 1 of 3), at 2.6x the seconds: its direction is only as good as the
-critic's slope, which Algorithm 1's actor never reads.
+actor through this model is `imagined_actor = "lookahead"` (rl/model_lookahead.py): its
+direction is only as good as the critic's slope, which Algorithm 1's actor never reads
+(what it reached on the tuning seeds: docs/mbac.md).
 
 With `linear_start`, after each real trial's imagined trials a saturated linear feedback of the
 observation and input memory is searched in the model (Nelder-Mead on its imagined greedy
@@ -35,9 +33,9 @@ return, rl/linear_start.py) and replaces the actor, as its value at each centre,
 rates it above the actor; only once a real trial has held the link upright for a while, so the
 model has seen balancing; the next real trial tests each design before the policy may take it.
 With `linear_upright` the designs use a second least-squares model of the upright transitions
-only (mbac-link-memory.toml: hold-out 1.07x the LQR's return, 1.80x with mbac's own model, 1.53x
-without designs). Why: Algorithm 1's actor can settle on a rolling equilibrium on the link-only
-task that a global search over this small class steps over (rl/linear_start.py).
+only (the full model's linear part is pulled by the falls, most of its data). Why: Algorithm 1's
+actor can settle on a rolling equilibrium on the link-only task that a global search over this
+small class steps over (rl/linear_start.py).
 
 Counting: every real trial is a trial; imagined trials cost seconds, reported as
 `imagined_trials` and `imagined_seconds` in each trial's metrics.
