@@ -15,9 +15,11 @@ import resource
 import statistics
 import tempfile
 import time
+import sys
 from pathlib import Path
 
-from common import REPO, newest, segctl  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: benchmarks.* from a script
+from benchmarks.common import REPO, newest, segctl  # noqa: E402
 
 
 def learn(runs: Path, preset: str, encoder: str, seeds: int) -> list[dict]:

@@ -17,6 +17,7 @@ import statistics
 import time
 from pathlib import Path
 
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 
 from segctl.config import TrainAcConfig, load_config

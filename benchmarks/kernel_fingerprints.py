@@ -23,7 +23,8 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from common import REPO  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: benchmarks.* from a script
+from benchmarks.common import REPO  # noqa: E402
 
 PRESET_GLOBS = ("ac-*.toml", "er-ac-*.toml", "mlac-*.toml", "mbac-*.toml")
 ENCODER_GLOB = "drl*.toml"
@@ -31,6 +32,7 @@ ENCODER_GLOB = "drl*.toml"
 FINGERPRINT = r"""
 import json, sys
 from pathlib import Path
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 from segctl.config import TrainAcConfig, load_config
 from segctl.rl.training import Trainer, build_grid, learner_settings

@@ -22,13 +22,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common import REPO  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: benchmarks.* from a script
+from benchmarks.common import REPO  # noqa: E402
 
 PRESETS = {"900": "ac-link.toml", "27,000": "ac-link-wheel.toml"}
 
 MEASURE = r"""
 import json, sys, time
 from pathlib import Path
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 from segctl.config import TrainAcConfig, load_config
 from segctl.rl.training import Trainer, learner_settings

@@ -13,13 +13,15 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
+from pathlib import Path
 
-import numpy as np
-
-from common import REPO  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: benchmarks.* from a script
+from benchmarks.common import REPO  # noqa: E402
 
 import segctl  # noqa: F401,E402  (the CPU profile before numpy's kernels are chosen)
+import numpy as np  # noqa: E402
 from segctl.config import TrainAcConfig, load_config, plant_file_overrides  # noqa: E402
 from segctl.rl.actor_critic import ActorCritic  # noqa: E402
 from segctl.rl.training import learner_settings, trial_plant  # noqa: E402

@@ -22,7 +22,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common import REPO, newest, segctl  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: benchmarks.* from a script
+from benchmarks.common import REPO, newest, segctl  # noqa: E402
 
 PRESETS = ("mbac-link-wheel.toml", "mbac-full.toml", "mbac-link-memory.toml")
 REALISTIC = [f"plant.{key}={value}" for key, value in (

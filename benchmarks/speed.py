@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 from numba import njit
 

@@ -16,6 +16,7 @@ import json
 import sys
 from pathlib import Path
 
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]

@@ -1,6 +1,6 @@
 """Can a fast auto-encoder trained on collect.toml's 20 s beat PCA-3 on the chirp? (issue 15)
 
-    .venv/bin/python benchmarks/sae_vs_pca.py          # every attempt (a few minutes)
+    .venv/bin/python benchmarks/research/sae_vs_pca.py          # every attempt (a few minutes)
 
 Trains each attempt on collect.toml's data and scores it on collect-chirp.toml's (MSE in the
 training data's standardised units, as train-sae reports it; link-angle R^2 on both), beside
@@ -19,12 +19,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from common import segctl
+from benchmarks.common import segctl  # noqa: E402
 
 from segctl.config import SaeConfig, read_toml, validate_config
 from segctl.data import training_states

@@ -1,6 +1,6 @@
 """What can a link-only policy reach that remembers its own input? The best linear feedback of (alpha, alpha_dot, h).
 
-    .venv/bin/python benchmarks/link_memory_feedback.py --poles 0.8 --json benchmarks/results/link_memory_feedback.json
+    .venv/bin/python benchmarks/research/link_memory_feedback.py --poles 0.8 --json benchmarks/results/link_memory_feedback.json
 
 The policy class: u = sat(-(k_1 alpha + k_2 alpha_dot + sum_i k_{2+i} h_i)) with the input
 memory h_{i,k+1} = rho_i h_{i,k} + (1 - rho_i) u_k, zero at the start: what a train-ac config's
@@ -12,7 +12,7 @@ reward does not weigh, can drift while the link looks balanced, so a candidate m
 task. Nelder-Mead (scipy) from `--starts` random gains per pole set, in a compiled rollout of
 segctl's simulator; the best of each set is then rolled out through segctl's one rollout path
 (rl/policy.py, the gymnasium environment) for the figure reported, and for 120 s.
-With no poles this is benchmarks/observed_feedback.py's static linear search, held.
+With no poles this is benchmarks/research/observed_feedback.py's static linear search, held.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 from numba import njit
 from scipy.optimize import minimize
@@ -33,7 +34,7 @@ from segctl.segway.angles import wrap_angle
 from segctl.segway.dynamics import INTEGRATORS, integrate_into, integrator_steps
 from segctl.segway.reward import observed_indices, quadratic_reward, weight_matrix
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @dataclass

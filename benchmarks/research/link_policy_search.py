@@ -1,6 +1,6 @@
 """How good can a link-only policy be? CMA-ES over a nonlinear static feedback of (alpha, alpha_dot).
 
-    .venv/bin/python benchmarks/link_policy_search.py --restarts 3 --generations 1500
+    .venv/bin/python benchmarks/research/link_policy_search.py --restarts 3 --generations 1500
 
 The policy class: u = sat(sum_ij w_ij phi_ij(alpha, alpha_dot)), segctl's own normalised,
 tapered RBF actor on a 9 x 9 grid over alpha in [-0.8, 0.8] rad and alpha_dot in [-4, 4] rad/s
@@ -25,6 +25,7 @@ import json
 import time
 from pathlib import Path
 
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 
 from segctl.config import TrainAcConfig, load_config
@@ -33,7 +34,7 @@ from segctl.rl.policy import lqr_return
 from segctl.rl.training import learner_settings
 from segctl.segway.angles import wrap_angle
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 GRID = ["features.counts=[9,9]", "features.ranges=[[-0.8,0.8],[-4.0,4.0]]", 'features.widths="auto"',
         "features.active=5"]
 

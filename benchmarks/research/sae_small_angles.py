@@ -1,6 +1,6 @@
 """Issue 24: does the learner's code keep the link angle where it is small?
 
-    .venv/bin/python benchmarks/sae_small_angles.py
+    .venv/bin/python benchmarks/research/sae_small_angles.py
 
 Collects collect-wide.toml (training) and collect-chirp.toml (validation, thesis Section 4.2)
 through the real CLI, trains sae-wide.toml as shipped and as it was before the asinh transform
@@ -18,7 +18,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common import REPO, newest, segctl  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root: benchmarks.* from a script
+from benchmarks.common import REPO, newest, segctl  # noqa: E402
 
 VARIANTS = {
     "sae-wide.toml (asinh transform, alpha weight 4, 80 iterations)": [],

@@ -1,9 +1,9 @@
 """The thesis's Tables 4.1 to 4.3, rerun: every structure with its listed iterations, on
 collect.toml's data, its final error beside the thesis's.
 
-    .venv/bin/python benchmarks/sae_tables.py                  # every row (hours on 2 cores)
-    .venv/bin/python benchmarks/sae_tables.py --rows 4-3-4 800 # some rows
-    .venv/bin/python benchmarks/sae_tables.py --report         # the table from what is done
+    .venv/bin/python benchmarks/research/sae_tables.py                  # every row (hours on 2 cores)
+    .venv/bin/python benchmarks/research/sae_tables.py --rows 4-3-4 800 # some rows
+    .venv/bin/python benchmarks/research/sae_tables.py --report         # the table from what is done
 
 Each row is sae-thesis.toml (sigmoid hidden units, raw unnormalised states, full-batch
 gradient descent, learning rate 1e-4 as in Table 4.4) with the row's layers and
@@ -34,12 +34,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from common import newest, segctl
-
-# (label, tables, encoder layers, pretraining iterations, fine-tuning iterations, thesis final error)
+from benchmarks.common import newest, segctl  # noqa: E402
 ROWS: list[tuple[str, str, list[int], list[int], int, float]] = [
     ("4-3-4", "4.1", [4, 3], [130], 200, 0.67629),
     ("4-50-100-3", "4.1, 4.2", [4, 50, 100, 3], [120, 200, 150], 200, 56.5727),

@@ -1,6 +1,6 @@
 """How good can a policy of the observed variables be? The best saturated linear feedback on them.
 
-    .venv/bin/python benchmarks/observed_feedback.py configs/ac-link.toml
+    .venv/bin/python benchmarks/research/observed_feedback.py configs/ac-link.toml
 
 The LQR reference of `segctl evaluate` (and of every "return ratio") is designed on the
 reward's own weights but feeds back every state the dynamics need: for the link-only
@@ -16,10 +16,11 @@ import argparse
 import sys
 from pathlib import Path
 
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 from scipy.optimize import minimize
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 from segctl.config import TrainAcConfig, read_toml, validate_config  # noqa: E402
