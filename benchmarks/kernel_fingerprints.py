@@ -39,7 +39,7 @@ from segctl.rl.training import Trainer, build_grid, learner_settings
 preset, encoder, runs = sys.argv[1], sys.argv[2], sys.argv[3]
 config = load_config(TrainAcConfig, Path(preset), ["seed=0"])
 if encoder:
-    from segctl.commands.common import usable_run
+    from segctl.run_inputs import usable_run
     from segctl.encoder import load_encoder
     arrays, ranges = load_encoder(usable_run(Path(runs), encoder, "train-sae"), config)
     settings = learner_settings(config, arrays, build_grid(config, ranges))

@@ -38,7 +38,7 @@ def train_one(preset: str, overrides: list[str], seed: int, encoder: str | None 
               hold: float | None = None) -> dict[str, Any]:
     config = validate_config(TrainAcConfig, apply_overrides(read_toml(Path(preset)), overrides + [f"seed={seed}"]))
     if encoder:  # Algorithm 3: the frozen encoder of a train-sae run in the store ($SEGCTL_RUNS_DIR or ./runs)
-        from segctl.commands.common import usable_run
+        from segctl.run_inputs import usable_run
         from segctl.encoder import load_encoder
         from segctl.rl.training import build_grid
         from segctl.runs import runs_root
@@ -118,7 +118,7 @@ def main() -> None:
         print(f"  learning seconds to the first balanced trial: median {statistics.median(to_balance):.1f}, "
               f"largest {to_balance[-1]:.1f} (jobs={args.jobs})")
     if args.encoder:  # name the run the reference meant, so the figures stay attributable
-        from segctl.commands.common import usable_run
+        from segctl.run_inputs import usable_run
         from segctl.runs import runs_root
 
         args.encoder = usable_run(runs_root(), args.encoder, "train-sae").id

@@ -125,7 +125,7 @@ def test_corrupt_model_file_gives_a_clear_error(segctl, runs_dir: Path, collecte
 
 
 def test_validation_verdict_against_pca3() -> None:
-    from segctl.commands.train_sae import against_pca3
+    from segctl.jobs.train_sae import against_pca3
 
     assert against_pca3(0.105, 0.0191).startswith("5.5x PCA-3's validation error: the code learned from these data does not")
     assert against_pca3(0.000226, 0.00155) == "6.86x below PCA-3's validation error"

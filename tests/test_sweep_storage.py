@@ -14,8 +14,8 @@ import optuna
 import pytest
 from optuna.storages.journal import JournalFileBackend
 
-from segctl.commands.sweep import gone_from_this_host, gone_or_unclaimed, requeue_dead_trials
-from segctl.commands.sweep_storage import (
+from segctl.sweep.supervision import gone_from_this_host, gone_or_unclaimed, requeue_dead_trials
+from segctl.sweep.storage import (
     CONNECT_TIMEOUT_S,
     StorageOutage,
     patient,
@@ -24,14 +24,8 @@ from segctl.commands.sweep_storage import (
     repair_journal,
     transient,
 )
-from segctl.commands.sweep_worker import (
-    fresh_draw_sampler,
-    next_trial,
-    repeated,
-    suggest,
-    trial_seed,
-    worker_id,
-)
+from segctl.sweep.sampler import fresh_draw_sampler, repeated, suggest, trial_seed
+from segctl.sweep.workers import next_trial, worker_id
 from segctl.config import SweepConfig
 from segctl.errors import InputError
 

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
+from segctl import cpu_profile as _cpu_profile  # noqa: F401  (first: its CPU profile is set before numpy loads)
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]

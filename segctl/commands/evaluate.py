@@ -12,23 +12,24 @@ from __future__ import annotations
 
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from segctl.commands.common import data_file, require_completed, usable_run
 from segctl.config import (
     EvaluateConfig,
+    SaeConfig,
     SaeEvaluateConfig,
     TrainAcConfig,
     load_config,
     validate_config,
 )
+from segctl.data import training_states
 from segctl.errors import InputError
-from segctl.files import write_h5_atomic
+from segctl.files import path_exists, write_h5_atomic, write_npy_atomic
+from segctl.progress import progress_bar
 from segctl.rl.actor_critic import balanced
 from segctl.rl.mlp_policy import MLP_POLICY_FILE, load_mlp_policy
-from segctl.progress import progress_bar
 from segctl.rl.policy import (
     ObserverLqrPolicy,
     Policy,
@@ -38,10 +39,14 @@ from segctl.rl.policy import (
     lqr_baseline,
     rollout,
 )
+from segctl.run_inputs import data_file, require_completed, usable_run
 from segctl.runner import Context, Plan
 from segctl.runs import Run
 from segctl.segway.angles import wrap_angle
 from segctl.segway.env import SegwayEnv
+
+if TYPE_CHECKING:
+    from segctl.sae.model import StackedAutoencoder
 
 
 def prepare(
@@ -56,8 +61,6 @@ def prepare(
     target = usable_run(context.root, reference, ("train-ac", "train-sae") if reference != "latest" else "train-ac")
     require_completed(target)
     if target.command == "train-sae":
-        from segctl.commands.evaluate_sae import load_inputs, run_evaluate_sae
-
         if data is None:
             raise InputError("evaluating a train-sae run needs --data <collect run>")
         config = load_config(SaeEvaluateConfig, config_path, overrides, seed)
@@ -193,3 +196,46 @@ def evaluation_summary(rows: list[dict[str, Any]], horizon: float) -> dict[str, 
         summary[f"{name}_drift_wheel_rate"] = float(np.median([r[f"{name}_drift_wheel_rate"] for r in rows]))
         summary[f"{name}_drift_wheel_angle"] = float(np.median([r[f"{name}_drift_wheel_angle"] for r in rows]))
     return summary
+
+
+def load_inputs(model_run: Run, data_path: Path, max_bytes: float) -> tuple[StackedAutoencoder, np.ndarray, np.ndarray]:
+    """A train-sae run's model, the data to evaluate on and the model's training data (InputError if unusable)."""
+    from segctl.sae.model import load_model  # torch: only for a train-sae run
+
+    model, description = load_model(model_run.path)
+    sae_config = validate_config(SaeConfig, model_run.config())
+    return model, training_states(data_path, None, max_bytes), _training_states_of(model_run, description, sae_config, max_bytes)
+
+
+def run_evaluate_sae(
+    config: SaeEvaluateConfig, run: Run, model: StackedAutoencoder, states: np.ndarray, train_states: np.ndarray
+) -> dict[str, Any]:
+    """`segctl evaluate <train-sae run> --data <collect run>`: reconstruction on other data (Section 4.2)
+    and what the code keeps of each physical variable (probe R^2), beside PCA-3."""
+    from segctl.sae.metrics import Pca, Standardiser, probe_r2, reconstruction_summary
+
+    standardiser = Standardiser.fit(train_states)
+    pca = Pca.fit(train_states)
+    figures = reconstruction_summary(model, pca, states, standardiser, "data")
+    codes = model.encode(states)
+    train_codes = model.encode(train_states)
+    summary: dict[str, Any] = {
+        "mse": figures["data_mse"],
+        "pca3_mse": figures["pca3_data_mse"],
+        "per_variable": figures["data_per_variable"],
+        "pca3_per_variable": figures["pca3_data_per_variable"],
+        "probe_r2": probe_r2(train_codes, train_states, codes, states, config.probe_degree),
+        "samples": len(states),
+    }
+    write_npy_atomic(run.artifact("codes.npy"), codes)
+    write_npy_atomic(run.artifact("reconstruction.npy"), model.reconstruct(states))
+    run.log_metrics({"mse": summary["mse"], "pca3_mse": summary["pca3_mse"], **{f"probe_r2_{k}": v for k, v in summary["probe_r2"].items()}})
+    return summary
+
+
+def _training_states_of(model_run: Run, description: dict[str, Any], config: SaeConfig, max_bytes: float) -> np.ndarray:
+    """The data the model was trained on (recorded in model.json), for the baseline and the probe."""
+    path = description.get("training_data")
+    if not isinstance(path, str) or not path_exists(Path(path)):
+        raise InputError(f"the training data of {model_run.id} ({str(path)[:200]}) is gone: the PCA baseline and probe need it")
+    return training_states(Path(path), config.max_samples, max_bytes)

@@ -6,9 +6,9 @@ import html
 import json
 from typing import Any
 
-from segctl.commands.common import usable_run
 from segctl.config import ReportConfig
 from segctl.files import write_text_atomic
+from segctl.report.evaluation_figures import evaluate_figures
 from segctl.report.figures import (
     Figure,
     algorithm_curve_figure,
@@ -21,8 +21,8 @@ from segctl.report.figures import (
     train_ac_figures,
     train_sae_figures,
 )
-from segctl.report.evaluation_figures import evaluate_figures
 from segctl.report.sweep_figures import sweep_figures
+from segctl.run_inputs import usable_run
 from segctl.runner import Context, Plan
 from segctl.runs import Run, display_status
 

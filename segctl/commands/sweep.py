@@ -1,6 +1,6 @@
 """`segctl sweep`: a multi-objective search over a train-ac preset, on Optuna (thesis Chapter 6).
 
-The sweep run supervises `workers` worker processes (segctl/commands/sweep_worker.py) that
+The sweep run supervises `workers` worker processes (segctl/sweep/workers.py) that
 share one Optuna study: a journal file in the run directory, or `--storage URL` (a database
 other machines join with `segctl sweep --join <study> --storage URL`). When the study holds
 `trials` configurations, the Pareto front (the best one, for one objective) is rerun on the
@@ -18,40 +18,11 @@ interrupted. Storage outages are waited out for `storage_patience_seconds`.
 from __future__ import annotations
 
 import multiprocessing
-import os
 import time
 from functools import partial
 from pathlib import Path
 from typing import Any
 
-from segctl.commands.common import data_file, require_completed, usable_run
-from segctl.commands.sweep_results import (
-    front,
-    holdout_attr,
-    sweep_summary,
-    write_trials_csv,
-)
-from segctl.commands.sweep_storage import (
-    JOURNAL,
-    load_study,
-    open_storage,
-    probe_storage,
-    redacted,
-    repair_journal,
-    storage_spec,
-)
-from segctl.commands.sweep_worker import (
-    CONFIGURATIONS_FAIL,
-    SEEDS_ATTR,
-    STORE_FAULT,
-    WORKER_ATTR,
-    WorkerSpec,
-    failing_configurations,
-    run_seed,
-    toml_value,
-    worker_id,
-    worker_process,
-)
 from segctl.config import (
     Choices,
     SaeConfig,
@@ -62,11 +33,40 @@ from segctl.config import (
     read_toml,
     validate_config,
 )
-from segctl.errors import InputError, RunFailed, SegctlError, StoreError
+from segctl.errors import InputError
 from segctl.files import path_exists, read_json, write_json_atomic
+from segctl.run_inputs import data_file, require_completed, usable_run
 from segctl.runner import Context, Plan, opened_for_resume, refuse_completed
-from segctl.runs import Run, is_stale, iter_run_dirs, load_run_info, process_alive
-from segctl.threads import cores_per_process, limited_threads
+from segctl.runs import Run, is_stale, iter_run_dirs, load_run_info
+from segctl.sweep.results import (
+    front,
+    holdout_attr,
+    sweep_summary,
+    write_trials_csv,
+)
+from segctl.sweep.sampler import toml_value
+from segctl.sweep.storage import (
+    JOURNAL,
+    load_study,
+    open_storage,
+    probe_storage,
+    redacted,
+    repair_journal,
+    storage_spec,
+)
+from segctl.sweep.supervision import (
+    gone_or_unclaimed,
+    requeue_dead_trials,
+    supervise,
+    threads_per_worker,
+)
+from segctl.sweep.workers import (
+    SEEDS_ATTR,
+    WORKER_ATTR,
+    WorkerSpec,
+    run_seed,
+)
+from segctl.threads import limited_threads
 
 STUDY_ATTR = "segctl_sweep"
 MAX_WORKERS = 64
@@ -116,8 +116,7 @@ def checked_base(config: SweepConfig, context: Context, base: dict[str, Any] | N
 
 def check_base_prepares(config: SweepConfig, context: Context, base: dict[str, Any], encoder_run: str | None) -> None:
     """InputError unless the command accepts the base with the sweep's `set` (it is prepared, not run)."""
-    from segctl.commands import train_ac, train_sae
-
+    from segctl.jobs import train_ac, train_sae
     from segctl.memory import check_memory
 
     try:
@@ -230,122 +229,6 @@ def study_storage(config: SweepConfig, storage: str | None, run: Run) -> dict[st
                         config.storage_patience_seconds)
 
 
-def threads_per_worker(workers: int) -> int:
-    """The cores shared among the workers: never workers x all the cores."""
-    return cores_per_process(workers)
-
-
-def requeue_dead_trials(study: Any, dead: Any) -> int:
-    """Fail and queue again the running trials whose worker (`host:pid`) `dead(worker)` says is gone."""
-    from optuna.trial import TrialState
-
-    count = 0
-    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        if not dead(str(trial.user_attrs.get(WORKER_ATTR, ""))):
-            continue
-        study.tell(trial.number, state=TrialState.FAIL)
-        study.enqueue_trial(trial.params, user_attrs={"retry_of": trial.number}, skip_if_exists=False)
-        count += 1
-    return count
-
-
-def gone_from_this_host(worker: str) -> bool:
-    """A worker of this machine whose process no longer exists (another machine's is not ours to
-    judge, even under the same host name)."""
-    _, _, pid = worker.rpartition(":")
-    return pid.isdigit() and worker == worker_id(int(pid)) and not process_alive(int(pid))
-
-
-def gone_or_unclaimed(worker: str) -> bool:
-    """At a resume: `gone_from_this_host`, or a running trial no worker claimed (its worker was killed
-    between asking for it and naming itself). Left running, such a trial would count as taken forever
-    and the resumed workers would wait for it without end."""
-    return worker == "" or gone_from_this_host(worker)
-
-
-def _supervise(run: Run, config: SweepConfig, study: Any, specs: list[WorkerSpec]) -> set[str]:
-    """Run the workers to the end, replacing any that dies; Ctrl-C stops them all. The workers it ran."""
-    from optuna.trial import TrialState
-
-    from segctl.progress import progress_bar
-
-    context = multiprocessing.get_context("spawn")  # a fresh interpreter: no inherited locks or engines
-    processes: dict[int, Any] = {}
-    started: set[str] = set()  # every worker this supervisor ran: only their trials are its to requeue
-    replacements = 0
-
-    def start(spec: WorkerSpec) -> None:
-        process = context.Process(target=worker_process, args=(spec,), daemon=False)
-        with limited_threads(spec.threads):  # the spawned interpreter reads these before it imports torch
-            process.start()
-        processes[spec.index] = (process, spec)
-        started.add(worker_id(process.pid))
-
-    def dead_worker(worker: str) -> bool:
-        alive = {worker_id(p.pid) for p, _ in processes.values() if p.is_alive()}
-        return worker in started and worker not in alive
-
-    for spec in specs:
-        start(spec)
-    try:
-        with progress_bar("sweep", config.trials) as advance:
-            shown = 0
-            while processes:
-                time.sleep(0.5)
-                for index, (process, spec) in list(processes.items()):
-                    if process.is_alive():
-                        continue
-                    del processes[index]
-                    if process.exitcode == CONFIGURATIONS_FAIL:
-                        raise RunFailed(failing_configurations(study))
-                    if process.exitcode == STORE_FAULT:  # a full disk: retrying would only fail again
-                        requeue_quietly(study, dead_worker)
-                        raise StoreError("a sweep worker could not write its runs or the study (its message is above); "
-                                         "free space and run the same command again to continue")
-                    if process.exitcode != 0:  # killed or failed mid-configuration: its trial goes again
-                        requeue_dead_trials(study, dead_worker)
-                        replacements += 1
-                        if replacements > 3 * len(specs):
-                            raise RunFailed(f"sweep workers keep dying (exit code {process.exitcode}); see their runs")
-                        start(spec)
-                complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
-                if complete > shown:
-                    advance(status=f"{complete} configurations done", steps=complete - shown)
-                    shown = complete
-    finally:
-        if processes:  # interrupted: stop the workers (one signal each), their trials go again
-            _stop(process for process, _ in processes.values())
-            requeue_quietly(study, dead_worker)
-    return started
-
-
-def requeue_quietly(study: Any, dead: Any) -> None:
-    """requeue_dead_trials where the storage may be what failed (a full disk): a resume requeues them then."""
-    try:
-        requeue_dead_trials(study, dead)
-    except (OSError, SegctlError):
-        pass
-
-
-def _stop(workers: Any) -> None:
-    """Stop workers: Ctrl-C reached them with the supervisor (one process group), so first let
-    them end their runs as interrupted; SIGINT those that did not get it; SIGTERM as a last resort.
-    A second signal inside a worker's clean-up would only garble it."""
-    import signal
-
-    workers = list(workers)
-    for grace, action in ((3.0, None), (20.0, signal.SIGINT), (10.0, signal.SIGTERM)):
-        alive = [w for w in workers if w.is_alive()]
-        if not alive:
-            return
-        for worker in alive:
-            if action is not None:
-                os.kill(worker.pid, action)
-        deadline = time.monotonic() + grace
-        for worker in alive:
-            worker.join(timeout=max(deadline - time.monotonic(), 0.0))
-
-
 def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: str | None, storage: str | None,
               workers: int, context: Context) -> dict[str, Any]:
     import optuna
@@ -362,7 +245,7 @@ def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: 
     study.set_user_attr(STUDY_ATTR, {"config": config.model_dump(mode="json"), "base": base, "encoder_run": encoder_run})
     requeue_dead_trials(study, gone_or_unclaimed)  # a resumed sweep: what its dead workers had running goes again
     specs = [_spec(run, config, run.id, storage, base, encoder_run, context, i, workers) for i in range(workers)]
-    _supervise(run, config, study, specs)
+    supervise(run, config, study, specs)
     search_seconds = time.perf_counter() - started
     holdout_all(study, config, specs[0], workers)
     write_trials_csv(run.artifact("trials.csv"), study, config)
@@ -409,7 +292,7 @@ def run_join(config: SweepConfig, run: Run, study: str, storage: str, workers: i
     handle = load_study(study_storage(config, storage, run), study)
     write_json_atomic(run.artifact("storage.json"), {"url": redacted(storage), "joined": study})
     specs = [_spec(run, config, study, storage, base, encoder_run, context, i, workers) for i in range(workers)]
-    started = _supervise(run, config, handle, specs)  # the configurations' runs name this join run as parent
+    started = supervise(run, config, handle, specs)  # the configurations' runs name this join run as parent
     mine = [t for t in handle.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
             if t.user_attrs.get(WORKER_ATTR) in started]
     runs = [seed["run"] for t in mine for seed in t.user_attrs.get(SEEDS_ATTR, [])]

@@ -71,7 +71,7 @@ def prepare_seeds(
     jobs: int | None,
 ) -> tuple[list[Plan], int]:
     """One plan per seed and the number of worker processes; every input checked, nothing written."""
-    from segctl.commands import train_ac
+    from segctl.jobs import train_ac
 
     jobs = (os.cpu_count() or 1) if jobs is None else jobs
     if not 1 <= jobs <= 256:

@@ -7,15 +7,15 @@ import io
 from pathlib import Path
 from typing import Any
 
-from segctl.commands.sweep_worker import (
+from segctl.config import OBJECTIVES_OF, SweepConfig
+from segctl.files import write_text_atomic
+from segctl.stats import describe
+from segctl.sweep.workers import (
     OVERRIDES_ATTR,
     SEEDS_ATTR,
     WORKER_ATTR,
     penalised,
 )
-from segctl.config import OBJECTIVES_OF, SweepConfig
-from segctl.files import write_text_atomic
-from segctl.stats import describe
 
 
 def holdout_attr(number: int) -> str:

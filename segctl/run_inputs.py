@@ -1,4 +1,4 @@
-"""What several commands' `prepare` share: finding a data file, a completed run, a usable run."""
+"""A command's inputs in the run store: a data file, a completed run, a usable run."""
 
 from __future__ import annotations
 

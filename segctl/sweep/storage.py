@@ -5,7 +5,7 @@ make it safe for several processes on one machine). For many machines, any SQLAl
 Optuna's RDBStorage accepts (`postgresql://user:password@host/db`); such a storage is
 probed before a run exists (a connection only: nothing is written to it then) and must answer
 within its connect timeout. On a database every running configuration records a heartbeat
-(the worker's, sweep_worker.py), and one silent for `stale_seconds` is failed and queued again
+(the worker's, sweep/workers.py), and one silent for `stale_seconds` is failed and queued again
 (Optuna's RetryFailedTrialCallback), whichever machine notices; on one machine the sweep also
 re-queues its dead workers' trials at once.
 
@@ -100,7 +100,7 @@ def open_storage(spec: dict[str, Any]) -> Any:
 
     import optuna
 
-    # segctl's workers ask and tell and record the heartbeats themselves (sweep_worker.WorkerWatch)
+    # segctl's workers ask and tell and record the heartbeats themselves (workers.WorkerWatch)
     warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used with Study.optimize")
     patience = float(spec.get("patience_seconds", 120.0))
     if spec.get("url") is None:
