@@ -18,12 +18,16 @@ import argparse
 import dataclasses
 import json
 import statistics
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: benchmarks.* from a script
+from benchmarks.common import at_least, check_train_ac  # noqa: E402
+
+import segctl  # noqa: F401,E402  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
 import numpy as np
 
 from segctl.config import TrainAcConfig, apply_overrides, read_toml, validate_config
@@ -74,16 +78,19 @@ def lqr_return(preset: str, overrides: list[str]) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("preset")
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
-    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--seeds", type=at_least(1), default=5)
+    parser.add_argument("--first-seed", type=at_least(0), default=0, help="seeds first-seed .. first-seed + seeds - 1")
+    parser.add_argument("--jobs", type=at_least(1), default=1)
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     parser.add_argument("--json", type=Path, help="also write the results here")
     parser.add_argument("--encoder", help="a train-sae run (id or 'latest') to learn on its code (Algorithm 3)")
     parser.add_argument("--hold", type=float, help="also roll each final greedy policy out for this many seconds "
                         "and report whether it keeps |alpha| below the balance threshold after the trial's end")
     args = parser.parse_args()
+    if args.hold is not None and not 0 < args.hold <= 3600:
+        parser.error(f"--hold {args.hold}: seconds in (0, 3600]")
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    check_train_ac(args.preset, args.overrides, args.encoder, seeds[-1])  # before any worker starts
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(train_one, [args.preset] * len(seeds), [args.overrides] * len(seeds), seeds,
                                  [args.encoder] * len(seeds), [args.hold] * len(seeds)))

@@ -23,7 +23,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: benchmarks.* from a script
-from benchmarks.common import REPO, newest, segctl  # noqa: E402
+from benchmarks.common import REPO, check_train_ac, newest, segctl  # noqa: E402
 
 PRESETS = ("mbac-link-wheel.toml", "mbac-full.toml", "mbac-link-memory.toml")
 REALISTIC = [f"plant.{key}={value}" for key, value in (
@@ -162,6 +162,13 @@ def main() -> None:
     unknown = [c for c in args.conditions if c not in CONDITIONS]
     if missing or unknown or args.draws < 1:
         parser.error(f"unknown presets {missing}, conditions {unknown} or --draws {args.draws} below 1")
+    if not 0 < args.horizon <= 3600:
+        parser.error(f"--horizon {args.horizon}: seconds in (0, 3600]")
+    if args.trained is not None and not (args.trained / "train-ac").is_dir():
+        parser.error(f"--trained {args.trained}: no train-ac runs there")
+    if not args.report_only:
+        for preset in args.presets:  # what train-ac would refuse, before an hour of work
+            check_train_ac(REPO / "configs" / preset, [], seed=seeds[-1])
     args.out.mkdir(parents=True, exist_ok=True)
     partial = args.out / "partial.jsonl"
     records = load_partial(partial)

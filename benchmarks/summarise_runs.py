@@ -28,6 +28,7 @@ from segctl.rl.policy import (  # noqa: E402
     lqr_baseline,
     rollout,  # noqa: E402
 )
+from segctl.errors import SegctlError  # noqa: E402
 from segctl.runs import Run, iter_run_dirs, load_run_info  # noqa: E402
 from segctl.stats import describe  # noqa: E402
 
@@ -39,12 +40,18 @@ def main() -> None:
     args = parser.parse_args()
     groups: dict[str, list[Run]] = {}
     for path in iter_run_dirs(args.store, "train-ac"):
-        if load_run_info(path)["status"] != "completed":
+        try:
+            if load_run_info(path)["status"] != "completed":
+                continue
+            run = Run(path)
+            config = dict(run.config())
+        except SegctlError as error:  # a damaged run is named and left out, as `segctl runs list` does
+            print(f"{path.name}: left out ({error})", file=sys.stderr)
             continue
-        run = Run(path)
-        config = dict(run.config())
         config.pop("seed", None)
         groups.setdefault(json.dumps(config, sort_keys=True), []).append(run)
+    if not groups:
+        parser.error(f"{args.store} holds no completed train-ac runs")
     output = []
     for key, runs in groups.items():
         config = validate_config(TrainAcConfig, json.loads(key))

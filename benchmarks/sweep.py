@@ -9,23 +9,42 @@ tuning-seed and hold-out-seed figures (median, IQM, 95 % bootstrap CI of the IQM
 
 from __future__ import annotations
 
-import json
+import argparse
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: benchmarks.* from a script
+from benchmarks.common import refuse  # noqa: E402
+
+from segctl.errors import InputError  # noqa: E402
+from segctl.files import read_json  # noqa: E402
+
 
 def main() -> None:
-    sweep = Path(sys.argv[1])
-    summary = json.loads((sweep / "summary.json").read_text())
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweep", type=Path, help="a completed sweep run's directory (runs/sweep/<id>)")
+    sweep = parser.parse_args().sweep
+    try:
+        report(sweep)
+    except InputError as error:
+        refuse(str(error))
+    except KeyError as error:
+        refuse(f"{sweep}: a summary or run without {error} (not a completed segctl sweep?)")
+
+
+def report(sweep: Path) -> None:
+    summary = read_json(sweep / "summary.json", "sweep summary")
     store = sweep.parent.parent / "train-ac"
+    if not store.is_dir():
+        raise InputError(f"no train-ac runs beside {sweep} ({store} is missing)")
     holdout_runs = {r for m in summary["front"] if m["holdout"] for r in m["holdout"]["runs"]}
     learning = evaluation = 0.0
     runs = 0
     for path in store.iterdir():
-        info = json.loads((path / "run.json").read_text())
+        info = read_json(path / "run.json", "run record")
         if sweep.name not in info["parents"] or path.name in holdout_runs or not (path / "summary.json").exists():
             continue
-        figures = json.loads((path / "summary.json").read_text())
+        figures = read_json(path / "summary.json", "run summary")
         learning += figures["ms_per_trial"] * figures["trials"] / 1000.0
         evaluation += figures.get("evaluation_seconds", 0.0)
         runs += 1
