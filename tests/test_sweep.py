@@ -384,12 +384,19 @@ def start_sweep(store: Path, *args: object) -> subprocess.Popen:
 
 def wait_for_study(url: str, sweep: subprocess.Popen) -> str:
     """The name of the study the sweep makes in `url` (the sweep's own words if it ends first)."""
-    storage = optuna.storages.RDBStorage(url)
+    import sqlalchemy
+
+    engine = sqlalchemy.create_engine(url)  # a look only: RDBStorage would create the tables the sweep creates
     deadline = time.time() + 120
+    try:
+        while time.time() < deadline and not sqlalchemy.inspect(engine).has_table("studies"):
+            assert sweep.poll() is None, f"the sweep ended (exit {sweep.returncode}) with no study: {sweep.communicate()}"
+            time.sleep(0.2)
+    finally:
+        engine.dispose()
+    storage = optuna.storages.RDBStorage(url)
     while time.time() < deadline and not optuna.get_all_study_summaries(storage):
-        if sweep.poll() is not None:
-            summaries = optuna.get_all_study_summaries(storage)
-            assert summaries, f"the sweep ended (exit {sweep.returncode}) with no study: {sweep.communicate()}"
+        assert sweep.poll() is None, f"the sweep ended (exit {sweep.returncode}) with no study: {sweep.communicate()}"
         time.sleep(0.2)
     summaries = optuna.get_all_study_summaries(storage)
     assert summaries, f"no study in {url} after 120 s"

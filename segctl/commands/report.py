@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import html
 import json
+from pathlib import Path
 from typing import Any
 
-from segctl.config import ReportConfig
+from segctl.config import ReportConfig, TrainAcConfig, validate_config
 from segctl.files import write_text_atomic
 from segctl.report.evaluation_figures import evaluate_figures
 from segctl.report.figures import (
@@ -104,19 +105,41 @@ def _run_section(run: Run, index: int, figures: list[Figure], problems: list[str
     return "\n".join(parts)
 
 
+def _learner_row(run: Run) -> dict[str, Any]:
+    """A train-ac run in the comparison: its task, when it first balanced, its return against the LQR's."""
+    from segctl.rl.policy import lqr_return
+
+    summary = run.summary() or {}
+    config = run.config()
+    final = summary.get("final_greedy_return")
+    try:  # the LQR on the run's own reward, plant and start (as evaluate and the sweeps compare)
+        ratio = abs(final) / abs(lqr_return(validate_config(TrainAcConfig, config))) if final is not None else None
+    except Exception:  # noqa: BLE001 - a run of a learner no longer registered, an old config: no ratio, still a row
+        ratio = None
+    return {"run": run.id, "preset": _preset_name(run), "algorithm": run_algorithm(run),
+            "observed": "the code" if "--encoder" in (run.info().get("argv") or []) else ", ".join(config.get("observed") or []),
+            "status": display_status(run.info(), run.path),
+            "first_balanced_trial": summary.get("first_balanced_trial"), "return / LQR's": ratio,
+            **{k: summary.get(k) for k in ("trials", "ms_per_trial")}}
+
+
+def _preset_name(run: Run) -> str:
+    """The preset a run was started from, as its command line named it."""
+    argv = run.info().get("argv") or []
+    return Path(str(argv[argv.index("--config") + 1])).name if "--config" in argv[:-1] else "-"
+
+
 def _comparison(runs: list[Run], folder: Any) -> str:
     learners = [r for r in runs if r.command == "train-ac" and r.metrics()]
     if len(learners) < 2:
         return ""
-    parts = ["<h2>Comparison of train-ac runs</h2>", _figure_html(learning_curve_figure(learners, folder, "compare"))]
+    parts = ["<h2>Comparison of train-ac runs</h2>",
+             "<p>Each learner's first balanced trial (every real trial counts) and its final greedy return "
+             "against the saturated LQR's on the same reward, plant and start (1 is the LQR).</p>",
+             _figure_html(learning_curve_figure(learners, folder, "compare"))]
     if len({run_algorithm(run) for run in learners}) > 1:
         parts.append(_figure_html(algorithm_curve_figure(learners, folder, "compare")))
-    rows = []
-    for run in learners:
-        summary = run.summary() or {}
-        rows.append({"run": run.id, "algorithm": run_algorithm(run), "status": display_status(run.info(), run.path),
-                     **{k: summary.get(k) for k in ("first_balanced_trial", "final_greedy_return", "ms_per_trial", "trials")}})
-    parts.append(_rows_table(rows))
+    parts.append(_rows_table([_learner_row(run) for run in learners]))
     for n, group in enumerate(same_config_groups(learners)):
         parts.append(_figure_html(median_curve_figure(group, folder, f"group{n}")))
         summaries = [g.summary() or {} for g in group]

@@ -6,7 +6,7 @@ Optuna's RDBStorage accepts (`postgresql://user:password@host/db`); such a stora
 probed before a run exists (a connection only: nothing is written to it then) and must answer
 within its connect timeout. On a database every running configuration records a heartbeat
 (the worker's, sweep/workers.py), and one silent for `stale_seconds` is failed and queued again
-(Optuna's RetryFailedTrialCallback), whichever machine notices; on one machine the sweep also
+(Optuna's RetryHeartbeatStaleTrialCallback), whichever machine notices; on one machine the sweep also
 re-queues its dead workers' trials at once.
 
 Outages: every storage call is retried with backoff for `storage_patience_seconds` before the
@@ -102,6 +102,8 @@ def open_storage(spec: dict[str, Any]) -> Any:
 
     # segctl's workers ask and tell and record the heartbeats themselves (workers.WorkerWatch)
     warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used with Study.optimize")
+    # heartbeats and their retry callback are Optuna's "experimental" features, chosen on purpose here
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     patience = float(spec.get("patience_seconds", 120.0))
     if spec.get("url") is None:
         from optuna.storages.journal import JournalFileBackend
@@ -114,7 +116,7 @@ def open_storage(spec: dict[str, Any]) -> Any:
         return optuna.storages.RDBStorage(
             url, engine_kwargs={"connect_args": _connect_args(url), "pool_pre_ping": True},
             heartbeat_interval=int(spec.get("heartbeat_seconds", 20)), grace_period=int(spec.get("stale_seconds", 90)),
-            heartbeat_stale_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=3),
+            heartbeat_stale_trial_callback=_retry_stale(max_retry=3),
         )
 
     try:
@@ -123,6 +125,15 @@ def open_storage(spec: dict[str, Any]) -> Any:
         raise
     except Exception as error:  # sqlalchemy raises many kinds: a bad URL, a refused connection, a driver
         raise InputError(f"cannot use the storage {redacted(url)}: {_reason(error)}") from None
+
+
+def _retry_stale(max_retry: int) -> Any:
+    """Optuna's callback that queues a stale trial again: RetryHeartbeatStaleTrialCallback from 4.9 on
+    (RetryFailedTrialCallback, its old name, warns there), the old one before."""
+    import optuna
+
+    callback = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None) or optuna.storages.RetryFailedTrialCallback
+    return callback(max_retry=max_retry)
 
 
 class StorageOutage(RunFailed):
@@ -169,6 +180,10 @@ def transient(error: BaseException) -> bool:
                              sqlalchemy.exc.DisconnectionError, sqlalchemy.exc.TimeoutError)):
             return True
         if isinstance(seen, sqlalchemy.exc.DBAPIError) and seen.connection_invalidated:
+            return True
+        # two machines creating Optuna's tables in an empty database at once: the later one's CREATE
+        # collides with the earlier one's (PostgreSQL's catalogue); a second try finds the tables made
+        if isinstance(seen, sqlalchemy.exc.IntegrityError) and "pg_type_typname_nsp_index" in str(seen):
             return True
         # (a full disk is not waited for: it stays full; the sweep stops and resumes once space is freed)
         if isinstance(seen, OSError) and seen.errno in (errno.EIO, errno.EAGAIN, errno.ESTALE, errno.ECONNREFUSED,
