@@ -340,6 +340,11 @@ class LearningConfig(StrictModel):
     trace_tolerance: Annotated[float, Field(gt=0, lt=1)] = Field(
         1e-4, description="trace entries with (lambda gamma)^age below this are dropped"
     )
+    actor_lag: Annotated[int, Field(ge=0, le=8)] = Field(
+        0,
+        description="samples between an input and the first change it makes: the exploration actor (Eq. 2.1.16) "
+        "pairs each TD error with the exploration of this many samples earlier (a plant with an input delay)",
+    )
     trace_update: Literal["pending", "direct"] = Field(
         "pending",
         description="how Eq. 2.1.13 reaches theta: 'pending' keeps each trace entry's coefficient and adds it "

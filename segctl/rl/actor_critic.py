@@ -41,11 +41,14 @@ from segctl.rl.learned_model import (
     no_model,
     observed_model_step,
 )
-from segctl.rl.learners import learner_for
 from segctl.rl.learning_step import actor_step
 from segctl.rl.model_lookahead import lookahead_actor_update, model_input_response
 from segctl.rl.process_model import model_work
 from segctl.rl.records import (
+    EXPLORATION_STEP,
+    LOOKAHEAD_STEP,
+    MODEL_STEP,
+    STEP_KINDS,
     LearnerRecord,
     PlantRecord,
     SparseFeatures,
@@ -125,6 +128,8 @@ class LearnerSettings:
     trace_update: str = "pending"
     model_critic_rate: float = 0.0
     input_memory: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the memory's poles rho_i
+    actor_lag: int = 0  # learning.actor_lag: samples from an input to its first effect
+    step_kind: str = "exploration"  # the learner's actor step in real trials (one of records.STEP_KINDS)
 
     def plant(self) -> PlantRecord:
         if self.encoder.enabled:  # a code has no angles
@@ -138,17 +143,14 @@ class LearnerSettings:
 
     def learner(self) -> LearnerRecord:
         """The real trial's rates (no Dyna-style critic steps there)."""
-        return LearnerRecord(self.model_actor, self.discount, self.trace_decay, self.critic_rate,
-                             self.actor_rate, self.trace_window, self.model_rate, self.trace_update == "pending", 0.0)
+        return LearnerRecord(STEP_KINDS.index(self.step_kind), self.discount, self.trace_decay, self.critic_rate,
+                             self.actor_rate, self.trace_window, self.model_rate, self.trace_update == "pending", 0.0,
+                             actor_lag=self.actor_lag)
 
     def replay_rates(self) -> LearnerRecord:
         """Replay's rates: its own critic and actor rates, no trace."""
-        return LearnerRecord(self.model_actor, self.discount, 0.0, self.replay_critic_rate, self.replay_actor_rate, 1,
+        return LearnerRecord(STEP_KINDS.index(self.step_kind), self.discount, 0.0, self.replay_critic_rate, self.replay_actor_rate, 1,
                              self.model_rate, False, self.model_critic_rate)
-
-    @property
-    def model_actor(self) -> bool:
-        return learner_for(self.algorithm).online_actor == "model"
 
 
 @dataclass
@@ -208,11 +210,31 @@ def learner_observations(states: np.ndarray, settings: LearnerSettings) -> np.nd
 
 
 @kernel
+def lagged_actor_update(
+    actor: np.ndarray, k: int, scaled_delta: float, indices: np.ndarray, values: np.ndarray, size: int,
+    exploration: float, lag_indices: np.ndarray, lag_values: np.ndarray, lag_sizes: np.ndarray,
+    lag_explorations: np.ndarray,
+) -> None:
+    """Eq. 2.1.16 with a lag L: delta_k (alpha_a folded in) moves the actor at x_{k-1-L} along the
+    exploration applied there, then step k - 1's features and exploration take that slot of the ring."""
+    lag = lag_sizes.shape[0]
+    slot = (k - 1) % lag
+    if k - 1 >= lag:
+        actor_exploration_update(actor, lag_indices[slot], lag_values[slot], lag_sizes[slot],
+                                 scaled_delta * lag_explorations[slot])
+    for i in range(size):
+        lag_indices[slot, i] = indices[i]
+        lag_values[slot, i] = values[i]
+    lag_sizes[slot] = size
+    lag_explorations[slot] = exploration
+
+
+@kernel
 def run_trial(
     start: TrialStart, weights: Weights, grid: GridRecord, plant: PlantRecord, encoder: EncoderRecord,
     rates: LearnerRecord, model: LearnedModel, out: TrialArrays,
 ) -> int:
-    """One trial (Algorithm 1, or 3 with an encoder; MLAC's actor when rates.model_actor says so).
+    """One trial (Algorithm 1, or 3 with an encoder; MLAC's actor when rates.step_kind says so).
 
     The simulator steps, or, when `model` has weights, the learned model (an imagined trial,
     rl/learned_model.py). Updates the weights in place if `start.learn`. Returns 0; the 1-based
@@ -244,6 +266,13 @@ def run_trial(
     factors = np.empty((dims, widest))
     starts = np.empty(dims, dtype=np.int64)
     products = np.zeros(rates.window)  # phi_j' phi(x_k) of each trace entry, kept for the next step's V(x_k)
+    # learning.actor_lag: the features and exploration of the last `lag` steps, in a ring (an input
+    # that acts `lag` samples late is judged by the TD error of the transition it first changes)
+    lag = rates.actor_lag
+    lag_indices = np.zeros((max(lag, 1), max_active), dtype=np.int64)
+    lag_values = np.zeros((max(lag, 1), max_active))
+    lag_sizes = np.zeros(max(lag, 1), dtype=np.int64)
+    lag_explorations = np.zeros(max(lag, 1))
     previous_products = np.zeros(rates.window)
 
     stages = np.empty((13, 4))  # the integrator's, the reward's and the encoder's scratch: nothing per step
@@ -291,10 +320,11 @@ def run_trial(
         filter_input(memory, memory_poles, u)  # the learner's memory of its input (`input_memory`)
         if imagined:  # the model moves x in place: it becomes x_k (model_step's dispatch, written
             # out: through model_step its four records would cost reference counts every step)
+            model_input = applied_input(u, k - 1, delay_line, 0.0, plant_u_max) if delay_line.shape[0] > 0 else u
             if coded_model:
-                trusted = coded_model_step(x, u, observed, model, model_grid, step_work)
+                trusted = coded_model_step(x, model_input, observed, model, model_grid, step_work)
             else:
-                trusted = observed_model_step(x, u, observed, model, model_grid, step_work)
+                trusted = observed_model_step(x, model_input, observed, model, model_grid, step_work)
             for i in range(4):
                 states[k, i] = x[i]
             if not trusted:
@@ -338,18 +368,21 @@ def run_trial(
                 accumulate_pending(trace, rates.critic_rate * delta, decay)
             else:
                 critic_trace_update(critic, trace, rates.critic_rate * delta, decay)
-            if rates.model_actor:
+            if rates.step_kind == MODEL_STEP:
                 step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
                 actor_step(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant, rates, work,
                            trace)
-            elif imagined and rates.imagined_lookahead:  # MLAC's actor through the model just stepped in
+            elif rates.step_kind == LOOKAHEAD_STEP:  # (imagined trials only) MLAC's actor through the model
                 model_input_response(model.weights, step_work, work.prediction, work.slope)
                 step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
                 lookahead_actor_update(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant,
                                        rates, work, trace)
-            else:  # actor_step's exploration branch, called directly: building its records costs 0.6 us a step
+            elif lag == 0:  # actor_step's exploration branch, called directly: building its records costs 0.6 us a step
                 actor_exploration_update(actor, prev_indices, prev_values, n_prev,
                                          rates.actor_rate * delta * applied_exploration)
+            else:
+                lagged_actor_update(actor, k, rates.actor_rate * delta, prev_indices, prev_values, n_prev,
+                                    applied_exploration, lag_indices, lag_values, lag_sizes, lag_explorations)
             if stores_transitions:
                 store_transition(buffer, previous_observation, u, reward, observation)
         u, applied_exploration = explore(saturate(raw_policy, u_max), exploration[k], u_max)
@@ -422,23 +455,25 @@ class ActorCritic:
 
     def imagined_trial(
         self, model: LearnedModel, start_state: np.ndarray, exploration: np.ndarray, lookahead: bool = False,
-        learn: bool = True, actor: np.ndarray | None = None,
+        learn: bool = True, actor: np.ndarray | None = None, delay: int = 0,
     ) -> TrialResult:
         """A learning trial of len(exploration) - 1 steps in the learned model (the simulator is not called);
         cut where the model leaves its trust box. Costs seconds, no trials. `lookahead`: the actor follows
         the model's lookahead gradient (rl/model_lookahead.py) instead of the exploration; `learn=False`:
         the weights stay as they are (a policy scored in the model), and `actor` may then replace the
-        learning actor, as in `trial`."""
+        learning actor, as in `trial`. `delay`: each input reaches the model that many samples late, as
+        a delayed motor's (mbac's `learner.model_delay`)."""
         steps = exploration.shape[0] - 1
         grid, plant, encoder, rates = self._records
         if model.decoder.shape[0] > 0 and encoder.shapes.shape[0] == 0:
             raise ValueError("a model of a code (with a decoder) needs a learner on that code")
         if lookahead:
-            if encoder.shapes.shape[0] > 0 or rates.model_actor:
+            if encoder.shapes.shape[0] > 0 or rates.step_kind != EXPLORATION_STEP:
                 raise ValueError("the lookahead actor needs the observed variables and an exploration actor")
-            rates = rates._replace(imagined_lookahead=True)
+            rates = rates._replace(step_kind=LOOKAHEAD_STEP)
         out = TrialArrays.empty(steps)
-        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False, self._ideal_draw)
+        draw = self._ideal_draw if delay == 0 else self._ideal_draw._replace(delay=delay)  # the model's input delay
+        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False, draw)
         weights = self._weights()
         if actor is not None:
             if learn:

@@ -22,7 +22,7 @@ from segctl.rl.process_model import (
     model_targets,
     model_update,
 )
-from segctl.rl.records import LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
+from segctl.rl.records import MODEL_STEP, LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
 from segctl.rl.updates import Trace, actor_exploration_update
 
 
@@ -32,7 +32,7 @@ def actor_step(
     rates: LearnerRecord, work: ModelWork, trace: Trace,
 ) -> None:
     """The actor's update (and MLAC's model's) for the transition `step`, phi = phi(step.observation)."""
-    if rates.model_actor:
+    if rates.step_kind == MODEL_STEP:
         model_targets(step.observation, step.next_observation, step.reward, step.u, plant.input_weight,
                       plant.periodic, work.target)
         model_update(weights.model, phi.indices, phi.values, phi.size, step.u, rates.model_rate, work)

@@ -26,10 +26,18 @@ class PlantRecord(NamedTuple):
     memory_poles: np.ndarray  # rho_i of the learner's input memory, appended to its observation (rl/actor_critic.py)
 
 
+STEP_KINDS = ("exploration", "model", "lookahead")
+"""The actor steps the compiled kernel knows, by their index in the LearnerRecord: Algorithm 1's exploration
+gradient (Eq. 2.1.16), MLAC's lookahead through its process model (rl/process_model.py), and MLAC's
+lookahead through mbac's learned model in imagined trials (rl/model_lookahead.py). Resolved once, from
+the learner table, in rl/training.py's learner_settings: the kernel never reads the table."""
+EXPLORATION_STEP, MODEL_STEP, LOOKAHEAD_STEP = range(len(STEP_KINDS))
+
+
 class LearnerRecord(NamedTuple):
     """The learner's constants: one for real trials, one (with replay's rates) for replay."""
 
-    model_actor: bool  # the learner's online_actor is "model" (MLAC's lookahead), else "exploration"
+    step_kind: int  # the actor's step: an index into STEP_KINDS
     discount: float
     trace_decay: float
     critic_rate: float
@@ -38,7 +46,7 @@ class LearnerRecord(NamedTuple):
     model_rate: float
     pending_trace: bool  # learning.trace_update = "pending" (see rl/updates.py); False in replay
     model_critic_rate: float  # Dyna-style critic steps on the model's transitions (replay only; 0 online)
-    imagined_lookahead: bool = False  # imagined trials: the actor follows dQ/du through mbac's model (rl/model_lookahead.py)
+    actor_lag: int = 0  # the exploration actor's delta_k pairs with the exploration of step k - 1 - actor_lag
 
 
 class Weights(NamedTuple):

@@ -115,6 +115,8 @@ def learner_settings(
         replay_actor_rate=config.replay.actor_rate,
         arrays=extra_state_shapes(config),
         input_memory=np.array(config.input_memory, dtype=np.float64),
+        actor_lag=learning.actor_lag,
+        step_kind=learner_for(learning.algorithm).online_actor,  # resolved here, once: the kernel never reads the table
     )
 
 

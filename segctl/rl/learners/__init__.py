@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 from pydantic import BaseModel, ValidationError
 
 from segctl.errors import shorten
+from segctl.rl.records import STEP_KINDS
 
 if TYPE_CHECKING:
     import numpy as np
@@ -35,7 +36,7 @@ if TYPE_CHECKING:
     from segctl.memory import Need
     from segctl.rl.actor_critic import ActorCritic, TrialResult
 
-ONLINE_ACTORS = ("exploration", "model")  # Eq. 2.1.16; MLAC's lookahead through the process model
+ONLINE_ACTORS = STEP_KINDS[:2]  # Eq. 2.1.16; MLAC's lookahead through the process model (the third: imagined only)
 BUILTIN_MODULES = ("ac", "er_ac", "mlac", "mbac")
 FALLBACK_COLOUR = "tab:gray"
 

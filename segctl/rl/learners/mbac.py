@@ -80,6 +80,9 @@ class MbacOptions(StrictModel):
                                        "(h+ = rho h + (1 - rho) u): a memory of what the inputs drove unobserved")
 
     history: bool = Field(False, description="the model also reads the observation's last change, x_k - x_{k-1}")
+    model_delay: int = Field(0, ge=0, le=8, description="samples from a command to the motor (a plant's input "
+                             "delay, as known): the model is fitted to the input that acted, and imagined trials "
+                             "delay theirs as much")
     actor_average: float = Field(0.0, ge=0, le=1, description="Polyak weight: after each imagined trial the policy "
                                  "(greedy evaluations, policy.npz) moves this fraction toward the learning actor "
                                  "(a plain mean over the first 1 / weight trials); 0: the policy is the learning actor")
@@ -257,6 +260,15 @@ def average_actor(average: Any, actor: Any, count: Any, weight: float) -> None:
     count[0] += 1
 
 
+def delayed_inputs(inputs: Any, delay: int) -> Any:
+    """u_{k - delay} for k = 0 .. N - 1, zero before the trial: the inputs a delayed motor acted on."""
+    import numpy as np
+
+    if delay == 0:
+        return inputs
+    return np.concatenate([np.zeros(min(delay, inputs.shape[0])), inputs[:-delay]])
+
+
 def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     """Refit the model on every real transition so far, then learn from imagined trials in it."""
     import numpy as np
@@ -279,7 +291,8 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         variables, periodic = learner_observations(trial.sensed, settings), np.zeros(grid.dimensions, dtype=np.bool_)
     else:
         variables, periodic = observed, settings.observed_indices == 0
-    observations, hidden, rows, targets = trial_rows(variables, trial.inputs, periodic, grid, poles, opts.history)
+    acted = delayed_inputs(trial.inputs, opts.model_delay)  # what the motor got (rest before the trial)
+    observations, hidden, rows, targets = trial_rows(variables, acted, periodic, grid, poles, opts.history)
     with single_blas_thread():  # the same numbers under a sweep's worker as alone (segctl/threads.py)
         metrics = refit(store, rows, targets, observations, opts.ridge, observed[:-1] if coded else None)
     span = store["mbac_high"] - store["mbac_low"]
@@ -301,7 +314,8 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         else:
             start, started_model = start_state, model
         exploration = exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
-        imagined = learner.imagined_trial(started_model, start, exploration, opts.imagined_actor == "lookahead")
+        imagined = learner.imagined_trial(started_model, start, exploration, opts.imagined_actor == "lookahead",
+                                          delay=opts.model_delay)
         if imagined.failed_step:
             raise FloatingPointError(f"non-finite values in an imagined trial after trial {interval.trials_done}")
         imagined_returns.append(imagined.total_reward)
