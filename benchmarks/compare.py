@@ -10,8 +10,8 @@ Tasks are the thesis presets ac-link.toml, ac-link-wheel.toml and ac-full.toml: 
 variables, reward Q and P, start state, 8 s trials at 0.02 s. segctl's learners run from their
 own presets of each task (SEGCTL_PRESETS: ac-, er-ac-, mlac- and mbac-, and mbac-link-memory for link-only),
 which share all of that.
-`sysid-lqr` is segctl.rl.sysid's recipe. Every method is evaluated greedily after every trial
-through segctl's one rollout path (`segctl.rl.policy.rollout`), and "balanced" is train-ac's
+`sysid-lqr` is segctl.rl.policies.sysid's recipe. Every method is evaluated greedily after every trial
+through segctl's one rollout path (`segctl.rl.policies.policy.rollout`), and "balanced" is train-ac's
 definition. A run ends at its budget or once its last `--stop-after` evaluations all balanced
 (default 10 consecutive trials), the same rule for every method.
 
@@ -42,9 +42,9 @@ sys.path.insert(0, str(REPO))
 
 from benchmarks.peers import PEER_SETTINGS, PEERS, export_actor, run_peer
 from segctl.config import TrainAcConfig, read_toml, validate_config
-from segctl.rl.actor_critic import first_balanced_index
-from segctl.rl.policy import env_for, lqr_baseline, rollout
-from segctl.rl.sysid import SysidLqr
+from segctl.rl.kernel.actor_critic import first_balanced_index
+from segctl.rl.policies.policy import env_for, lqr_baseline, rollout
+from segctl.rl.policies.sysid import SysidLqr
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.reward import weight_matrix
 
@@ -66,7 +66,7 @@ THESIS = {  # quoted from the thesis, not rerun: first balanced trial and second
 SETTINGS = {**PEER_SETTINGS,
             SYSID: "one trial of uniform random input, then the discrete LQR (reward's Q, P) of a least-squares "
                    "linear model y+ = A y + B u of the observed variables, refitted after every trial on all "
-                   "transitions with |alpha| < 0.8 (segctl/rl/sysid.py)"}
+                   "transitions with |alpha| < 0.8 (segctl/rl/policies/sysid.py)"}
 SCALES = {  # peers' and sysid-lqr's budgets in trials; segctl's learners take their preset's own unless --ac-trials
     "quick": {"seeds": 2, "peer_trials": {"link": 20, "link-wheel": 20, "full": 20}, "sysid_trials": 20},
     "full": {"seeds": 3, "peer_trials": {"link": 200, "link-wheel": 200, "full": 200}, "sysid_trials": 30,
@@ -166,7 +166,7 @@ def run_sb3(job: Job) -> dict[str, Any]:
 
 def export_run(root: Path, task: str, actor: Any, result: dict[str, Any], method: str, seed: int) -> None:
     """A train-ac run holding the peer's exported actor, for `segctl evaluate`."""
-    from segctl.rl.mlp_policy import MLP_POLICY_FILE, save_mlp_policy
+    from segctl.rl.policies.mlp import MLP_POLICY_FILE, save_mlp_policy
     from segctl.runs import claim_run
 
     config = task_config(task).model_copy(update={"seed": seed})

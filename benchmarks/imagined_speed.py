@@ -21,8 +21,8 @@ import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; 
 import numpy as np
 
 from segctl.config import TrainAcConfig, load_config
-from segctl.rl.actor_critic import ActorCritic
-from segctl.rl.learned_model import LearnedModel, accumulate, least_squares_weights, observed_variables, trial_rows
+from segctl.rl.kernel.actor_critic import ActorCritic
+from segctl.rl.kernel.learned_model import LearnedModel, accumulate, least_squares_weights, observed_variables, trial_rows
 from segctl.rl.learners.mbac import model_grid
 from segctl.rl.training import learner_settings
 

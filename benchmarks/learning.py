@@ -31,8 +31,8 @@ import segctl  # noqa: F401,E402  (first: its CPU profile is set before numpy lo
 import numpy as np
 
 from segctl.config import TrainAcConfig, apply_overrides, read_toml, validate_config
-from segctl.rl.actor_critic import ActorCritic
-from segctl.rl.policy import env_for, lqr_baseline, rollout
+from segctl.rl.kernel.actor_critic import ActorCritic
+from segctl.rl.policies.policy import env_for, lqr_baseline, rollout
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.angles import wrap_angle
 from segctl.stats import describe

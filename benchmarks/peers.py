@@ -2,7 +2,7 @@
 
 Each peer is built with rl-baselines3-zoo's settings for the nearest task the zoo tunes (the
 inverted pendulum, Pendulum-v1 / -v0), except where stated; gamma is always the task's own.
-Greedy evaluations go through segctl's one rollout path (`segctl.rl.policy.rollout`) with the
+Greedy evaluations go through segctl's one rollout path (`segctl.rl.policies.policy.rollout`) with the
 peer's deterministic action (`model.predict(..., deterministic=True)`).
 
 A long run saves itself (model, replay buffer, evaluations) every `checkpoint_seconds` at a trial
@@ -26,8 +26,8 @@ import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; 
 import numpy as np
 
 from segctl.config import TrainAcConfig
-from segctl.rl.actor_critic import balanced
-from segctl.rl.policy import rollout
+from segctl.rl.kernel.actor_critic import balanced
+from segctl.rl.policies.policy import rollout
 from segctl.segway.reward import observe, observed_indices
 
 SAC_REPLAY_RATIO = 4
@@ -213,14 +213,14 @@ def tick(clock: dict[str, float]) -> None:
 
 
 def export_actor(model: Any, method: str, observed: list[str], u_max: float) -> Any:
-    """The peer's deterministic actor as plain arrays (segctl.rl.mlp_policy.MlpPolicy), or None.
+    """The peer's deterministic actor as plain arrays (segctl.rl.policies.mlp.MlpPolicy), or None.
 
     Only where the plain network reproduces `predict` (checked on random observations): SAC's and
     TQC's actor without gSDE's clipped mean, PPO's; CrossQ's Batch Renorm layers are not exported.
     """
     import torch
 
-    from segctl.rl.mlp_policy import MlpPolicy
+    from segctl.rl.policies.mlp import MlpPolicy
 
     if method == "sb3-ppo":
         network, head = model.policy.mlp_extractor.policy_net, model.policy.action_net

@@ -23,7 +23,7 @@ from benchmarks.common import REPO  # noqa: E402
 import segctl  # noqa: F401,E402  (the CPU profile before numpy's kernels are chosen)
 import numpy as np  # noqa: E402
 from segctl.config import TrainAcConfig, load_config, plant_file_overrides  # noqa: E402
-from segctl.rl.actor_critic import ActorCritic  # noqa: E402
+from segctl.rl.kernel.actor_critic import ActorCritic  # noqa: E402
 from segctl.rl.training import learner_settings, trial_plant  # noqa: E402
 
 

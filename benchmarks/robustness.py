@@ -6,7 +6,7 @@
 For each preset and hold-out seed: one `segctl train-ac` run (the whole preset), then for each condition
 `segctl evaluate --horizon 60 --plant-draws N` from the thesis start on that condition's plant: the
 held and fell fractions, the median 60-s return ratio against the LQR on the same plants and noise
-(the observer LQR of rl/policy.py on an imperfect plant) and the drift at the end, for the policy and
+(the observer LQR of rl/policies/policy.py on an imperfect plant) and the drift at the end, for the policy and
 the LQR. Each finished (preset, seed, condition) is one line of `partial.jsonl`, so a killed run
 resumes where it stopped; `results.json` and `results.md` (median over seeds per preset and condition)
 are written from it after every line. Noise levels are absolute (rad, rad/s), not a fraction of each

@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from segctl.config import TrainAcConfig, validate_config  # noqa: E402
-from segctl.rl.policy import (  # noqa: E402
+from segctl.rl.policies.policy import (  # noqa: E402
     env_for,
     lqr_baseline,
     rollout,  # noqa: E402

@@ -7,7 +7,7 @@ counts of the function's array arguments.
 
 Those reference counts are atomic operations (about 20 cycles each, and each a memory fence), paid
 on every call of a compiled function that numba cannot prove needs none, and on every array view
-or record field read in a loop. In the per-step kernels (segctl/rl/actor_critic.py's run_trial and
+or record field read in a loop. In the per-step kernels (segctl/rl/kernel/actor_critic.py's run_trial and
 what it calls every step) they were a quarter of a trial. Numba's pruning pass removes a call's
 pairs only where, between them, nothing else is released; so per-step code follows three rules:
 

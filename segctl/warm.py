@@ -26,7 +26,7 @@ def warm_kernels(configs: Path) -> dict[str, float]:
     import numpy as np
 
     from segctl.config import TrainAcConfig, load_config, plant_file_overrides
-    from segctl.rl.policy import LqrPolicy, ObserverLqrPolicy, env_for, rollout
+    from segctl.rl.policies.policy import LqrPolicy, ObserverLqrPolicy, env_for, rollout
     from segctl.rl.training import Trainer, learner_settings
 
     seconds: dict[str, float] = {}

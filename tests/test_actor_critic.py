@@ -7,8 +7,8 @@ import pytest
 
 from segctl.config import TrainAcConfig, validate_config
 from segctl.errors import InputError
-from segctl.rl.actor_critic import ActorCritic, trace_window
-from segctl.rl.policy import RbfPolicy, env_for, rollout
+from segctl.rl.kernel.actor_critic import ActorCritic, trace_window
+from segctl.rl.policies.policy import RbfPolicy, env_for, rollout
 from segctl.rl.training import Trainer, learner_settings
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.dynamics import INTEGRATORS, integrate

@@ -16,7 +16,7 @@ import pytest
 from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs
 
 from segctl.errors import InputError
-from segctl.rl.policy import load_policy
+from segctl.rl.policies.policy import load_policy
 
 QUICK = ["--config", CONFIGS / "ac-link.toml", "--set", "trials=20", "--set", "eval_every=5"]
 

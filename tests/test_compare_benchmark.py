@@ -69,7 +69,7 @@ def test_a_killed_peer_run_continues_from_its_checkpoint(tmp_path: Path) -> None
     checkpoint is SB3's model and replay buffer, the same for every peer; SAC is the cheapest to run)."""
     from benchmarks.compare import make_peer_env, task_config
     from benchmarks.peers import Checkpoints, run_peer
-    from segctl.rl.policy import env_for
+    from segctl.rl.policies.policy import env_for
 
     config = task_config("link").model_copy(update={"seed": 0})
     folder = tmp_path / "checkpoints"

@@ -11,7 +11,7 @@ from conftest import CONFIGS, assert_input_error, run_dirs
 
 from segctl.collection import collect
 from segctl.config import CollectConfig, SaeConfig, TrainAcConfig, validate_config
-from segctl.rl.actor_critic import ActorCritic, learner_observation
+from segctl.rl.kernel.actor_critic import ActorCritic, learner_observation
 from segctl.rl.training import Trainer, build_grid, learner_settings
 from segctl.sae.metrics import code_ranges
 from segctl.sae.model import StackedAutoencoder, save_model

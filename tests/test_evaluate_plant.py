@@ -11,7 +11,7 @@ import pytest
 
 from segctl.commands.evaluate import judge
 from segctl.config import TrainAcConfig, load_config, plant_file_overrides
-from segctl.rl.policy import ObserverLqrPolicy, Trajectory, env_for, rollout
+from segctl.rl.policies.policy import ObserverLqrPolicy, Trajectory, env_for, rollout
 from segctl.segway.plant import PlantConfig
 
 from conftest import CONFIGS, in_process, run_dirs

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from segctl.rl.features import RbfGrid
+from segctl.rl.kernel.features import RbfGrid
 
 
 def direct_features(grid: RbfGrid, x: np.ndarray) -> np.ndarray:
@@ -127,7 +127,7 @@ def test_tapered_policy_is_continuous_at_the_upright_where_the_nearest_window_ju
 
 @pytest.mark.parametrize("taper", [True, False])
 def test_value_gradient_matches_finite_differences(taper: bool) -> None:
-    from segctl.rl.features import value_gradient
+    from segctl.rl.kernel.features import value_gradient
 
     grid = RbfGrid.build([-np.pi, -25, -25], [np.pi, 25, 25], [9, 8, 7], [0.3, 30.0, 40.0], [5, 5, 5], taper=taper)
     rng = np.random.default_rng(14)

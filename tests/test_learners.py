@@ -7,7 +7,7 @@ import pytest
 
 from segctl.config import TrainAcConfig, validate_config
 from segctl.errors import InputError
-from segctl.rl.actor_critic import ActorCritic
+from segctl.rl.kernel.actor_critic import ActorCritic
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.dynamics import INTEGRATORS, integrate
 from segctl.segway.reward import observed_indices

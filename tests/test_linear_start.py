@@ -1,4 +1,4 @@
-"""mbac's `linear_start` (rl/linear_start.py): the compiled rollout of a linear feedback in the learned
+"""mbac's `linear_start` (rl/learners/mbac/linear_start.py): the compiled rollout of a linear feedback in the learned
 model, the design that searches it, the actor's centre values, the model of the upright region, and a
 run that resumes bit for bit."""
 
@@ -11,11 +11,11 @@ import pytest
 from conftest import CONFIGS, assert_input_error, in_process
 
 from segctl.config import TrainAcConfig, load_config
-from segctl.rl.features import RbfGrid
-from segctl.rl.learned_model import LearnedModel
+from segctl.rl.kernel.features import RbfGrid
+from segctl.rl.kernel.learned_model import LearnedModel
 from segctl.rl.learners.mbac import options
-from segctl.rl.learners.mbac_linear import upright_model
-from segctl.rl.linear_start import centre_values, design_cost, held_upright, linear_design, linear_feedback_cost
+from segctl.rl.learners.mbac.linear import upright_model
+from segctl.rl.learners.mbac.linear_start import centre_values, design_cost, held_upright, linear_design, linear_feedback_cost
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.angles import wrap_angle
 

@@ -15,9 +15,9 @@ import pytest
 from conftest import CONFIGS, assert_input_error, in_process, run_dirs
 
 from segctl.config import TrainAcConfig, load_config
-from segctl.rl.actor_critic import ActorCritic, learner_observations
-from segctl.rl.features import RbfGrid
-from segctl.rl.learned_model import (
+from segctl.rl.kernel.actor_critic import ActorCritic, learner_observations
+from segctl.rl.kernel.features import RbfGrid
+from segctl.rl.kernel.learned_model import (
     LearnedModel,
     accumulate,
     decoder_weights,

@@ -1,4 +1,4 @@
-"""mbac's lookahead actor (rl/model_lookahead.py): its dQ/du against a finite difference of Q through the
+"""mbac's lookahead actor (rl/kernel/model_lookahead.py): its dQ/du against a finite difference of Q through the
 model, and what a run with it does."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ from conftest import CONFIGS
 
 from segctl.config import TrainAcConfig, load_config
 from segctl.errors import InputError
-from segctl.rl.actor_critic import ActorCritic
-from segctl.rl.features import window_sizes
-from segctl.rl.learned_model import (
+from segctl.rl.kernel.actor_critic import ActorCritic
+from segctl.rl.kernel.features import window_sizes
+from segctl.rl.kernel.learned_model import (
     LearnedModel,
     accumulate,
     least_squares_weights,
@@ -22,11 +22,11 @@ from segctl.rl.learned_model import (
     trial_rows,
 )
 from segctl.rl.learners.mbac import model_grid, options
-from segctl.rl.model_lookahead import lookahead_gradient_through_model, model_input_response
-from segctl.rl.process_model import model_work
-from segctl.rl.records import SparseFeatures, Transition
+from segctl.rl.kernel.model_lookahead import lookahead_gradient_through_model, model_input_response
+from segctl.rl.kernel.process_model import model_work
+from segctl.rl.kernel.records import SparseFeatures, Transition
 from segctl.rl.training import Trainer, learner_settings
-from segctl.rl.updates import empty_trace
+from segctl.rl.kernel.updates import empty_trace
 from segctl.segway.angles import wrap_angle
 
 LINK_MEMORY = CONFIGS / "mbac-link-memory.toml"

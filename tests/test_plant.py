@@ -12,7 +12,7 @@ from pydantic import ValidationError
 
 from segctl.config import TrainAcConfig, load_config, plant_file_overrides
 from segctl.errors import InputError
-from segctl.rl.actor_critic import ActorCritic
+from segctl.rl.kernel.actor_critic import ActorCritic
 from segctl.rl.training import Trainer, learner_settings, trial_plant
 from segctl.segway.env import SegwayEnv
 from segctl.segway.parameters import PARAMETER_ORDER, SegwayParameters

@@ -14,7 +14,7 @@ import pytest
 from conftest import CONFIGS, REPO, in_process, run_dirs
 
 from segctl.errors import InputError
-from segctl.rl.policy import load_policy, rollout, env_for
+from segctl.rl.policies.policy import load_policy, rollout, env_for
 from segctl.config import TrainAcConfig, load_config
 
 MUTATIONS = ("shorter", "longer", "int8", "negated", "zero", "huge", "nan", "scalar")

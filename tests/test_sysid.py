@@ -7,8 +7,8 @@ import pytest
 from conftest import CONFIGS
 
 from segctl.config import TrainAcConfig, read_toml, validate_config
-from segctl.rl.policy import env_for
-from segctl.rl.sysid import SysidLqr, fit_linear_model
+from segctl.rl.policies.policy import env_for
+from segctl.rl.policies.sysid import SysidLqr, fit_linear_model
 from segctl.segway.reward import weight_matrix
 
 

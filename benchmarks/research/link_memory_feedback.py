@@ -4,14 +4,14 @@
 
 The policy class: u = sat(-(k_1 alpha + k_2 alpha_dot + sum_i k_{2+i} h_i)) with the input
 memory h_{i,k+1} = rho_i h_{i,k} + (1 - rho_i) u_k, zero at the start: what a train-ac config's
-`input_memory` lets the learner observe besides the link (rl/actor_critic.py). Only the link is
+`input_memory` lets the learner observe besides the link (rl/kernel/actor_critic.py). Only the link is
 measured; the memory is the controller's own. The wheel's velocity, which the link-only
 reward does not weigh, can drift while the link looks balanced, so a candidate must keep
 |alpha| below the balance threshold from 8 s to `--hold` seconds (default 60), or it scores
 1,000 + its ratio; it is scored by |return of the first 8 s| / |LQR return| on ac-link.toml's
 task. Nelder-Mead (scipy) from `--starts` random gains per pole set, in a compiled rollout of
 segctl's simulator; the best of each set is then rolled out through segctl's one rollout path
-(rl/policy.py, the gymnasium environment) for the figure reported, and for 120 s.
+(rl/policies/policy.py, the gymnasium environment) for the figure reported, and for 120 s.
 With no poles this is benchmarks/research/observed_feedback.py's static linear search, held.
 """
 
@@ -28,8 +28,8 @@ from numba import njit
 from scipy.optimize import minimize
 
 from segctl.config import TrainAcConfig, load_config
-from segctl.rl.learned_model import filter_input
-from segctl.rl.policy import env_for, lqr_return, rollout
+from segctl.rl.kernel.learned_model import filter_input
+from segctl.rl.policies.policy import env_for, lqr_return, rollout
 from segctl.segway.angles import wrap_angle
 from segctl.segway.dynamics import INTEGRATORS, integrate_into, integrator_steps
 from segctl.segway.reward import observed_indices, quadratic_reward, weight_matrix

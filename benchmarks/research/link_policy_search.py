@@ -29,8 +29,8 @@ import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; 
 import numpy as np
 
 from segctl.config import TrainAcConfig, load_config
-from segctl.rl.actor_critic import ActorCritic
-from segctl.rl.policy import lqr_return
+from segctl.rl.kernel.actor_critic import ActorCritic
+from segctl.rl.policies.policy import lqr_return
 from segctl.rl.training import learner_settings
 from segctl.segway.angles import wrap_angle
 

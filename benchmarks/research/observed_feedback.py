@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 from segctl.config import TrainAcConfig, read_toml, validate_config  # noqa: E402
-from segctl.rl.policy import LqrPolicy, env_for, lqr_baseline, rollout  # noqa: E402  # noqa: E402
+from segctl.rl.policies.policy import LqrPolicy, env_for, lqr_baseline, rollout  # noqa: E402  # noqa: E402
 from segctl.segway.reward import observed_indices  # noqa: E402
 
 

@@ -3,7 +3,7 @@
 From each start (the thesis start and the random ones) on each plant draw (`--plant`, `--plant-draws`;
 one ideal plant by default), over `--horizon` seconds: the policy and the LQR on the same plant, the
 same sensor noise and the same start. On an imperfect plant the LQR acts on what the policy sees,
-through a steady-state Kalman filter (rl/policy.py: ObserverLqrPolicy). Each rollout is judged on the
+through a steady-state Kalman filter (rl/policies/policy.py: ObserverLqrPolicy). Each rollout is judged on the
 true state: its return (and over the training trial's length), held (inside the balance band
 throughout after `hold_after` seconds), fell (|alpha| past pi/2) and the drift at the end.
 """
@@ -28,9 +28,9 @@ from segctl.data import training_states
 from segctl.errors import InputError
 from segctl.files import path_exists, write_h5_atomic, write_npy_atomic
 from segctl.progress import progress_bar
-from segctl.rl.actor_critic import balanced
-from segctl.rl.mlp_policy import MLP_POLICY_FILE, load_mlp_policy
-from segctl.rl.policy import (
+from segctl.rl.kernel.actor_critic import balanced
+from segctl.rl.policies.mlp import MLP_POLICY_FILE, load_mlp_policy
+from segctl.rl.policies.policy import (
     ObserverLqrPolicy,
     Policy,
     Trajectory,

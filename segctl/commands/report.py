@@ -107,7 +107,7 @@ def _run_section(run: Run, index: int, figures: list[Figure], problems: list[str
 
 def _learner_row(run: Run) -> dict[str, Any]:
     """A train-ac run in the comparison: its task, when it first balanced, its return against the LQR's."""
-    from segctl.rl.policy import lqr_return
+    from segctl.rl.policies.policy import lqr_return
 
     summary = run.summary() or {}
     config = run.config()

@@ -15,10 +15,10 @@ from segctl.errors import InputError, RunFailed
 from segctl.files import load_npz, path_exists, write_npz_atomic
 from segctl.memory import Need, learner_needs
 from segctl.progress import progress_bar, working
-from segctl.rl.actor_critic import trace_window
-from segctl.rl.features import RbfGrid
+from segctl.rl.kernel.actor_critic import trace_window
+from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.learners import learner_for
-from segctl.rl.policy import RbfPolicy, save_policy
+from segctl.rl.policies.policy import RbfPolicy, save_policy
 from segctl.rl.training import (
     Trainer,
     build_grid,

@@ -155,7 +155,7 @@ def median_curve_figure(runs: list[Run], folder: Path, prefix: str) -> Figure:
 
 
 def _policy_maps(run: Run, folder: Path, prefix: str) -> list[Figure]:
-    from segctl.rl.policy import load_policy
+    from segctl.rl.policies.policy import load_policy
 
     policy = load_policy(run.artifact("policy.npz"))
     alphas = np.linspace(-np.pi, np.pi, 81)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from segctl.config import LearningConfig, TrainAcConfig
-from segctl.rl.actor_critic import (
+from segctl.rl.kernel.actor_critic import (
     ActorCritic,
     LearnerSettings,
     TrialResult,
@@ -22,9 +22,9 @@ from segctl.rl.actor_critic import (
     first_balanced_index,
     trace_window,
 )
-from segctl.rl.features import RbfGrid
+from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.learners import BetweenTrials, learner_for
-from segctl.rl.replay import replay_shapes
+from segctl.rl.kernel.replay import replay_shapes
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.dynamics import integrator_steps
 from segctl.segway.plant import PlantDraw, draw_plant

@@ -97,7 +97,7 @@ class WorkerSpec:
 def run_seed(spec: WorkerSpec, overrides: list[str], seed: int) -> dict[str, Any]:
     """One run of a configuration (its parent: the sweep run); its headline figures."""
     from segctl.jobs import train_ac, train_sae
-    from segctl.rl.policy import lqr_return
+    from segctl.rl.policies.policy import lqr_return
     from segctl.runner import Context, execute
 
     context = Context(Path(spec.root), spec.memory_budget)

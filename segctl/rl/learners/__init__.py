@@ -5,7 +5,7 @@ only this table: config.py (the name, the `[learner]` options, the checks), the 
 (which actor step real trials take, the arrays the checkpoint adds, the work between
 trials), the memory estimate, and the report (label and colour).
 
-Every learner shares the compiled real trial of rl/actor_critic.py (Algorithm 1's TD
+Every learner shares the compiled real trial of rl/kernel/actor_critic.py (Algorithm 1's TD
 error, trace and critic update) and picks its actor step there (`online_actor`); what
 makes it different runs between real trials (`between_trials`), in its own compiled
 functions, on its own arrays. A new learner is one module that calls `register`:
@@ -27,14 +27,14 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 from pydantic import BaseModel, ValidationError
 
 from segctl.errors import shorten
-from segctl.rl.records import STEP_KINDS
+from segctl.rl.kernel.records import STEP_KINDS
 
 if TYPE_CHECKING:
     import numpy as np
 
     from segctl.config import TrainAcConfig
     from segctl.memory import Need
-    from segctl.rl.actor_critic import ActorCritic, TrialResult
+    from segctl.rl.kernel.actor_critic import ActorCritic, TrialResult
 
 ONLINE_ACTORS = STEP_KINDS[:2]  # Eq. 2.1.16; MLAC's lookahead through the process model (the third: imagined only)
 BUILTIN_MODULES = ("ac", "er_ac", "mlac", "mbac")
@@ -59,7 +59,7 @@ class Learner:
     description: str  # one line, for the config's help and error messages
     colour: str  # the report's colour for its runs
     online_actor: Literal["exploration", "model"] = "exploration"
-    replay: Literal["never", "optional", "required"] = "never"  # the shared [replay] section (rl/replay.py)
+    replay: Literal["never", "optional", "required"] = "never"  # the shared [replay] section (rl/kernel/replay.py)
     options: type[BaseModel] | None = None  # its own [learner] table
     check: Callable[[TrainAcConfig], None] | None = None  # raises ValueError for a config it cannot run
     check_on_code: Callable[[TrainAcConfig], None] | None = None  # the same, for a run on a code (--encoder)

@@ -1,4 +1,4 @@
-"""'er-ac': Algorithm 1 with experience replay (Adam, Busoniu and Babuska 2012; rl/replay.py)."""
+"""'er-ac': Algorithm 1 with experience replay (Adam, Busoniu and Babuska 2012; rl/kernel/replay.py)."""
 
 from segctl.rl.learners import Learner, register
 

@@ -1,4 +1,4 @@
-"""'mlac': model-learning actor-critic (Grondman et al. 2012; rl/process_model.py).
+"""'mlac': model-learning actor-critic (Grondman et al. 2012; rl/kernel/process_model.py).
 
 Real trials fit the process model online (normalised LMS) and take the actor's step along
 the model's one-step lookahead gradient; replay ([replay], optional) repeats both on

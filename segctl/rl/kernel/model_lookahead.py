@@ -10,7 +10,7 @@ that happened to be applied (Eq. 2.1.16):
     dr/du = -y'' (Q + Q') dy'/du - 2 P u*,    dy'/du = W_1' psi(x, h),  dh'_i/du = 1 - rho_i,
     vartheta <- vartheta + alpha_a dQ/du phi(x),   0 where the saturated policy cannot follow it.
 
-Unlike MLAC's own process model (rl/process_model.py, learned by LMS on the critic's grid), the
+Unlike MLAC's own process model (rl/kernel/process_model.py, learned by LMS on the critic's grid), the
 model here is the one the imagined trial steps in, and the reward is the task's known function,
 so no reward model is learned. Why: the exploration gradient's noise is what keeps the
 link-only policy's return moving from one real trial to the next; the lookahead gradient is a
@@ -23,11 +23,11 @@ from __future__ import annotations
 import numpy as np
 
 from segctl.compiled import kernel
-from segctl.rl.features import GridRecord, linear_value
-from segctl.rl.learned_model import ModelStepWork
-from segctl.rl.process_model import ModelWork, add_critic_lookahead, followable
-from segctl.rl.records import LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
-from segctl.rl.updates import Trace, add_features, saturate
+from segctl.rl.kernel.features import GridRecord, linear_value
+from segctl.rl.kernel.learned_model import ModelStepWork
+from segctl.rl.kernel.process_model import ModelWork, add_critic_lookahead, followable
+from segctl.rl.kernel.records import LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
+from segctl.rl.kernel.updates import Trace, add_features, saturate
 from segctl.segway.reward import wrapped
 
 

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from segctl.rl.actor_critic import balanced
-from segctl.rl.policy import Trajectory, rollout
+from segctl.rl.kernel.actor_critic import balanced
+from segctl.rl.policies.policy import Trajectory, rollout
 from segctl.segway.control import discrete_lqr
 from segctl.segway.env import SegwayEnv
 from segctl.segway.reward import observe, observed_indices

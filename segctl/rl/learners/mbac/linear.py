@@ -1,6 +1,6 @@
 """mbac's linear start (`learner.linear_start`): when a design runs, how a real trial tests it, and which
 policy acts. The design itself (the compiled rollout in the model, the search, the centre values)
-is rl/linear_start.py; mbac's between-trials work (rl/learners/mbac.py) calls these in order:
+is rl/learners/mbac/linear_start.py; mbac's between-trials work (rl/learners/mbac/) calls these in order:
 `confirm_linear` before the imagined trials, then `upright_model` (with `linear_upright`),
 `start_linear` and `choose_policy` after them."""
 
@@ -19,7 +19,7 @@ def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, ob
     the data, pull the linear part away from the upright, where a design must be right."""
     import numpy as np
 
-    from segctl.rl.learned_model import accumulate, least_squares_weights
+    from segctl.rl.kernel.learned_model import accumulate, least_squares_weights
     from segctl.threads import single_blas_thread
 
     near = np.abs(observations[:-1, 0]) < opts.linear_upright
@@ -38,7 +38,7 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
     holds it up again: the model rated the design, but the segway decides (a design in a model of few
     trials can exploit the model's errors: mbac-link-memory.toml's tuning seeds, 7 of 10 fallen at the
     end without this test)."""
-    from segctl.rl.linear_start import held_upright
+    from segctl.rl.learners.mbac.linear_start import held_upright
 
     learner, config = interval.learner, interval.config
     store = learner.arrays
@@ -69,7 +69,7 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
     tests it, and the policy (greedy evaluations, policy.npz) takes it only once it has held there."""
     import numpy as np
 
-    from segctl.rl.linear_start import actor_model_cost, centre_values, linear_design, local_gains
+    from segctl.rl.learners.mbac.linear_start import actor_model_cost, centre_values, linear_design, local_gains
     from segctl.rl.training import exploration_sequence
 
     learner, config = interval.learner, interval.config
@@ -101,7 +101,7 @@ def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict
     the model rates higher (greedy, from the task's start)."""
     import numpy as np
 
-    from segctl.rl.linear_start import actor_model_cost, centre_values
+    from segctl.rl.learners.mbac.linear_start import actor_model_cost, centre_values
 
     learner = interval.learner
     settings, store = learner.settings, learner.arrays

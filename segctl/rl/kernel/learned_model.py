@@ -18,7 +18,7 @@ z = (psi, u psi)), so a refit costs one solve and the data need not be stored:
     W = (G + ridge I)^-1 B.
 
 The model is trusted inside the box of the observations it was fitted on, widened by a
-margin; an imagined trial is cut where it leaves that box (see rl/actor_critic.py).
+margin; an imagined trial is cut where it leaves that box (see rl/kernel/actor_critic.py).
 It never calls the simulator.
 
 On a code (train-ac --encoder) the model lives in the code's space: x above is the code,
@@ -36,8 +36,8 @@ from typing import NamedTuple
 import numpy as np
 
 from segctl.compiled import inlined_kernel, kernel
-from segctl.rl.features import GridRecord, RbfGrid, separable_features, window_sizes
-from segctl.rl.records import PlantRecord
+from segctl.rl.kernel.features import GridRecord, RbfGrid, separable_features, window_sizes
+from segctl.rl.kernel.records import PlantRecord
 from segctl.segway.reward import observe, wrapped
 
 

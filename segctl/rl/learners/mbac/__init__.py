@@ -2,7 +2,7 @@
 
 After every real trial (which learns as Algorithm 1 does):
 1. The trial's transitions join the model's least-squares statistics and the model is
-   refitted (rl/learned_model.py: linear plus coarse RBF features of the observation,
+   refitted (rl/kernel/learned_model.py: linear plus coarse RBF features of the observation,
    affine in u). Before the refit, the old model's one-step error on this new trial is
    recorded (`model_error`): a prediction error on data it has not seen.
 2. `imagined_trials` trials run in the model, from the task's start state or (a fraction
@@ -16,26 +16,26 @@ After every real trial (which learns as Algorithm 1 does):
 On a code (train-ac --encoder) the model lives in the code's space (it predicts the code's
 change), and the reward's true-state variables are read from the predicted code by a
 least-squares decoder on the model's own features, fitted on the real trials' (code, state)
-pairs (rl/learned_model.py). Why a learned decoder rather than the auto-encoder's: it is
+pairs (rl/kernel/learned_model.py). Why a learned decoder rather than the auto-encoder's: it is
 fitted on exactly the states the learner visits, costs one more solve, and runs in the
 compiled trial without the network.
 
 Why Algorithm 1's updates rather than MLAC's actor in imagination: imagined trials are
 cheap, so the plain exploration gradient, which needs many trials but no model gradient,
 is affordable, and the same updates run in real and imagined trials (one kernel). MLAC's
-actor through this model is `imagined_actor = "lookahead"` (rl/model_lookahead.py): its
+actor through this model is `imagined_actor = "lookahead"` (rl/kernel/model_lookahead.py): its
 direction is only as good as the critic's slope, which Algorithm 1's actor never reads
 (what it reached on the tuning seeds: docs/mbac.md).
 
 With `linear_start`, after each real trial's imagined trials a saturated linear feedback of the
 observation and input memory is searched in the model (Nelder-Mead on its imagined greedy
-return, rl/linear_start.py) and replaces the actor, as its value at each centre, where the model
+return, rl/learners/mbac/linear_start.py) and replaces the actor, as its value at each centre, where the model
 rates it above the actor; only once a real trial has held the link upright for a while, so the
 model has seen balancing; the next real trial tests each design before the policy may take it.
 With `linear_upright` the designs use a second least-squares model of the upright transitions
 only (the full model's linear part is pulled by the falls, most of its data). Why: Algorithm 1's
 actor can settle on a rolling equilibrium on the link-only task that a global search over this
-small class steps over (rl/linear_start.py).
+small class steps over (rl/learners/mbac/linear_start.py).
 
 Counting: every real trial is a trial; imagined trials cost seconds, reported as
 `imagined_trials` and `imagined_seconds` in each trial's metrics.
@@ -54,7 +54,7 @@ from segctl.schema import StrictModel
 if TYPE_CHECKING:
     from segctl.config import TrainAcConfig
     from segctl.memory import Need
-    from segctl.rl.features import RbfGrid
+    from segctl.rl.kernel.features import RbfGrid
 
 
 class MbacOptions(StrictModel):
@@ -90,7 +90,7 @@ class MbacOptions(StrictModel):
     linear_start: bool = Field(False, description="after each real trial's imagined trials, search a saturated "
                                "linear feedback of the observation and input memory in the model and give it to the "
                                "actor (as its value at each centre) where its model return beats the actor's "
-                               "(rl/linear_start.py; the observed variables only)")
+                               "(rl/learners/mbac/linear_start.py; the observed variables only)")
     linear_restarts: int = Field(4, ge=0, le=100, description="random restarts of linear_start's Nelder-Mead search")
     linear_upright: float = Field(0.0, ge=0, le=3.2, description="linear_start designs in a model fitted only "
                                   "on transitions with |alpha| below this (rad), inside |alpha| <= it; 0: in mbac's "
@@ -103,7 +103,7 @@ class MbacOptions(StrictModel):
 
     imagined_actor: Literal["exploration", "lookahead"] = Field(
         "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "
-        "MLAC's lookahead gradient dQ/du through the model (rl/model_lookahead.py; not on a code)")
+        "MLAC's lookahead gradient dQ/du through the model (rl/kernel/model_lookahead.py; not on a code)")
 
     @field_validator("input_filters")
     @classmethod
@@ -129,7 +129,7 @@ def modelled_dims(config: TrainAcConfig) -> int:
 
 def model_grid(config: TrainAcConfig, learner_grid: RbfGrid) -> RbfGrid:
     """The model's own coarse grid over `model_ranges` or the learner's feature ranges (std = one spacing)."""
-    from segctl.rl.features import RbfGrid
+    from segctl.rl.kernel.features import RbfGrid
     from segctl.rl.training import auto_widths
 
     opts = options(config)
@@ -144,7 +144,7 @@ def model_grid(config: TrainAcConfig, learner_grid: RbfGrid) -> RbfGrid:
 
 def model_size(config: TrainAcConfig) -> tuple[int, int]:
     """(len(psi), the model's variables: the observed ones, or the code's)."""
-    from segctl.rl.learned_model import model_rows
+    from segctl.rl.kernel.learned_model import model_rows
 
     opts = options(config)
     dims = modelled_dims(config)
@@ -230,7 +230,7 @@ def refit(
     code, `decoded` holds the reward's variables of the trial's states x_0 .. x_{N-1}, for the decoder."""
     import numpy as np
 
-    from segctl.rl.learned_model import accumulate, decoder_weights, least_squares_weights, one_step_error
+    from segctl.rl.kernel.learned_model import accumulate, decoder_weights, least_squares_weights, one_step_error
 
     metrics: dict[str, Any] = {}
     if store["mbac_transitions"][0] > 0:
@@ -273,8 +273,8 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     """Refit the model on every real transition so far, then learn from imagined trials in it."""
     import numpy as np
 
-    from segctl.rl.actor_critic import learner_observations
-    from segctl.rl.learned_model import LearnedModel, observed_variables, trial_rows
+    from segctl.rl.kernel.actor_critic import learner_observations
+    from segctl.rl.kernel.learned_model import LearnedModel, observed_variables, trial_rows
     from segctl.rl.training import exploration_sequence
     from segctl.threads import single_blas_thread
 
@@ -301,7 +301,7 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
                          store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(hidden.shape[1]), decoder)
 
     if opts.linear_start:
-        from segctl.rl.learners.mbac_linear import choose_policy, confirm_linear, start_linear, upright_model
+        from segctl.rl.learners.mbac.linear import choose_policy, confirm_linear, start_linear, upright_model
 
         metrics.update(confirm_linear(interval))
     steps = opts.imagined_steps or settings.steps

@@ -18,8 +18,8 @@ import numpy as np
 from segctl.config import TrainAcConfig
 from segctl.errors import InputError
 from segctl.files import load_npz, write_npz_atomic
-from segctl.rl.features import RbfGrid
-from segctl.rl.learned_model import filter_input
+from segctl.rl.kernel.features import RbfGrid
+from segctl.rl.kernel.learned_model import filter_input
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.angles import with_wrapped_link_angle
 from segctl.segway.control import discrete_lqr, discretise, kalman_gain, linearise
@@ -40,7 +40,7 @@ class Policy(Protocol):
 @dataclass
 class RbfPolicy:
     """pi(x) = sat(vartheta' phi(x)) (Eq. 2.1.19), phi on the observed variables or the code, and the
-    learner's input memory h when it has one (config's `input_memory`; rl/actor_critic.py)."""
+    learner's input memory h when it has one (config's `input_memory`; rl/kernel/actor_critic.py)."""
 
     grid: RbfGrid
     actor: np.ndarray

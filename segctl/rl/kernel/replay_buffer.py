@@ -1,4 +1,4 @@
-"""The replay buffer's arrays (rl/replay.py stores and replays them)."""
+"""The replay buffer's arrays (rl/kernel/replay.py stores and replays them)."""
 
 from __future__ import annotations
 

@@ -1,17 +1,17 @@
 """The real trial every learner shares: Algorithm 1 (and 3 with an encoder), with ER's and MLAC's steps.
 
 One trial runs in one compiled call (`run_trial`), over sparse RBF features, and reads as
-Algorithm 1's pseudo-code; its steps are the named functions of rl/updates.py:
+Algorithm 1's pseudo-code; its steps are the named functions of rl/kernel/updates.py:
 
     x_k = F(x_{k-1}, u_{k-1}),  r_k = r(x_k, u_{k-1})                  (simulator, Eq. 3.1.6)
     delta_k = td_error(...)                                             (Eq. 2.1.10)
     trace and critic: push_trace, then accumulate_pending (default) or  (Eq. 2.1.12, 2.1.13)
                       critic_trace_update (learning.trace_update)
     actor: online_actor "exploration": actor_exploration_update         (Eq. 2.1.16)
-           online_actor "model": model_update, actor_model_update       (rl/process_model.py)
+           online_actor "model": model_update, actor_model_update       (rl/kernel/process_model.py)
     u_k = explore(pi(x_k), Delta u_k)                                   (Eq. 2.1.15)
 
-Every transition is stored for replay when the config replays (rl/replay.py); what else a
+Every transition is stored for replay when the config replays (rl/kernel/replay.py); what else a
 learner does between trials is its own (rl/learners/).
 Delta u_k is the exploration actually applied, sat(pi + Delta u) - sat(pi), so a
 saturated input teaches the actor nothing it cannot do.
@@ -26,14 +26,14 @@ from typing import NamedTuple
 import numpy as np
 
 from segctl.compiled import kernel
-from segctl.rl.features import (
+from segctl.rl.kernel.features import (
     GridRecord,
     RbfGrid,
     linear_value,
     separable_features,
     window_sizes,
 )
-from segctl.rl.learned_model import (
+from segctl.rl.kernel.learned_model import (
     LearnedModel,
     coded_model_step,
     filter_input,
@@ -41,10 +41,10 @@ from segctl.rl.learned_model import (
     no_model,
     observed_model_step,
 )
-from segctl.rl.learning_step import actor_step
-from segctl.rl.model_lookahead import lookahead_actor_update, model_input_response
-from segctl.rl.process_model import model_work
-from segctl.rl.records import (
+from segctl.rl.kernel.learning_step import actor_step
+from segctl.rl.kernel.model_lookahead import lookahead_actor_update, model_input_response
+from segctl.rl.kernel.process_model import model_work
+from segctl.rl.kernel.records import (
     EXPLORATION_STEP,
     LOOKAHEAD_STEP,
     MODEL_STEP,
@@ -56,9 +56,9 @@ from segctl.rl.records import (
     Transition,
     Weights,
 )
-from segctl.rl.replay import empty_buffer, replay_updates, store_transition
-from segctl.rl.replay_buffer import ReplayBuffer
-from segctl.rl.updates import (
+from segctl.rl.kernel.replay import empty_buffer, replay_updates, store_transition
+from segctl.rl.kernel.replay_buffer import ReplayBuffer
+from segctl.rl.kernel.updates import (
     accumulate_pending,
     actor_exploration_update,
     critic_trace_update,
@@ -237,7 +237,7 @@ def run_trial(
     """One trial (Algorithm 1, or 3 with an encoder; MLAC's actor when rates.step_kind says so).
 
     The simulator steps, or, when `model` has weights, the learned model (an imagined trial,
-    rl/learned_model.py). Updates the weights in place if `start.learn`. Returns 0; the 1-based
+    rl/kernel/learned_model.py). Updates the weights in place if `start.learn`. Returns 0; the 1-based
     step at which the TD error or the policy became non-finite (the trial stops there; the
     caller keeps its last good checkpoint); or minus the step at which an imagined trial left
     the model's trust box (it is cut there, that step unlearned).
@@ -459,7 +459,7 @@ class ActorCritic:
     ) -> TrialResult:
         """A learning trial of len(exploration) - 1 steps in the learned model (the simulator is not called);
         cut where the model leaves its trust box. Costs seconds, no trials. `lookahead`: the actor follows
-        the model's lookahead gradient (rl/model_lookahead.py) instead of the exploration; `learn=False`:
+        the model's lookahead gradient (rl/kernel/model_lookahead.py) instead of the exploration; `learn=False`:
         the weights stay as they are (a policy scored in the model), and `actor` may then replace the
         learning actor, as in `trial`. `delay`: each input reaches the model that many samples late, as
         a delayed motor's (mbac's `learner.model_delay`)."""
@@ -487,7 +487,7 @@ class ActorCritic:
                            cut)
 
     def replay(self, picks: np.ndarray) -> None:
-        """Replay the stored transitions at `picks` (rl/replay.py); costs no trial."""
+        """Replay the stored transitions at `picks` (rl/kernel/replay.py); costs no trial."""
         grid, plant, _, _ = self._records
         replay_updates(self._weights(), grid, np.asarray(picks, dtype=np.int64), plant, self.settings.replay_rates())
 

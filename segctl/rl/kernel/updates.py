@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from segctl.compiled import kernel
-from segctl.rl.features import linear_value
+from segctl.rl.kernel.features import linear_value
 
 
 class Trace(NamedTuple):

@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from segctl.rl.replay_buffer import ReplayBuffer
+from segctl.rl.kernel.replay_buffer import ReplayBuffer
 from segctl.segway.plant import PlantDraw
 
 
@@ -23,13 +23,13 @@ class PlantRecord(NamedTuple):
     periodic: np.ndarray  # bool per learner dimension: an angle, whose differences wrap
     integrator: int  # index in segway.dynamics.INTEGRATORS
     u_max: float  # the input's bound
-    memory_poles: np.ndarray  # rho_i of the learner's input memory, appended to its observation (rl/actor_critic.py)
+    memory_poles: np.ndarray  # rho_i of the learner's input memory, appended to its observation (rl/kernel/actor_critic.py)
 
 
 STEP_KINDS = ("exploration", "model", "lookahead")
 """The actor steps the compiled kernel knows, by their index in the LearnerRecord: Algorithm 1's exploration
-gradient (Eq. 2.1.16), MLAC's lookahead through its process model (rl/process_model.py), and MLAC's
-lookahead through mbac's learned model in imagined trials (rl/model_lookahead.py). Resolved once, from
+gradient (Eq. 2.1.16), MLAC's lookahead through its process model (rl/kernel/process_model.py), and MLAC's
+lookahead through mbac's learned model in imagined trials (rl/kernel/model_lookahead.py). Resolved once, from
 the learner table, in rl/training.py's learner_settings: the kernel never reads the table."""
 EXPLORATION_STEP, MODEL_STEP, LOOKAHEAD_STEP = range(len(STEP_KINDS))
 
@@ -44,7 +44,7 @@ class LearnerRecord(NamedTuple):
     actor_rate: float
     window: int
     model_rate: float
-    pending_trace: bool  # learning.trace_update = "pending" (see rl/updates.py); False in replay
+    pending_trace: bool  # learning.trace_update = "pending" (see rl/kernel/updates.py); False in replay
     model_critic_rate: float  # Dyna-style critic steps on the model's transitions (replay only; 0 online)
     actor_lag: int = 0  # the exploration actor's delta_k pairs with the exploration of step k - 1 - actor_lag
 

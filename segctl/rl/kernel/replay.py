@@ -21,12 +21,12 @@ from __future__ import annotations
 import numpy as np
 
 from segctl.compiled import kernel
-from segctl.rl.features import GridRecord, active_features, linear_value, window_sizes
-from segctl.rl.learning_step import actor_step
-from segctl.rl.process_model import ModelWork, model_work
-from segctl.rl.records import LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
-from segctl.rl.replay_buffer import ReplayBuffer
-from segctl.rl.updates import critic_td0_update, empty_trace, saturate, td_error
+from segctl.rl.kernel.features import GridRecord, active_features, linear_value, window_sizes
+from segctl.rl.kernel.learning_step import actor_step
+from segctl.rl.kernel.process_model import ModelWork, model_work
+from segctl.rl.kernel.records import LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
+from segctl.rl.kernel.replay_buffer import ReplayBuffer
+from segctl.rl.kernel.updates import critic_td0_update, empty_trace, saturate, td_error
 
 
 def replay_shapes(capacity: int, dims: int) -> dict[str, tuple[int, ...]]:

@@ -23,9 +23,9 @@ from typing import NamedTuple
 import numpy as np
 
 from segctl.compiled import kernel
-from segctl.rl.features import GridRecord, linear_value, value_gradient
-from segctl.rl.records import LearnerRecord, PlantRecord, SparseFeatures, Weights
-from segctl.rl.updates import Trace, add_features, pending_gradient, saturate
+from segctl.rl.kernel.features import GridRecord, linear_value, value_gradient
+from segctl.rl.kernel.records import LearnerRecord, PlantRecord, SparseFeatures, Weights
+from segctl.rl.kernel.updates import Trace, add_features, pending_gradient, saturate
 from segctl.segway.reward import wrapped
 
 

@@ -1,7 +1,7 @@
 """The actor's step for one transition, the same for a real trial's step and a replayed one.
 
     "exploration" actor (Eq. 2.1.16):  vartheta <- vartheta + alpha_a delta Delta u phi(x)
-    "model" actor (MLAC, rl/process_model.py): the process model learns the transition (normalised
+    "model" actor (MLAC, rl/kernel/process_model.py): the process model learns the transition (normalised
         LMS), optionally the critic takes a Dyna-style step on the model's transition under the
         current policy (rates.model_critic_rate > 0: replay only), then the actor steps along
         the model's lookahead gradient dQ/du.
@@ -14,16 +14,16 @@ from __future__ import annotations
 
 
 from segctl.compiled import kernel
-from segctl.rl.features import GridRecord
-from segctl.rl.process_model import (
+from segctl.rl.kernel.features import GridRecord
+from segctl.rl.kernel.process_model import (
     ModelWork,
     actor_model_update,
     critic_model_update,
     model_targets,
     model_update,
 )
-from segctl.rl.records import MODEL_STEP, LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
-from segctl.rl.updates import Trace, actor_exploration_update
+from segctl.rl.kernel.records import MODEL_STEP, LearnerRecord, PlantRecord, SparseFeatures, Transition, Weights
+from segctl.rl.kernel.updates import Trace, actor_exploration_update
 
 
 @kernel

@@ -14,7 +14,7 @@ each RBF centre,
     vartheta_i = sat(-k' c_i),
 
 which, the features being normalised (Eq. 2.1.20), interpolates it between the centres.
-How mbac uses it (when, and how a real trial tests it) is in rl/learners/mbac.py.
+How mbac uses it (when, and how a real trial tests it) is in rl/learners/mbac/.
 
 Why: on the link-only task with one input memory, Algorithm 1's exploration gradient can settle
 on a rolling equilibrium (the link leaning, the wheel rolling at a held input) that costs little
@@ -33,15 +33,15 @@ import numpy as np
 from scipy.optimize import minimize
 
 from segctl.compiled import kernel
-from segctl.rl.features import RbfGrid
-from segctl.rl.learned_model import LearnedModel, filter_input, model_step, model_step_work
-from segctl.rl.records import PlantRecord
-from segctl.rl.updates import saturate
+from segctl.rl.kernel.features import RbfGrid
+from segctl.rl.kernel.learned_model import LearnedModel, filter_input, model_step, model_step_work
+from segctl.rl.kernel.records import PlantRecord
+from segctl.rl.kernel.updates import saturate
 from segctl.segway.angles import wrap_angle
 from segctl.segway.reward import observe, quadratic_reward_into
 
 if TYPE_CHECKING:
-    from segctl.rl.actor_critic import ActorCritic
+    from segctl.rl.kernel.actor_critic import ActorCritic
 
 _CUT_COST = 1e3
 """What each step an imagined rollout did not run (it left the model's trust box) adds to the cost:
