@@ -36,7 +36,9 @@ if TYPE_CHECKING:
     from segctl.memory import Need
     from segctl.rl.kernel.actor_critic import ActorCritic, TrialResult
 
-ONLINE_ACTORS = STEP_KINDS[:2]  # Eq. 2.1.16; MLAC's lookahead through the process model (the third: imagined only)
+ONLINE_ACTORS = tuple(kind for kind in STEP_KINDS if kind != "lookahead")
+"""The actor steps a learner's real trials may take (rl/kernel/records.py; the lookahead through mbac's
+model is for imagined trials only): a new per-step update adds its kind there."""
 BUILTIN_MODULES = ("ac", "er_ac", "mlac", "mbac")
 FALLBACK_COLOUR = "tab:gray"
 
@@ -58,7 +60,7 @@ class Learner:
     name: str
     description: str  # one line, for the config's help and error messages
     colour: str  # the report's colour for its runs
-    online_actor: Literal["exploration", "model"] = "exploration"
+    online_actor: str = "exploration"  # one of ONLINE_ACTORS: the kernel's step kind for its real trials
     replay: Literal["never", "optional", "required"] = "never"  # the shared [replay] section (rl/kernel/replay.py)
     options: type[BaseModel] | None = None  # its own [learner] table
     check: Callable[[TrainAcConfig], None] | None = None  # raises ValueError for a config it cannot run
