@@ -24,7 +24,8 @@ SMALL = {
 
 def dense_algorithm_1(config: TrainAcConfig, settings, exploration: np.ndarray, first_input: float,
                       theta: np.ndarray | None = None, vartheta: np.ndarray | None = None):
-    """Algorithm 1 written out with full feature vectors and a full (untruncated) trace."""
+    """Algorithm 1 written out with full feature vectors and a full (untruncated) trace; with
+    `learning.actor_lag` L, line 12 pairs delta_k with the exploration and features of step k - 1 - L."""
     grid = settings.grid
     u_max = config.segway.max_input
     learning = config.learning
@@ -48,6 +49,7 @@ def dense_algorithm_1(config: TrainAcConfig, settings, exploration: np.ndarray, 
     u = sat(first_input)
     delta_u = u - sat(vartheta @ phi_prev)
     q = np.diag(config.reward.state_weights)
+    acted: list[tuple[float, np.ndarray]] = []  # (Delta u, phi) of every step so far
     for k in range(1, settings.steps + 1):
         x = integrate(x, u, settings.sample_time, settings.substeps, INTEGRATORS.index(settings.integrator),
                       settings.segway)  # apply u_{k-1}
@@ -60,7 +62,10 @@ def dense_algorithm_1(config: TrainAcConfig, settings, exploration: np.ndarray, 
         delta = reward + learning.discount * theta @ phi_k - theta @ phi_prev  # line 9
         trace = learning.trace_decay * learning.discount * trace + phi_prev  # line 10, accumulating
         theta = theta + learning.critic_rate * delta * trace  # line 11
-        vartheta = vartheta + learning.actor_rate * delta * delta_u * phi_prev  # line 12
+        acted.append((delta_u, phi_prev))
+        if k - 1 >= learning.actor_lag:  # line 12, for the exploration that acted actor_lag samples ago
+            lagged_delta_u, lagged_phi = acted[k - 1 - learning.actor_lag]
+            vartheta = vartheta + learning.actor_rate * delta * lagged_delta_u * lagged_phi
         u = sat(policy + exploration[k])
         delta_u = u - policy
         phi_prev = phi_k
@@ -77,6 +82,21 @@ def test_kernel_matches_dense_algorithm_1() -> None:
     learner.trial(np.array(config.trial.start_state), exploration, 2.5, learn=True)
     theta, vartheta = dense_algorithm_1(config, settings, exploration, 2.5)
     assert np.abs(theta).max() > 1e-3 and np.abs(vartheta).max() > 1e-5  # the step did learn
+    np.testing.assert_allclose(learner.critic, theta, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(learner.actor, vartheta, rtol=1e-10, atol=1e-13)
+
+
+@pytest.mark.parametrize("lag", [1, 2])
+def test_an_actor_lag_pairs_each_td_error_with_the_exploration_that_many_samples_earlier(lag: int) -> None:
+    config = validate_config(TrainAcConfig, {**SMALL, "learning": {**SMALL["learning"], "actor_lag": lag}})
+    settings = learner_settings(config)
+    exploration = np.random.default_rng(5).normal(0, 1.0, settings.steps + 1)
+    learner = ActorCritic(settings)
+    learner.trial(np.array(config.trial.start_state), exploration, 2.5, learn=True)
+    theta, vartheta = dense_algorithm_1(config, settings, exploration, 2.5)
+    unlagged = ActorCritic(learner_settings(validate_config(TrainAcConfig, SMALL)))
+    unlagged.trial(np.array(config.trial.start_state), exploration, 2.5, learn=True)
+    assert np.abs(vartheta).max() > 1e-5 and not np.allclose(unlagged.actor, vartheta)  # the lag changed it
     np.testing.assert_allclose(learner.critic, theta, rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(learner.actor, vartheta, rtol=1e-10, atol=1e-13)
 

@@ -387,3 +387,25 @@ def test_an_imagined_trial_follows_the_model_with_its_filters_and_history() -> N
         x = x + change
         x[0] = (x[0] + np.pi) % (2 * np.pi) - np.pi
         np.testing.assert_allclose(imagined.states[k + 1, observed], x, rtol=1e-12, atol=1e-12)
+
+
+def test_a_model_delay_fits_the_input_that_acted_and_imagines_it_as_late() -> None:
+    """learner.model_delay = 1 on a plant with a 20 ms (one-sample) input delay: the model is fitted to
+    u_{k-1}, and an imagined trial with that delay is the same trial, one sample later, as one where each
+    input is applied at once but shifted by hand."""
+    from segctl.rl.learners.mbac import delayed_inputs
+
+    np.testing.assert_array_equal(delayed_inputs(np.array([1.0, 2.0, 3.0]), 1), [0.0, 1.0, 2.0])
+    np.testing.assert_array_equal(delayed_inputs(np.array([1.0, 2.0, 3.0]), 0), [1.0, 2.0, 3.0])
+    config = small_config()
+    learner = ActorCritic(learner_settings(config))
+    real = learner.trial(np.array(config.trial.start_state), np.random.default_rng(1).normal(0, 1, 401), 0.5, True)
+    model = fitted_model(config, real)._replace(low=np.full(3, -1e9), high=np.full(3, 1e9))
+    start, pushes = np.array(config.trial.start_state), np.random.default_rng(2).normal(0, 1, 401)
+    # without learning and with a zero actor, u_0 = 0 and u_k = pushes[k]: the motor gets 0, 0, pushes[1], ...
+    zero = np.zeros(learner.settings.grid.size)
+    late = learner.imagined_trial(model, start, pushes, learn=False, actor=zero, delay=1)
+    shifted = np.concatenate([[0.0, 0.0], pushes[1:-1]])  # the same inputs, one sample later, applied at once
+    at_once = learner.imagined_trial(model, start, shifted, learn=False, actor=zero)
+    np.testing.assert_array_equal(late.states, at_once.states)
+    assert not np.array_equal(late.states, learner.imagined_trial(model, start, pushes, learn=False, actor=zero).states)

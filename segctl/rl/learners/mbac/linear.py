@@ -84,8 +84,8 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
         exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
         for _ in range(opts.linear_noisy_trials)])
     design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, plant, model,
-                           opts.linear_restarts, explorations, interval.rng)
-    actor_return = -actor_model_cost(learner, learner.actor, model, start_state, explorations)
+                           opts.linear_restarts, explorations, interval.rng, opts.model_delay)
+    actor_return = -actor_model_cost(learner, learner.actor, model, start_state, explorations, opts.model_delay)
     taken = design.model_return > actor_return
     if taken:
         kept[:] = design.gains
@@ -112,11 +112,12 @@ def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict
         return {"linear_policy": False}
     from segctl.rl.learners.mbac import options
 
-    greedy = np.zeros((1, design_steps(options(interval.config), settings.sample_time, settings.steps) + 1))
+    opts = options(interval.config)
+    greedy = np.zeros((1, design_steps(opts, settings.sample_time, settings.steps) + 1))
     plant = settings.plant()
     design = centre_values(settings.grid, confirmed, plant.u_max)
-    chosen = actor_model_cost(learner, design, model, start_state, greedy) < actor_model_cost(
-        learner, actor, model, start_state, greedy)
+    chosen = actor_model_cost(learner, design, model, start_state, greedy, opts.model_delay) < actor_model_cost(
+        learner, actor, model, start_state, greedy, opts.model_delay)
     if chosen:
         store["policy_actor"][:] = design
     return {"linear_policy": bool(chosen)}

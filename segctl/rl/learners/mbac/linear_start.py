@@ -50,11 +50,14 @@ more than any step's reward, so a rollout that stays in the box always beats one
 
 @kernel
 def linear_feedback_cost(
-    gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel, exploration: np.ndarray
+    gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel, exploration: np.ndarray,
+    delay: int = 0,
 ) -> float:
     """-(return) of u_k = sat(sat(-k'(y_k, h_k)) + Delta u_k) over plant.steps in the learned model from
     `start` (Eq. 2.1.15's exploration, `exploration[k]`), plus _CUT_COST for each step not run where the
-    rollout leaves the model's trust box."""
+    rollout leaves the model's trust box. With `delay`, each input reaches the model that many samples
+    late (mbac's `learner.model_delay`; at rest before the first)."""
+    delay_line = np.zeros(delay)
     x = start.copy()
     work = model_step_work(plant, model)
     model_grid = model.grid
@@ -71,17 +74,22 @@ def linear_feedback_cost(
             drive += gains[observed.shape[0] + j] * memory[j]
         u = saturate(saturate(-drive, plant.u_max) + exploration[k], plant.u_max)
         filter_input(memory, plant.memory_poles, u)
-        if not model_step(x, u, plant, model, model_grid, work):
+        acting = u
+        if delay > 0:
+            slot = k % delay
+            acting = delay_line[slot]
+            delay_line[slot] = u
+        if not model_step(x, acting, plant, model, model_grid, work):
             return cost + _CUT_COST * (plant.steps - k)
         cost -= quadratic_reward_into(x, u, plant.observed, plant.state_weights, plant.input_weight, scratch)
     return cost
 
 
 def design_cost(gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel,
-                explorations: np.ndarray) -> float:
+                explorations: np.ndarray, delay: int = 0) -> float:
     """The mean of `linear_feedback_cost` over the rows of `explorations` (the same sequences for every
     candidate: common random numbers, so the search sees the gains' effect, not the draws')."""
-    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row) for row in explorations]))
+    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay) for row in explorations]))
 
 
 class LinearDesign(NamedTuple):
@@ -91,7 +99,7 @@ class LinearDesign(NamedTuple):
 
 def linear_design(
     start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, model: LearnedModel, restarts: int,
-    explorations: np.ndarray, rng: np.random.Generator,
+    explorations: np.ndarray, rng: np.random.Generator, delay: int = 0,
 ) -> LinearDesign:
     """The best gains by `design_cost` (over the rows of `explorations`) found by Nelder-Mead from each of
     `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1)))."""
@@ -103,7 +111,7 @@ def linear_design(
     first = np.asarray(start_gains[0], dtype=np.float64)
     starts = [np.asarray(g, dtype=np.float64) for g in start_gains]
     starts += [first * np.exp(rng.normal(0.0, 1.0, size)) for _ in range(restarts)]
-    arguments = (start, plant, model, explorations)
+    arguments = (start, plant, model, explorations, delay)
     best_gains, best_cost = first, design_cost(first, *arguments)
     for gains in starts:
         found = minimize(design_cost, gains, args=arguments, method="Nelder-Mead",
@@ -143,13 +151,14 @@ def centre_values(grid: RbfGrid, gains: np.ndarray, u_max: float) -> np.ndarray:
 
 
 def actor_model_cost(
-    learner: ActorCritic, actor: np.ndarray, model: LearnedModel, start: np.ndarray, explorations: np.ndarray
+    learner: ActorCritic, actor: np.ndarray, model: LearnedModel, start: np.ndarray, explorations: np.ndarray,
+    delay: int = 0,
 ) -> float:
     """`design_cost` of the RBF policy `actor` in the model: the mean over imagined trials with the rows of
     `explorations`, none of which learns."""
     steps = explorations.shape[1] - 1  # the trial's, or linear_start's longer horizon
     costs = []
     for row in explorations:
-        trial = learner.imagined_trial(model, start, row, learn=False, actor=actor)
+        trial = learner.imagined_trial(model, start, row, learn=False, actor=actor, delay=delay)
         costs.append(-trial.total_reward + _CUT_COST * (steps - trial.rewards.shape[0]))
     return float(np.mean(costs))
