@@ -315,6 +315,12 @@ CATALOGUE: list[tuple[list[str], int, str]] = [
     (["collect", "--set", "plant.encoder_counts=[-1, 0]"], 2, "plant.encoder_counts"),
     (["evaluate", "{learner}", "--set", "max_start_angle=4"], 2, "max_start_angle"),
     (["evaluate", "{running}"], 2, "not completed"),
+    # learning through a delayed plant (issue 39)
+    (["train-ac", "--set", "learning.actor_lag=9"], 2, "learning.actor_lag"),
+    (["train-ac", "--set", "learning.actor_lag=-1"], 2, "learning.actor_lag"),
+    (["train-ac", "--set", "learning.actor_lag=0.5"], 2, "learning.actor_lag"),
+    (["train-ac", "--config", "configs/mbac-link-wheel.toml", "--set", "learner.model_delay=-1"], 2, "learner.model_delay"),
+    (["train-ac", "--config", "configs/mbac-link-wheel.toml", "--set", "learner.model_delay=true"], 2, "learner.model_delay"),
     # report and runs
     (["report", "no-such-run"], 2, "no-such-run"),
     (["report", "{collect}", "zzzz"], 2, "zzzz"),
