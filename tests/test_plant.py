@@ -198,21 +198,19 @@ def test_collect_on_an_imperfect_plant_measures_through_its_encoders(runs_dir) -
         assert np.abs(b["state"][:, 0]).max() < 0.5  # the observer-based LQR still holds it
 
 
-SENSED = ["plant.noise_std=[0.01, 0.01, 0.01, 0.01]", "plant.gyro_bias=0.01", "plant.encoder_counts=[2048, 2048]",
-          "plant.dead_zone=0.5", "plant.parameter_spread=0.1"]
-"""plant-realistic.toml without its 20 ms delay and its differenced wheel rate, which mbac does not yet
-learn through (docs/realistic-plant.md): every real trial on its own draw of noise, bias, counts, dead
-zone and parameters."""
-
-
 @pytest.mark.learning
-def test_mbac_balances_link_and_wheel_on_noisy_quantised_spread_plants_in_a_few_trials() -> None:
-    """Learned on what its sensors report, each trial on another plant: balanced within six real trials
-    (seed 0 balanced from trial 2 under the x86-64-v3, x86-64-v2 and native profiles alike, seed 1 from 3;
-    tuning seeds 0-2 from trial 2-3), and held from there to the end."""
-    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml", ["trials=6", *SENSED])
+def test_mbac_balances_link_and_wheel_on_the_realistic_plant_in_a_few_trials() -> None:
+    """mbac-link-wheel-realistic.toml's learner (its linear start off, for speed), every real trial on its
+    own draw of plant-realistic.toml's noise, bias, counts, differenced wheel rate, 20 ms delay, dead zone
+    and spread: balanced within six real trials and held from there to the end (seed 0 balanced from
+    trial 2 under x86-64-v3, 3 under x86-64-v2; seed 1 from 3 under both; hold-out seeds, with the linear
+    start, by trial 4)."""
+    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic.toml", [
+        "trials=6", "learner.linear_start=false", "learner.linear_upright=0", "learner.linear_horizon=0"])
+    assert config.plant.input_delay > 0 and "difference" in config.plant.rates  # the realistic plant itself
     trainer = Trainer(config, learner_settings(config))
     records = [trainer.next_trial() for _ in range(config.trials)]
     balanced = [r["trial"] for r in records if r.get("greedy_balanced")]
     assert balanced, [r.get("greedy_return") for r in records]
     assert balanced[0] <= 6 and balanced[-1] == config.trials
+
