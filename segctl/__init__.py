@@ -13,14 +13,16 @@ import sys
 from types import ModuleType
 from typing import Any
 
-from segctl import cpu_profile
+from segctl import cpu_profile, kernel_cache
 from segctl.threads import fix_library_threads
 
 __version__ = "0.1.0"
 
-# before torch or numpy load in any segctl process: the CPU profile, then the thread settings
+# before torch, numpy or numba load in any segctl process: the CPU profile, the thread settings, and
+# where numba keeps the kernels (a folder per version of their sources: segctl/kernel_cache.py)
 CPU_PROFILE = cpu_profile.apply()
 fix_library_threads()
+KERNEL_CACHE = kernel_cache.apply()
 
 ENV_ID = "segctl/Segway-v1"
 """The observation is the observed variables; `segctl/Segway-v0` gives the full state (segway/env.py)."""
