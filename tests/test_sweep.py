@@ -386,19 +386,23 @@ def wait_for_study(url: str, sweep: subprocess.Popen) -> str:
     """The name of the study the sweep makes in `url` (the sweep's own words if it ends first)."""
     import sqlalchemy
 
-    engine = sqlalchemy.create_engine(url)  # a look only: RDBStorage would create the tables the sweep creates
+    def has_study(engine: sqlalchemy.Engine) -> bool:
+        if not sqlalchemy.inspect(engine).has_table("studies"):
+            return False
+        with engine.connect() as connection:
+            return connection.execute(sqlalchemy.text("SELECT count(*) FROM studies")).scalar() > 0
+
+    # a look only, until the sweep's study exists: RDBStorage creates the tables the sweep is creating,
+    # and the two collide (PostgreSQL's catalogue); a study exists only once the sweep's tables all do
+    engine = sqlalchemy.create_engine(url)
     deadline = time.time() + 120
     try:
-        while time.time() < deadline and not sqlalchemy.inspect(engine).has_table("studies"):
+        while time.time() < deadline and not has_study(engine):
             assert sweep.poll() is None, f"the sweep ended (exit {sweep.returncode}) with no study: {sweep.communicate()}"
             time.sleep(0.2)
     finally:
         engine.dispose()
-    storage = optuna.storages.RDBStorage(url)
-    while time.time() < deadline and not optuna.get_all_study_summaries(storage):
-        assert sweep.poll() is None, f"the sweep ended (exit {sweep.returncode}) with no study: {sweep.communicate()}"
-        time.sleep(0.2)
-    summaries = optuna.get_all_study_summaries(storage)
+    summaries = optuna.get_all_study_summaries(optuna.storages.RDBStorage(url))
     assert summaries, f"no study in {url} after 120 s"
     (study_summary,) = summaries
     return study_summary.study_name
