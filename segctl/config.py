@@ -445,6 +445,9 @@ class TrainAcConfig(StrictModel):
         if self.model.critic_rate > 0 and (learner.online_actor != "model" or self.replay.updates == 0):
             raise ValueError("model.critic_rate > 0 needs learning.algorithm = 'mlac' and replay.updates > 0: "
                              "its updates run on replayed states")
+        if self.learning.actor_lag > 0 and learner.online_actor != "exploration":
+            raise ValueError(f"learning.actor_lag is for the exploration actor (Eq. 2.1.16); {algorithm!r} steps "
+                             f"its actor by {learner.online_actor!r}")
         if learner.options is None and self.learner:
             raise ValueError(f"[learner] is for a learner's own options; {algorithm!r} has none")
         options = learner.parsed_options(self)

@@ -319,6 +319,10 @@ CATALOGUE: list[tuple[list[str], int, str]] = [
     (["train-ac", "--set", "learning.actor_lag=9"], 2, "learning.actor_lag"),
     (["train-ac", "--set", "learning.actor_lag=-1"], 2, "learning.actor_lag"),
     (["train-ac", "--set", "learning.actor_lag=0.5"], 2, "learning.actor_lag"),
+    (["train-ac", "--config", "configs/mlac-link.toml", "--set", "learning.actor_lag=1"], 2,
+     "learning.actor_lag is for the exploration actor"),
+    (["train-ac", "--config", "configs/mbac-link-wheel.toml", "--set", "learning.actor_lag=1", "--set",
+      'learner.imagined_actor="lookahead"'], 2, "the lookahead actor of imagined trials"),
     (["train-ac", "--config", "configs/mbac-link-wheel.toml", "--set", "learner.model_delay=-1"], 2, "learner.model_delay"),
     (["train-ac", "--config", "configs/mbac-link-wheel.toml", "--set", "learner.model_delay=true"], 2, "learner.model_delay"),
     # report and runs

@@ -78,6 +78,7 @@ from segctl.segway.dynamics import INTEGRATORS, U_MAX_INDEX, integrate_into
 from segctl.segway.plant import PlantDraw, applied_input, ideal_draw, measure_into
 from segctl.segway.reward import observe, quadratic_reward_into, wrapped
 
+
 def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
     """Steps kept in the truncated trace: the ages j with (lambda gamma)^j >= tolerance."""
     decay = trace_decay * discount
@@ -149,8 +150,8 @@ class LearnerSettings:
 
     def replay_rates(self) -> LearnerRecord:
         """Replay's rates: its own critic and actor rates, no trace."""
-        return LearnerRecord(STEP_KINDS.index(self.step_kind), self.discount, 0.0, self.replay_critic_rate, self.replay_actor_rate, 1,
-                             self.model_rate, False, self.model_critic_rate)
+        return LearnerRecord(STEP_KINDS.index(self.step_kind), self.discount, 0.0, self.replay_critic_rate,
+                             self.replay_actor_rate, 1, self.model_rate, False, self.model_critic_rate)
 
 
 @dataclass
@@ -266,6 +267,7 @@ def run_trial(
     factors = np.empty((dims, widest))
     starts = np.empty(dims, dtype=np.int64)
     products = np.zeros(rates.window)  # phi_j' phi(x_k) of each trace entry, kept for the next step's V(x_k)
+    previous_products = np.zeros(rates.window)
     # learning.actor_lag: the features and exploration of the last `lag` steps, in a ring (an input
     # that acts `lag` samples late is judged by the TD error of the transition it first changes)
     lag = rates.actor_lag
@@ -273,7 +275,6 @@ def run_trial(
     lag_values = np.zeros((max(lag, 1), max_active))
     lag_sizes = np.zeros(max(lag, 1), dtype=np.int64)
     lag_explorations = np.zeros(max(lag, 1))
-    previous_products = np.zeros(rates.window)
 
     stages = np.empty((13, 4))  # the integrator's, the reward's and the encoder's scratch: nothing per step
     reward_scratch = np.empty(plant.observed.shape[0])

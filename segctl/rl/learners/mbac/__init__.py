@@ -191,6 +191,9 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
     if opts.linear_start and opts.actor_average:
         raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
+    if opts.imagined_actor == "lookahead" and config.learning.actor_lag > 0:
+        raise ValueError("learning.actor_lag is for the exploration actor; the lookahead actor of imagined trials "
+                         "(learner.imagined_actor) does not use it")
     if opts.imagined_actor == "lookahead" and config.features.ranges == "auto":
         raise ValueError("learner.imagined_actor = 'lookahead' needs the observed variables: its gradient does not "
                          "pass through an encoder")
