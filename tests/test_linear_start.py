@@ -66,6 +66,19 @@ def test_the_compiled_rollout_is_the_direct_one_in_a_known_linear_model() -> Non
     assert 1e3 < falling < 1e3 * record.steps
 
 
+def test_a_model_delay_reaches_the_model_a_sample_late() -> None:
+    """With delay 1 the model is moved by u_{k-1} (rest first): with no feedback and no input cost, the
+    same rollout as one whose pushes come a sample later; and not the undelayed one."""
+    record = plant()._replace(input_weight=0.0)
+    start = np.array([-0.1, 0.0, 0.0, 0.0])
+    pushes = np.random.default_rng(3).normal(0, 1, record.steps + 1)
+    later = np.concatenate([[0.0], pushes[:-1]])
+    delayed = linear_feedback_cost(np.zeros(3), start, record, linear_model(), pushes, 1)
+    assert delayed == pytest.approx(linear_feedback_cost(np.zeros(3), start, record, linear_model(), later, 0),
+                                    rel=1e-12)
+    assert delayed != pytest.approx(linear_feedback_cost(np.zeros(3), start, record, linear_model(), pushes, 0))
+
+
 @pytest.mark.learning
 def test_the_design_finds_a_feedback_that_balances_the_model() -> None:
     record = plant()

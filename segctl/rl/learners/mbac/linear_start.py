@@ -38,6 +38,7 @@ from segctl.rl.kernel.learned_model import LearnedModel, filter_input, model_ste
 from segctl.rl.kernel.records import PlantRecord
 from segctl.rl.kernel.updates import saturate
 from segctl.segway.angles import wrap_angle
+from segctl.segway.plant import applied_input
 from segctl.segway.reward import observe, quadratic_reward_into
 
 if TYPE_CHECKING:
@@ -74,11 +75,7 @@ def linear_feedback_cost(
             drive += gains[observed.shape[0] + j] * memory[j]
         u = saturate(saturate(-drive, plant.u_max) + exploration[k], plant.u_max)
         filter_input(memory, plant.memory_poles, u)
-        acting = u
-        if delay > 0:
-            slot = k % delay
-            acting = delay_line[slot]
-            delay_line[slot] = u
+        acting = applied_input(u, k, delay_line, 0.0, plant.u_max) if delay > 0 else u
         if not model_step(x, acting, plant, model, model_grid, work):
             return cost + _CUT_COST * (plant.steps - k)
         cost -= quadratic_reward_into(x, u, plant.observed, plant.state_weights, plant.input_weight, scratch)
