@@ -24,6 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: benchmarks.* from a script
 from benchmarks.common import REPO, check_train_ac, newest, segctl  # noqa: E402
+from segctl.runs import Run  # noqa: E402
 
 PRESETS = ("mbac-link-wheel.toml", "mbac-full.toml", "mbac-link-memory.toml")
 REALISTIC = [f"plant.{key}={value}" for key, value in (
@@ -133,12 +134,11 @@ def trained_runs(store: Path) -> dict[tuple[str, int], Path]:
     """The completed train-ac runs of a store, by (preset file name, seed), as run.json's argv and seed say."""
     found: dict[tuple[str, int], Path] = {}
     for info_path in sorted((store / "train-ac").glob("*/run.json")):
-        info = json.loads(info_path.read_text())
-        argv = info.get("argv") or []
-        if info.get("status") != "completed" or "--config" not in argv:
+        run = Run(info_path.parent)
+        info = run.info()
+        if info.get("status") != "completed" or run.preset() is None:
             continue
-        preset = Path(argv[argv.index("--config") + 1]).name
-        found[(preset, int(info["seed"]))] = info_path.parent
+        found[(run.preset(), int(info["seed"]))] = info_path.parent
     return found
 
 

@@ -106,6 +106,11 @@ class Run:
     def command(self) -> str:
         return self.path.parent.name
 
+    def preset(self) -> str | None:
+        """The file name of the preset the run was started from (`--config`, as run.json's argv has it)."""
+        argv = self.info().get("argv") or []
+        return Path(str(argv[argv.index("--config") + 1])).name if "--config" in argv[:-1] else None
+
     def artifact(self, name: str) -> Path:
         return self.path / name
 

@@ -67,6 +67,9 @@ def test_report_over_every_kind_of_run(store: Path) -> None:
     assert "group0-median.png" in images  # two train-ac runs share a config: a median curve
     assert any(name.endswith("-validation-alpha.png") for name in images)  # the chirp's alpha, code and PCA-3
     assert "median and spread over 2 runs" in text
+    comparison = text[text.index("Comparison of train-ac runs"):text.index('<h2 id="run-0"')]
+    assert "return / LQR&#x27;s" in comparison and "first_balanced_trial" in comparison
+    assert ".toml</td>" in comparison  # each learner named by its preset
     assert "Figure 3.3" in text and "Figure 4.4" in text
 
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import html
 import json
-from pathlib import Path
 from typing import Any
 
 from segctl.config import ReportConfig, TrainAcConfig, validate_config
+from segctl.errors import SegctlError
 from segctl.files import write_text_atomic
 from segctl.report.evaluation_figures import evaluate_figures
 from segctl.report.figures import (
@@ -114,19 +114,13 @@ def _learner_row(run: Run) -> dict[str, Any]:
     final = summary.get("final_greedy_return")
     try:  # the LQR on the run's own reward, plant and start (as evaluate and the sweeps compare)
         ratio = abs(final) / abs(lqr_return(validate_config(TrainAcConfig, config))) if final is not None else None
-    except Exception:  # noqa: BLE001 - a run of a learner no longer registered, an old config: no ratio, still a row
+    except (SegctlError, ValueError):  # a learner no longer registered, an old config: no ratio, still a row
         ratio = None
-    return {"run": run.id, "preset": _preset_name(run), "algorithm": run_algorithm(run),
+    return {"run": run.id, "preset": run.preset() or "-", "algorithm": run_algorithm(run),
             "observed": "the code" if "--encoder" in (run.info().get("argv") or []) else ", ".join(config.get("observed") or []),
             "status": display_status(run.info(), run.path),
             "first_balanced_trial": summary.get("first_balanced_trial"), "return / LQR's": ratio,
             **{k: summary.get(k) for k in ("trials", "ms_per_trial")}}
-
-
-def _preset_name(run: Run) -> str:
-    """The preset a run was started from, as its command line named it."""
-    argv = run.info().get("argv") or []
-    return Path(str(argv[argv.index("--config") + 1])).name if "--config" in argv[:-1] else "-"
 
 
 def _comparison(runs: list[Run], folder: Any) -> str:
