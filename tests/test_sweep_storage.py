@@ -4,17 +4,25 @@ journal mended, outages waited out, probes that write nothing."""
 from __future__ import annotations
 
 import errno
-import socket
 import json
+import os
+import socket
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import optuna
 import pytest
+from conftest import CONFIGS, REPO, assert_input_error
 from optuna.storages.journal import JournalFileBackend
 
-from segctl.sweep.supervision import gone_from_this_host, gone_or_unclaimed, requeue_dead_trials
+from segctl.config import SweepConfig
+from segctl.errors import InputError
+from segctl.sweep.sampler import fresh_draw_sampler, repeated, suggest, trial_seed
 from segctl.sweep.storage import (
     CONNECT_TIMEOUT_S,
     StorageOutage,
@@ -24,10 +32,12 @@ from segctl.sweep.storage import (
     repair_journal,
     transient,
 )
-from segctl.sweep.sampler import fresh_draw_sampler, repeated, suggest, trial_seed
+from segctl.sweep.supervision import (
+    gone_from_this_host,
+    gone_or_unclaimed,
+    requeue_dead_trials,
+)
 from segctl.sweep.workers import next_trial, worker_id
-from segctl.config import SweepConfig
-from segctl.errors import InputError
 
 SPACE = {"learning.actor_rate": {"low": 0.002, "high": 0.02, "log": True}, "learning.trace_decay": {"low": 0.5, "high": 0.9}}
 
@@ -251,3 +261,30 @@ def test_a_missing_database_file_or_a_read_only_folder_is_refused_by_the_probe(t
         probe_storage(f"sqlite:///{tmp_path / 'none.db'}", must_hold_studies=True)
     assert permanent(OSError(errno.EROFS, "Read-only file system")) is not None and not transient(OSError(errno.EROFS, "x"))
     assert permanent(KeyError("Record does not exist.")) is None  # Optuna's own: a missing study, not a fault
+
+
+@contextmanager
+def read_only_folder(folder: Path) -> Iterator[None]:
+    """`folder` as a read-only file system (a tmpfs mounted ro): root writes past file modes, not past that."""
+    folder.mkdir()
+    mounted = os.geteuid() == 0 and subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "ro,size=1m", "tmpfs", str(folder)], capture_output=True).returncode == 0
+    if not mounted:
+        pytest.skip("needs root and mount (as CI has) for a read-only file system")
+    try:
+        yield
+    finally:
+        subprocess.run(["umount", str(folder)], check=True)
+
+
+def test_a_sweep_on_a_read_only_file_system_is_refused_before_its_run_exists(tmp_path: Path) -> None:
+    folder, runs = tmp_path / "ro", tmp_path / "runs"
+    with read_only_folder(folder):
+        url = f"sqlite:///{folder / 'study.db'}"
+        with pytest.raises(InputError, match="is read-only"):
+            probe_storage(url)
+        result = subprocess.run([sys.executable, "-m", "segctl.cli", "sweep", "--config", str(CONFIGS / "sweep-link.toml"),
+                                 "--storage", url], cwd=REPO, capture_output=True, text=True,
+                                env={**os.environ, "SEGCTL_RUNS_DIR": str(runs)})
+    assert_input_error(result, "is read-only")
+    assert not (runs / "sweep").exists()
