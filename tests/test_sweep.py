@@ -470,6 +470,21 @@ def test_a_whole_machine_killed_mid_configuration_is_retried_elsewhere(tmp_path:
     assert study.get_trials(states=(optuna.trial.TrialState.FAIL,))  # the dead machine's, failed as stale
 
 
+def test_machines_opening_an_empty_database_at_once_all_get_the_storage(postgres: Postgres) -> None:
+    """Four processes open Optuna's storage on one empty PostgreSQL database at the same moment: their
+    table creations collide in PostgreSQL's catalogue, and segctl retries the loser (sweep/storage.py)."""
+    url = postgres.database("race")
+    opener = ("import sys, time; from segctl.sweep.storage import open_storage, storage_spec\n"
+              "time.sleep(max(0.0, float(sys.argv[2]) - time.time()))\n"
+              "open_storage(storage_spec(sys.argv[1], None, patience_seconds=30)); print('opened')")
+    at = str(time.time() + 4.0)  # after every interpreter has started: the creations overlap
+    openers = [subprocess.Popen([sys.executable, "-c", opener, url, at], cwd=REPO, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True) for _ in range(4)]
+    results = [p.communicate(timeout=120) for p in openers]
+    assert all(p.returncode == 0 and out.strip() == "opened" for p, (out, _) in zip(openers, results)), results
+    assert optuna.get_all_study_summaries(optuna.storages.RDBStorage(url)) == []  # one schema, usable
+
+
 def test_a_storage_outage_is_waited_out(tmp_path: Path, postgres: Postgres) -> None:
     """PostgreSQL down for 6 s mid-sweep (longer than any poll): the sweep completes every configuration."""
     url = postgres.database("outage")
