@@ -148,6 +148,10 @@ PERMANENT = ("readonly database", "read-only file system", "unable to open datab
 read-only file, a missing database or folder, refused rights, a damaged file."""
 
 
+CONCURRENT_CREATION = ("pg_type_typname_nsp_index", "pg_class_relname_nsp_index", "already exists")
+"""What PostgreSQL says when another connection created the same table a moment before."""
+
+
 def permanent(error: BaseException) -> BaseException | None:
     """The error (or one it was raised from) in which a database or the file system reports a fault no
     retry can mend; None if there is none (Optuna's own KeyErrors, a missing study or trial, are not)."""
@@ -182,8 +186,10 @@ def transient(error: BaseException) -> bool:
         if isinstance(seen, sqlalchemy.exc.DBAPIError) and seen.connection_invalidated:
             return True
         # two machines creating Optuna's tables in an empty database at once: the later one's CREATE
-        # collides with the earlier one's (PostgreSQL's catalogue); a second try finds the tables made
-        if isinstance(seen, sqlalchemy.exc.IntegrityError) and "pg_type_typname_nsp_index" in str(seen):
+        # collides with the earlier one's in PostgreSQL's catalogue (a duplicate type or relation name,
+        # or a table "already exists"); a second try finds the tables made
+        if isinstance(seen, (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError)) and any(
+                words in str(seen) for words in CONCURRENT_CREATION):
             return True
         # (a full disk is not waited for: it stays full; the sweep stops and resumes once space is freed)
         if isinstance(seen, OSError) and seen.errno in (errno.EIO, errno.EAGAIN, errno.ESTALE, errno.ECONNREFUSED,
