@@ -7,7 +7,13 @@ TQC, PPO), the saturated discrete LQR, and the thesis (quoted), on every task of
     pip install -e .[bench]                               # Stable-Baselines3 and sb3-contrib
 
 Tasks are the thesis presets ac-link.toml, ac-link-wheel.toml and ac-full.toml: observed
-variables, reward Q and P, start state, 8 s trials at 0.02 s. segctl's learners run from their
+variables, reward Q and P, start state, 8 s trials at 0.02 s. Each has a realistic variant
+(`link-realistic`, ...): the same task on configs/plant-realistic.toml's plant, every real trial on
+its own draw, the learner seeing what the sensors report; there segctl runs mbac's realistic presets
+(mbac-link-memory.toml with that plant on link-only, for which no preset was tuned), and every
+method's final policy is also evaluated as `segctl evaluate --horizon 60 --plant
+configs/plant-realistic.toml --plant-draws 20 --set random_starts=0` would: the held fraction, the
+60-s return against the LQR's (with its Kalman filter) on the same draws, the wheel's drift. segctl's learners run from their
 own presets of each task (SEGCTL_PRESETS: ac-, er-ac-, mlac- and mbac-, and mbac-link-memory for link-only),
 which share all of that.
 `sysid-lqr` is segctl.rl.policies.sysid's recipe. Every method is evaluated greedily after every trial
@@ -40,22 +46,33 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from benchmarks.peers import PEER_SETTINGS, PEERS, export_actor, run_peer
-from segctl.config import TrainAcConfig, read_toml, validate_config
+from benchmarks.peers import PEER_SETTINGS, PEERS, PredictPolicy, export_actor, run_peer
+from segctl.config import EvaluateConfig, TrainAcConfig, read_toml, validate_config
+from segctl.evaluation import evaluate_policy, evaluation_summary
 from segctl.rl.kernel.actor_critic import first_balanced_index
-from segctl.rl.policies.policy import env_for, lqr_baseline, rollout
+from segctl.rl.policies.policy import Policy, env_for
+from segctl.rl.policies.policy import lqr_return as config_lqr_return
 from segctl.rl.policies.sysid import SysidLqr
 from segctl.rl.training import Trainer, learner_settings
-from segctl.segway.reward import weight_matrix
+from segctl.segway.reward import observed_indices, weight_matrix
 
-TASKS = {"link": "ac-link.toml", "link-wheel": "ac-link-wheel.toml", "full": "ac-full.toml"}
+THESIS_TASKS = {"link": "ac-link.toml", "link-wheel": "ac-link-wheel.toml", "full": "ac-full.toml"}
+REALISTIC = "-realistic"
+"""A task's variant on configs/plant-realistic.toml's plant."""
+TASKS = [*THESIS_TASKS, *(task + REALISTIC for task in THESIS_TASKS)]
+PLANT_FILE = REPO / "configs" / "plant-realistic.toml"
 SEGCTL_PRESETS = {  # method -> task -> preset; every preset of a task shares its reward, start and trial
-    "segctl": TASKS,
+    "segctl": THESIS_TASKS,
     "segctl-er-ac": {"link": "er-ac-link.toml", "link-wheel": "er-ac-link-wheel.toml", "full": "er-ac-full.toml"},
     "segctl-mlac": {"link": "mlac-link.toml", "link-wheel": "mlac-link-wheel.toml", "full": "mlac-full.toml"},
-    "segctl-mbac": {"link": "mbac-link.toml", "link-wheel": "mbac-link-wheel.toml", "full": "mbac-full.toml"},
-    "segctl-mbac-memory": {"link": "mbac-link-memory.toml"},  # link-only with a memory of its input (input_memory)
+    "segctl-mbac": {"link": "mbac-link.toml", "link-wheel": "mbac-link-wheel.toml", "full": "mbac-full.toml",
+                    "link-wheel-realistic": "mbac-link-wheel-realistic.toml",
+                    "full-realistic": "mbac-full-realistic.toml"},
+    # link-only with a memory of its input (input_memory); on the realistic plant untuned
+    "segctl-mbac-memory": {"link": "mbac-link-memory.toml", "link-realistic": "mbac-link-memory.toml"},
 }
+EVALUATION = {"horizon": 60.0, "plant_draws": 20, "random_starts": 0}
+"""The realistic tasks' evaluation of each final policy (EvaluateConfig; its plant is the task's)."""
 SYSID = "sysid-lqr"
 METHODS = [*SEGCTL_PRESETS, SYSID, *PEERS]
 THESIS = {  # quoted from the thesis, not rerun: first balanced trial and seconds per trial
@@ -74,8 +91,16 @@ SCALES = {  # peers' and sysid-lqr's budgets in trials; segctl's learners take t
 }
 
 
+def base_task(task: str) -> str:
+    """The thesis task a (realistic) task varies."""
+    return task.removesuffix(REALISTIC)
+
+
 def task_config(task: str, trials: int | None = None, method: str = "segctl") -> TrainAcConfig:
-    data = read_toml(REPO / "configs" / SEGCTL_PRESETS.get(method, TASKS)[task])
+    presets = SEGCTL_PRESETS.get(method, {})
+    data = read_toml(REPO / "configs" / (presets[task] if task in presets else THESIS_TASKS[base_task(task)]))
+    if task.endswith(REALISTIC) and "plant" not in data:
+        data["plant"] = read_toml(PLANT_FILE)["plant"]
     if trials:
         data["trials"] = trials
     data["eval_every"] = 1
@@ -134,8 +159,23 @@ def run_learner(job: Job) -> dict[str, Any]:
         if "greedy_return" in record:
             evaluations.append((record["trial"], record["greedy_balanced"], record["greedy_return"], wall,
                                 record["trial"] * steps_per_trial))
-    return {"evaluations": evaluations, "wall_seconds": wall, "cpu_seconds": time.process_time() - cpu,
-            "trials": learner.trials_done, "steps": learner.trials_done * steps_per_trial, "peak_mb": peak_memory_mb()}
+    result = {"evaluations": evaluations, "wall_seconds": wall, "cpu_seconds": time.process_time() - cpu,
+              "trials": learner.trials_done, "steps": learner.trials_done * steps_per_trial, "peak_mb": peak_memory_mb()}
+    if job.task.endswith(REALISTIC):
+        final = learner.policy if job.method == SYSID else learner.policy({"method": job.method})
+        result["minute"] = minute_figures(config, final)
+    return result
+
+
+MINUTE_FIGURES = ("policy_held_fraction", "policy_fell_fraction", "median_return_ratio", "worst_return_ratio",
+                  "policy_drift_wheel_rate", "policy_drift_wheel_angle", "lqr_held_fraction")
+
+
+def minute_figures(config: TrainAcConfig, policy: Policy) -> dict[str, Any]:
+    """A realistic task's final policy over a minute on fresh draws of its plant, beside the LQR (EVALUATION)."""
+    evaluation = evaluate_policy(EvaluateConfig(plant=config.plant, **EVALUATION), config, policy)
+    summary = evaluation_summary(evaluation.rows, evaluation.horizon)
+    return {figure: summary[figure] for figure in MINUTE_FIGURES}
 
 
 def make_peer_env(task: str) -> Any:
@@ -144,7 +184,8 @@ def make_peer_env(task: str) -> Any:
 
     config = task_config(task)
     return gymnasium.make("segctl/Segway-v1", observed=config.observed, state_weights=config.reward.state_weights,
-                          input_weight=config.reward.input_weight, parameters=config.segway.model_dump())
+                          input_weight=config.reward.input_weight, parameters=config.segway.model_dump(),
+                          plant=config.plant.model_dump())
 
 
 def run_sb3(job: Job) -> dict[str, Any]:
@@ -153,6 +194,9 @@ def run_sb3(job: Job) -> dict[str, Any]:
     result, model = run_peer(job.method, config, lambda: make_peer_env(job.task), env_for(config), job.seed,
                              job.budget, job.stop_after, folder)
     result["peak_mb"] = peak_memory_mb()
+    if job.task.endswith(REALISTIC):
+        result["minute"] = minute_figures(config, PredictPolicy(model, observed_indices(config.observed),
+                                                                config.segway.max_input))
     if job.export_to:
         actor = export_actor(model, job.method, config.observed, config.segway.max_input)
         if actor is not None:
@@ -180,8 +224,8 @@ def export_run(root: Path, task: str, actor: Any, result: dict[str, Any], method
 
 
 def lqr_return(task: str) -> float:
-    config = task_config(task)
-    return rollout(lqr_baseline(config), env_for(config), np.array(config.trial.start_state)).total_reward
+    """The saturated LQR's return on the task (on a realistic task: on its plant's fixed draw, as train-ac's)."""
+    return config_lqr_return(task_config(task))
 
 
 def run_job(job: Job) -> tuple[str, str, int, dict[str, Any]]:
@@ -240,16 +284,23 @@ def summarise(results: list[tuple[str, str, int, dict[str, Any]]], lqr: dict[str
                 "ms_per_trial": median_or_none([1000 * r["wall_seconds"] / max(r["trials"], 1) for r in runs]),
                 "us_per_step": median_or_none([1e6 * r["wall_seconds"] / max(r["steps"], 1) for r in runs]),
                 "peak_mb": median_or_none([r["peak_mb"] for r in runs]),
+                # realistic tasks: the final policies over a minute on fresh draws (minute_figures)
+                "held_60s": median_or_none([r["minute"]["policy_held_fraction"] for r in runs if "minute" in r]),
+                "fell_60s": median_or_none([r["minute"]["policy_fell_fraction"] for r in runs if "minute" in r]),
+                "return_ratio_60s": median_or_none([r["minute"]["median_return_ratio"] for r in runs if "minute" in r]),
+                "drift_60s": median_or_none([r["minute"]["policy_drift_wheel_rate"] for r in runs if "minute" in r]),
             })
         rows.append({"task": task, "method": "lqr (reference)", "final_greedy_return": lqr[task], "return_ratio_to_lqr": 1.0})
-        rows.append({"task": task, "method": "thesis (quoted)", **THESIS[task]})
+        if task in THESIS:
+            rows.append({"task": task, "method": "thesis (quoted)", **THESIS[task]})
     return rows
 
 
 COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread", "steps_to_balance",
            "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return", "return_ratio_to_lqr",
            "best_return_ratio",
-           "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial", "us_per_step", "peak_mb"]
+           "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial", "us_per_step", "peak_mb",
+           "held_60s", "fell_60s", "return_ratio_60s", "drift_60s"]
 COLOURS = {"segctl": "tab:blue", "segctl-er-ac": "tab:purple", "segctl-mlac": "tab:red", "segctl-mbac": "tab:pink", SYSID: "black",
            "sb3-sac": "tab:orange", "sb3-sac-hr": "tab:brown", "sb3-crossq": "tab:green", "sb3-tqc": "tab:olive",
            "sb3-ppo": "tab:gray"}
@@ -338,15 +389,21 @@ def readme_section(rows: list[dict[str, Any]], finished: int, jobs: int, cpu_hou
     lines = [f"Measured: {progress}, {cpu_hours:.1f} CPU-hours.", ""]
     for task in dict.fromkeys(r["task"] for r in rows):
         measured = [r for r in rows if r["task"] == task and r.get("seeds")]
+        minute = task.endswith(REALISTIC)  # the final policies over a minute on fresh draws (minute_figures)
         lines += [f"**{task}**", "", "| method | balanced | trials to balance, median (spread) | seconds to balance "
-                  "| \\|return\\| / LQR at the stop | best \\|return\\| / LQR | trials run | CPU s |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "| \\|return\\| / LQR at the stop | best \\|return\\| / LQR | trials run | CPU s |"
+                  + (" held over 60 s | 60-s \\|return\\| / LQR | wheel drift at 60 s (rad/s) |" if minute else ""),
+                  "|---|---|---|---|---|---|---|---|" + ("---|---|---|" if minute else "")]
         for r in sorted(measured, key=lambda r: (r["trials_to_balance"] is None, r["trials_to_balance"] or 0)):
             trials = "–" if r["trials_to_balance"] is None else f"{r['trials_to_balance']:g} ({r['trials_to_balance_spread']})"
             seconds = "–" if r["seconds_to_balance"] is None else f"{r['seconds_to_balance']:.3g}"
-            lines.append(f"| {r['method']} | {r['balanced_seeds']}/{r['seeds']} | {trials} | {seconds} | "
-                         f"{r['return_ratio_to_lqr']:.3g} | {r['best_return_ratio']:.3g} | {r['budget_trials']:g} | "
-                         f"{r.get('cpu_seconds') or 0:.3g} |")
+            line = (f"| {r['method']} | {r['balanced_seeds']}/{r['seeds']} | {trials} | {seconds} | "
+                    f"{r['return_ratio_to_lqr']:.3g} | {r['best_return_ratio']:.3g} | {r['budget_trials']:g} | "
+                    f"{r.get('cpu_seconds') or 0:.3g} |")
+            if minute:
+                line += "".join(" – |" if r.get(key) is None else f" {r[key]:.3g} |"
+                                for key in ("held_60s", "return_ratio_60s", "drift_60s"))
+            lines.append(line)
         balanced = [r for r in measured if r["trials_to_balance"] is not None]
         if balanced:
             fewest = min(balanced, key=lambda r: r["trials_to_balance"])
@@ -382,7 +439,8 @@ def plan_jobs(args: argparse.Namespace, methods: list[str], settings: dict[str, 
                 elif method == SYSID:
                     budget = args.peer_trials or settings["sysid_trials"]
                 else:
-                    budget = args.peer_trials or settings.get("per_method", {}).get(method, settings["peer_trials"][task])
+                    budget = args.peer_trials or settings.get("per_method", {}).get(
+                        method, settings["peer_trials"][base_task(task)])
                 export = str(args.export_runs) if args.export_runs and method in PEERS and seed == 0 else None
                 jobs.append(Job(method, task, seed, budget, args.stop_after, export, str(args.out / "checkpoints")))
     return jobs
@@ -420,7 +478,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--full", action="store_true")
     parser.add_argument("--seeds", type=int)
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--tasks", nargs="+", default=list(THESIS_TASKS), choices=TASKS,
+                        help="the thesis tasks by default; add '-realistic' for a task on the realistic plant")
     parser.add_argument("--methods", nargs="+", default=METHODS, choices=METHODS)
     parser.add_argument("--peer-trials", type=int, help="every peer's (and sysid-lqr's) budget in trials")
     parser.add_argument("--ac-trials", type=int, help="segctl learners' budget (default: each preset's own)")

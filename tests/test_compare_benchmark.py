@@ -17,7 +17,7 @@ sys.path.insert(0, str(REPO))
 EXPECTED_COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "trials_to_balance_spread",
                     "steps_to_balance", "seconds_to_balance", "seconds_to_balance_spread", "final_greedy_return",
                     "return_ratio_to_lqr", "best_return_ratio", "budget_trials", "wall_seconds", "cpu_seconds",
-                    "ms_per_trial", "us_per_step", "peak_mb"]
+                    "ms_per_trial", "us_per_step", "peak_mb", "held_60s", "fell_60s", "return_ratio_60s", "drift_60s"]
 
 
 def compare(out: Path, *args: str) -> subprocess.CompletedProcess[str]:
@@ -132,3 +132,26 @@ def test_a_plateau_compares_the_best_return_early_and_late() -> None:
     assert plateau([-100.0, -20.0, -90.0, -50.0]) == (20.0, 50.0)  # stopped: its last quarter is worse
     with pytest.raises(ValueError, match="at least 2 evaluations to split, got 1"):
         plateau([-5.0])
+
+
+def test_a_realistic_task_learns_on_its_plant_and_is_judged_over_a_minute(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A '-realistic' task is the thesis task on configs/plant-realistic.toml's plant, mbac's realistic preset
+    where one was tuned; its final policy is judged on fresh draws (a shorter evaluation here), and the same
+    job gives the same numbers: every trial's and evaluation's draw is seeded."""
+    import benchmarks.compare as compare
+    from segctl.segway.plant import PlantConfig
+
+    realistic = compare.task_config("link-wheel-realistic", method="sysid-lqr")
+    assert realistic.plant == PlantConfig.model_validate(tomllib.loads(
+        (REPO / "configs" / "plant-realistic.toml").read_text())["plant"])
+    assert realistic.observed == compare.task_config("link-wheel").observed
+    assert compare.task_config("link-wheel-realistic", method="segctl-mbac").learner["model_delay"] == 1
+    monkeypatch.setattr(compare, "EVALUATION", {"horizon": 10.0, "plant_draws": 2, "random_starts": 0})
+    job = compare.Job("sysid-lqr", "link-wheel-realistic", 0, 2, 0, None, None)
+    first, second = compare.run_job(job)[3], compare.run_job(job)[3]
+    assert [e[:3] for e in first["evaluations"]] == [e[:3] for e in second["evaluations"]]
+    assert first["minute"] == second["minute"] and set(first["minute"]) == set(compare.MINUTE_FIGURES)
+    assert first["minute"]["lqr_held_fraction"] == 1.0  # the LQR with its Kalman filter holds on these draws
+    assert 0.0 <= first["minute"]["policy_held_fraction"] <= 1.0
+    ideal = compare.run_job(job._replace(task="link-wheel"))[3]
+    assert "minute" not in ideal and ideal["evaluations"][0][2] != first["evaluations"][0][2]

@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from segctl.commands.evaluate import judge
+from segctl.evaluation import judge
 from segctl.config import TrainAcConfig, load_config, plant_file_overrides
 from segctl.rl.policies.policy import ObserverLqrPolicy, Trajectory, env_for, rollout
 from segctl.segway.plant import PlantConfig

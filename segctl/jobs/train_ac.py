@@ -18,7 +18,7 @@ from segctl.progress import progress_bar, working
 from segctl.rl.kernel.actor_critic import trace_window
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.learners import learner_for
-from segctl.rl.policies.policy import RbfPolicy, save_policy
+from segctl.rl.policies.policy import save_policy
 from segctl.rl.training import (
     Trainer,
     build_grid,
@@ -204,13 +204,8 @@ def run_train_ac(
                 save_checkpoint(checkpoint_path, trainer.state())
     run.sync_metrics()
     save_checkpoint(checkpoint_path, trainer.state())
-    encoder = encoder or EncoderArrays.none()
-    save_policy(run.artifact("policy.npz"), RbfPolicy(
-        grid, trainer.learner.policy_actor, trainer.learner.critic, tuple(config.observed), config.segway.max_input,
-        encoder,
-        {"run": run.id, "encoder_run": encoder_run, "trials": trainer.trials_done},
-        np.array(config.input_memory, dtype=np.float64),
-    ))
+    save_policy(run.artifact("policy.npz"),
+                trainer.policy({"run": run.id, "encoder_run": encoder_run, "trials": trainer.trials_done}))
     if trainer.last_greedy is not None:
         greedy = trainer.last_greedy
         write_npz_atomic(run.artifact("final_greedy.npz"),

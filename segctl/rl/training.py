@@ -23,8 +23,9 @@ from segctl.rl.kernel.actor_critic import (
     trace_window,
 )
 from segctl.rl.kernel.features import RbfGrid
-from segctl.rl.learners import BetweenTrials, learner_for
 from segctl.rl.kernel.replay import replay_shapes
+from segctl.rl.learners import BetweenTrials, learner_for
+from segctl.rl.policies.policy import RbfPolicy
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.dynamics import integrator_steps
 from segctl.segway.plant import PlantDraw, draw_plant
@@ -192,6 +193,12 @@ class Trainer:
     @property
     def start_state(self) -> np.ndarray:
         return np.array(self.config.trial.start_state)
+
+    def policy(self, metadata: dict[str, Any]) -> RbfPolicy:
+        """The greedy policy learned so far (what policy.npz holds), with `metadata` for its file."""
+        return RbfPolicy(self.settings.grid, self.learner.policy_actor, self.learner.critic,
+                         tuple(self.config.observed), self.config.segway.max_input, self.settings.encoder, metadata,
+                         np.array(self.config.input_memory, dtype=np.float64))
 
     def _exploration(self) -> np.ndarray:
         return exploration_sequence(self.config.learning, self.trials_done, self.settings.steps, self.rng)

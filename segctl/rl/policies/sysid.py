@@ -9,6 +9,9 @@ of (alpha, alpha_dot) is wrong, which is where this recipe fails.
 
 Trials are real: each one steps the simulator through `rollout`; an identification trial is
 a trial. A model whose Riccati equation has no stabilising solution gives another random trial.
+On an imperfect plant every trial and every greedy evaluation meets its own seeded draw, and the
+policy acts on what the sensors report; the fit reads the true states, an advantage a real engineer
+does not have (so the recipe's figures there are a bound on what it can do).
 """
 
 from __future__ import annotations
@@ -104,6 +107,13 @@ class SysidLqr:
         self.policy = RandomInputPolicy(self.rng, self.env.u_max)
         self.greedy: Trajectory | None = None
 
+    def plant_seed(self, stream: int) -> int | None:
+        """The seed of the plant draw for stream 1 (the next trial) or 2 (its greedy evaluation); None on the
+        ideal plant, which draws nothing."""
+        if self.env.plant.ideal:
+            return None
+        return int(np.random.SeedSequence([self.seed, stream, self.trials_done]).generate_state(1)[0])
+
     def observations(self, states: np.ndarray) -> np.ndarray:
         out = np.empty((len(states), len(self.indices)))
         for k, state in enumerate(states):
@@ -131,7 +141,7 @@ class SysidLqr:
 
     def next_trial(self) -> dict[str, Any]:
         trajectory = (self.greedy if isinstance(self.policy, ObservedLqrPolicy) and self.greedy is not None
-                      else rollout(self.policy, self.env, self.start_state))
+                      else rollout(self.policy, self.env, self.start_state, self.plant_seed(1)))
         observed = self.observations(trajectory.states)
         self.data.append((observed[:-1], trajectory.inputs, observed[1:]))
         self.trials_done += 1
@@ -144,7 +154,7 @@ class SysidLqr:
             record.update(greedy_return=trajectory.total_reward, greedy_balanced=False)
             self.greedy = None
             return record
-        self.greedy = rollout(designed, self.env, self.start_state)
+        self.greedy = rollout(designed, self.env, self.start_state, self.plant_seed(2))
         record["greedy_return"] = self.greedy.total_reward
         record["greedy_balanced"] = balanced(self.greedy.states, self.env.sample_time, self.balance_window,
                                              self.balance_threshold)
