@@ -379,8 +379,13 @@ def machine_info() -> dict[str, Any]:
 
 
 PAGE = Path("docs") / "peers.md"
-"""The page whose comparison tables --readme rewrites, between these markers."""
-README_START, README_END = "<!-- compare-table-start -->", "<!-- compare-table-end -->"
+"""The page whose comparison tables --readme rewrites, between its markers (page_markers)."""
+
+
+def page_markers(tasks: list[str]) -> tuple[str, str]:
+    """The markers of the tables --readme rewrites: the realistic tasks' tables apart from the thesis tasks'."""
+    kind = "-realistic" if all(task.endswith(REALISTIC) for task in tasks) else ""
+    return f"<!-- compare-table{kind}-start -->", f"<!-- compare-table{kind}-end -->"
 
 
 def readme_section(rows: list[dict[str, Any]], finished: int, jobs: int, cpu_hours: float) -> str:
@@ -466,9 +471,10 @@ def write_outputs(args: argparse.Namespace, jobs: list[Job], finished: dict[tupl
     if args.readme:
         section = readme_section(rows, len(results), len(jobs), cpu_hours)
         readme = REPO / PAGE
-        before, rest = readme.read_text().split(README_START, 1)
-        _, after = rest.split(README_END, 1)
-        readme.write_text(f"{before}{README_START}\n{section}\n{README_END}{after}")
+        start, end = page_markers(tasks)
+        before, rest = readme.read_text().split(start, 1)
+        _, after = rest.split(end, 1)
+        readme.write_text(f"{before}{start}\n{section}\n{end}{after}")
         return section
     return text
 
