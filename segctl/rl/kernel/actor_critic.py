@@ -47,7 +47,6 @@ from segctl.rl.kernel.process_model import model_work
 from segctl.rl.kernel.records import (
     EXPLORATION_STEP,
     LOOKAHEAD_STEP,
-    MODEL_STEP,
     STEP_KINDS,
     LearnerRecord,
     PlantRecord,
@@ -369,21 +368,22 @@ def run_trial(
                 accumulate_pending(trace, rates.critic_rate * delta, decay)
             else:
                 critic_trace_update(critic, trace, rates.critic_rate * delta, decay)
-            if rates.step_kind == MODEL_STEP:
-                step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
-                actor_step(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant, rates, work,
-                           trace)
+            if rates.step_kind == EXPLORATION_STEP:
+                if lag == 0:  # actor_step's exploration branch, called directly: building its records costs 0.6 us a step
+                    actor_exploration_update(actor, prev_indices, prev_values, n_prev,
+                                             rates.actor_rate * delta * applied_exploration)
+                else:
+                    lagged_actor_update(actor, k, rates.actor_rate * delta, prev_indices, prev_values, n_prev,
+                                        applied_exploration, lag_indices, lag_values, lag_sizes, lag_explorations)
             elif rates.step_kind == LOOKAHEAD_STEP:  # (imagined trials only) MLAC's actor through the model
                 model_input_response(model.weights, step_work, work.prediction, work.slope)
                 step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
                 lookahead_actor_update(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant,
                                        rates, work, trace)
-            elif lag == 0:  # actor_step's exploration branch, called directly: building its records costs 0.6 us a step
-                actor_exploration_update(actor, prev_indices, prev_values, n_prev,
-                                         rates.actor_rate * delta * applied_exploration)
-            else:
-                lagged_actor_update(actor, k, rates.actor_rate * delta, prev_indices, prev_values, n_prev,
-                                    applied_exploration, lag_indices, lag_values, lag_sizes, lag_explorations)
+            else:  # MLAC's model step, or any other kind: rl/kernel/learning_step.py's actor_step dispatches it
+                step = Transition(previous_observation, observation, reward, u, applied_exploration, delta)
+                actor_step(weights, grid, SparseFeatures(prev_indices, prev_values, n_prev), step, plant, rates, work,
+                           trace)
             if stores_transitions:
                 store_transition(buffer, previous_observation, u, reward, observation)
         u, applied_exploration = explore(saturate(raw_policy, u_max), exploration[k], u_max)

@@ -31,7 +31,7 @@ STEP_KINDS = ("exploration", "model", "lookahead")
 gradient (Eq. 2.1.16), MLAC's lookahead through its process model (rl/kernel/process_model.py), and MLAC's
 lookahead through mbac's learned model in imagined trials (rl/kernel/model_lookahead.py). Resolved once, from
 the learner table, in rl/training.py's learner_settings: the kernel never reads the table."""
-EXPLORATION_STEP, MODEL_STEP, LOOKAHEAD_STEP = range(len(STEP_KINDS))
+EXPLORATION_STEP, MODEL_STEP, LOOKAHEAD_STEP = (STEP_KINDS.index(kind) for kind in ("exploration", "model", "lookahead"))
 
 
 class LearnerRecord(NamedTuple):
