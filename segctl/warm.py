@@ -5,7 +5,8 @@ the imagined trials and the learner's own work (about a minute on a 2-core machi
 that starts before the cache is written compiles them again. `scripts/setup.sh` runs this module once,
 so a user's first command and the test suite's parallel workers load the kernels instead. It trains
 one short run of each kind of learner (the kernels' types differ between them) on the ideal and the
-realistic plant, and rolls out the Gymnasium env and the policies `evaluate` uses.
+realistic plant and on a code, collects a moment of data, and rolls out the Gymnasium env and the
+policies `evaluate` uses.
 
     .venv/bin/python -m segctl.warm
 """
@@ -15,9 +16,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-PRESETS = ("ac-link.toml", "er-ac-link.toml", "mlac-link.toml", "mbac-link-wheel.toml", "mbac-link-memory.toml")
+PRESETS = ("ac-link.toml", "er-ac-link.toml", "mlac-link.toml", "mbac-link-wheel.toml", "mbac-link-memory.toml",
+           "mbac-link-wheel-realistic.toml")
 """One of each kind of kernel: plain, with replay, MLAC's model actor, mbac's imagined trials, mbac's
-linear start with the input memory."""
+linear start with the input memory, and with a delayed model that reads its history."""
+ENCODED = ("drl.toml", "drl-mbac.toml")
+"""Algorithm 3's kernels (the learner on a code), on a random encoder of the thesis's shape."""
 SHORT = ["trials=2", "eval_every=1", "replay.capacity=400", "learner.imagined_trials=2"]
 
 
@@ -25,9 +29,13 @@ def warm_kernels(configs: Path) -> dict[str, float]:
     """Seconds each kind took to compile (or to load, once cached)."""
     import numpy as np
 
-    from segctl.config import TrainAcConfig, load_config, plant_file_overrides
+    from segctl.collection import collect
+    from segctl.config import CollectConfig, TrainAcConfig, load_config, plant_file_overrides
     from segctl.rl.policies.policy import LqrPolicy, ObserverLqrPolicy, env_for, rollout
-    from segctl.rl.training import Trainer, learner_settings
+    from segctl.rl.training import Trainer, build_grid, learner_settings
+    from segctl.sae.encoder_kernel import EncoderArrays
+    from segctl.segway.dynamics import INTEGRATORS, step
+    from segctl.segway.parameters import SegwayParameters
 
     seconds: dict[str, float] = {}
     for preset in PRESETS:
@@ -41,6 +49,23 @@ def warm_kernels(configs: Path) -> dict[str, float]:
             while trainer.trials_done < config.trials:
                 trainer.next_trial()
         seconds[preset] = time.perf_counter() - started
+    started = time.perf_counter()
+    rng = np.random.default_rng(0)
+    layers = [(rng.normal(size=(10, 4)), np.zeros(10)), (rng.normal(size=(3, 10)), np.zeros(3))]
+    encoder = EncoderArrays.from_layers(layers, "tanh", np.zeros(4), np.ones(4))
+    for preset in ENCODED:
+        config = load_config(TrainAcConfig, configs / preset, ["trials=2", "eval_every=1", "learner.imagined_trials=2"]
+                             if "mbac" in preset else ["trials=2", "eval_every=1"])
+        trainer = Trainer(config, learner_settings(config, encoder, build_grid(config, [(-1.0, 1.0)] * 3)))
+        while trainer.trials_done < config.trials:
+            trainer.next_trial()
+    seconds["encoded"] = time.perf_counter() - started
+    started = time.perf_counter()
+    for plant in ([], plant_file_overrides(configs / "plant-realistic.toml")):
+        collect(load_config(CollectConfig, configs / "collect.toml", ["duration=0.1", *plant]))
+    for integrator in INTEGRATORS:  # the plain-Python step of a batch of states
+        step(np.zeros((2, 4)), 0.0, 0.01, SegwayParameters(), integrator=integrator)
+    seconds["collect"] = time.perf_counter() - started
     started = time.perf_counter()
     config = load_config(TrainAcConfig, configs / "ac-link.toml", plant_file_overrides(configs / "plant-realistic.toml"))
     for policy in (ObserverLqrPolicy.design(config, config.plant), LqrPolicy(np.zeros(4), 5.0)):
