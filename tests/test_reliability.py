@@ -73,9 +73,11 @@ def pipeline(runs: Path) -> tuple[Path, ...]:
 @contextmanager
 def busy_cpus() -> Iterator[None]:
     """Every core kept busy (thread counts chosen under load must not change a number): under pytest-xdist
-    the other worker's tests keep one core busy, so one spinner fewer."""
+    the other worker's tests keep one core busy, so one spinner fewer. The spinners run at the lowest
+    priority: a core is as busy for the commands under test, and the other worker's tests lose no time."""
     cores = (os.cpu_count() or 1) - (1 if os.environ.get("PYTEST_XDIST_WORKER") else 0)
-    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(max(cores, 1))]
+    spin = "import os; os.nice(19)\nwhile True: pass"
+    spinners = [subprocess.Popen([sys.executable, "-c", spin]) for _ in range(max(cores, 1))]
     try:
         yield
     finally:
