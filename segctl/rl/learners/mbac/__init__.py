@@ -100,6 +100,9 @@ class MbacOptions(StrictModel):
     linear_horizon: float = Field(0.0, ge=0, le=600, description="seconds of the model linear_start scores a "
                                   "design (and chooses the policy) over; 0: the trial's. A longer look sees what a "
                                   "minute costs: a wheel that rolls or is parked off zero")
+    linear_after_hold: bool = Field(True, description="linear_start designs only once a real trial held the link "
+                                    "upright for a while; false: a design after every real trial from the first (the "
+                                    "next real trial still tests it before the policy may take it)")
 
     imagined_actor: Literal["exploration", "lookahead"] = Field(
         "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "

@@ -53,7 +53,9 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
         else:
             learner.actor[:] = store["mbac_linear_fallback"]
             store["mbac_linear_ready"][0] = 0.0
-    if held:
+    from segctl.rl.learners.mbac import options
+
+    if held or not options(config).linear_after_hold:
         store["mbac_linear_ready"][0] = 1.0
     return metrics
 
