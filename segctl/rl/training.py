@@ -201,7 +201,9 @@ class Trainer:
                          np.array(self.config.input_memory, dtype=np.float64))
 
     def _exploration(self) -> np.ndarray:
-        return exploration_sequence(self.config.learning, self.trials_done, self.settings.steps, self.rng)
+        exploration = exploration_sequence(self.config.learning, self.trials_done, self.settings.steps, self.rng)
+        scale = learner_for(self.settings.algorithm).exploration_scale
+        return exploration if scale is None else exploration * scale(self.learner, self.config)
 
     def is_balanced(self, result: TrialResult) -> bool:
         b = self.config.balance

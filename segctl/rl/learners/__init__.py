@@ -68,6 +68,8 @@ class Learner:
     arrays: Callable[[TrainAcConfig], dict[str, tuple[int, ...]]] | None = None  # its checkpoint arrays
     memory: Callable[[TrainAcConfig], list[Need]] | None = None  # their (and its scratch's) memory
     between_trials: Callable[[BetweenTrials], dict[str, Any]] | None = None  # returns extra metrics
+    # the share of the next real trial's exploration it takes (1: all of it; the generator's draws are the same)
+    exploration_scale: Callable[[ActorCritic, TrainAcConfig], float] | None = None
 
     def __post_init__(self) -> None:
         if self.online_actor not in ONLINE_ACTORS:

@@ -54,6 +54,7 @@ from segctl.schema import StrictModel
 if TYPE_CHECKING:
     from segctl.config import TrainAcConfig
     from segctl.memory import Need
+    from segctl.rl.kernel.actor_critic import ActorCritic
     from segctl.rl.kernel.features import RbfGrid
 
 
@@ -100,6 +101,9 @@ class MbacOptions(StrictModel):
     linear_horizon: float = Field(0.0, ge=0, le=600, description="seconds of the model linear_start scores a "
                                   "design (and chooses the policy) over; 0: the trial's. A longer look sees what a "
                                   "minute costs: a wheel that rolls or is parked off zero")
+    linear_test: Literal["learning", "greedy"] = Field(
+        "learning", description="the real trial that tests a linear_start design: a learning trial with its "
+        "exploration, or one without (the design alone; the critic and the model learn from it, the actor does not)")
     linear_after_hold: bool = Field(True, description="linear_start designs only once a real trial held the link "
                                     "upright for a while; false: a design after every real trial from the first (the "
                                     "next real trial still tests it before the policy may take it)")
@@ -338,6 +342,13 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     return metrics
 
 
+def exploration_scale(learner: ActorCritic, config: TrainAcConfig) -> float:
+    """`linear_test = "greedy"`: the real trial that tests a design awaiting its test runs without exploration."""
+    opts = options(config)
+    testing = opts.linear_start and opts.linear_test == "greedy" and learner.arrays["mbac_linear_pending"][0]
+    return 0.0 if testing else 1.0
+
+
 LEARNER = register(Learner(
     name="mbac",
     description="model-based actor-critic: Algorithm 1 on imagined trials in a least-squares model ([learner])",
@@ -348,4 +359,5 @@ LEARNER = register(Learner(
     check_on_code=check_on_code,
     memory=memory,
     between_trials=between_trials,
+    exploration_scale=exploration_scale,
 ))
