@@ -159,6 +159,30 @@ def test_a_linear_start_run_designs_once_ready_and_resumes_bit_for_bit() -> None
             np.testing.assert_array_equal(resumed.state()[name], array)
 
 
+def test_designs_from_the_first_trial_tested_without_exploration() -> None:
+    """`linear_after_hold = false` designs after trial 1 already; `linear_test = "greedy"` runs the trial that
+    tests a design without exploration (the generator draws as before), and only that trial."""
+    overrides = ["learner.imagined_trials=40", "learner.linear_start=true", "learner.linear_restarts=1", "trials=3"]
+    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml",
+                         [*overrides, "learner.linear_after_hold=false", 'learner.linear_test="greedy"'])
+    trainer = Trainer(config, learner_settings(config))
+    first = trainer.next_trial()  # trial 1 falls, and a design follows it all the same
+    assert not first["balanced"] and first["linear_taken"]
+    store = trainer.learner.arrays
+    assert store["mbac_linear_pending"][0] == 1.0
+    state = trainer.rng.bit_generator.state
+    assert not np.any(trainer.exploration())  # the test of the design: the design alone
+    after_test = trainer.rng.bit_generator.state
+    trainer.rng.bit_generator.state = state
+    store["mbac_linear_pending"][0] = 0.0
+    assert np.any(trainer.exploration())  # a learning trial explores
+    assert trainer.rng.bit_generator.state == after_test
+    learning_test = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml", overrides)
+    waiting = Trainer(learning_test, learner_settings(learning_test))
+    waiting.learner.arrays["mbac_linear_pending"][0] = 1.0
+    assert np.any(waiting.exploration())  # the default: a design is tested by a learning trial
+
+
 def test_the_upright_model_is_fitted_on_the_upright_transitions_only() -> None:
     config = load_config(TrainAcConfig, LINK_MEMORY, ["learner.linear_start=true", "learner.linear_upright=0.4"])
     rng = np.random.default_rng(5)

@@ -200,7 +200,8 @@ class Trainer:
                          tuple(self.config.observed), self.config.segway.max_input, self.settings.encoder, metadata,
                          np.array(self.config.input_memory, dtype=np.float64))
 
-    def _exploration(self) -> np.ndarray:
+    def exploration(self) -> np.ndarray:
+        """The next real trial's exploration (Eq. 2.1.15's noise), scaled as the learner asks; draws from the generator."""
         exploration = exploration_sequence(self.config.learning, self.trials_done, self.settings.steps, self.rng)
         scale = learner_for(self.settings.algorithm).exploration_scale
         return exploration if scale is None else exploration * scale(self.learner, self.config)
@@ -212,7 +213,7 @@ class Trainer:
     def next_trial(self) -> dict[str, Any]:
         """Run the next learning trial (and a greedy evaluation when due); its metrics record."""
         u_max = self.config.segway.max_input
-        exploration = self._exploration()
+        exploration = self.exploration()
         first_input = self.rng.uniform(-u_max, u_max) if self.config.trial.random_first_input else None
         started = time.perf_counter()
         plant = trial_plant(self.config, "trial", self.trials_done + 1, self.settings.steps)
