@@ -37,24 +37,27 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
     trial), the actor goes back to what the design replaced and designs wait for a learning trial that
     holds it up again: the model rated the design, but the segway decides (a design in a model of few
     trials can exploit the model's errors: mbac-link-memory.toml's tuning seeds, 7 of 10 fallen at the
-    end without this test)."""
+    end without this test). A test trial without exploration (`linear_test = "greedy"`) is judged as a
+    greedy evaluation is, on what the sensors report: balanced over the trial's last window (a design
+    that holds the link for a while and then lets it fall is not confirmed)."""
+    from segctl.rl.kernel.actor_critic import balanced
+    from segctl.rl.learners.mbac import options
     from segctl.rl.learners.mbac.linear_start import held_upright
 
     learner, config = interval.learner, interval.config
-    store = learner.arrays
-    held = held_upright(interval.trial.sensed, learner.settings.sample_time, config.balance.window,
-                        config.balance.threshold)
+    store, sample_time, band = learner.arrays, learner.settings.sample_time, config.balance
+    held = held_upright(interval.trial.sensed, sample_time, band.window, band.threshold)
+    greedy_test = options(config).linear_test == "greedy"
     metrics: dict[str, Any] = {}
     if store["mbac_linear_pending"][0]:
         store["mbac_linear_pending"][0] = 0.0
-        metrics["linear_confirmed"] = held
-        if held:
+        confirmed = balanced(interval.trial.sensed, sample_time, band.window, band.threshold) if greedy_test else held
+        metrics["linear_confirmed"] = confirmed
+        if confirmed:
             store["mbac_linear_confirmed"][:] = store["mbac_linear_gains"]
         else:
             learner.actor[:] = store["mbac_linear_fallback"]
             store["mbac_linear_ready"][0] = 0.0
-    from segctl.rl.learners.mbac import options
-
     if held or not options(config).linear_after_hold:
         store["mbac_linear_ready"][0] = 1.0
     return metrics
