@@ -10,7 +10,7 @@ Tasks are the thesis presets ac-link.toml, ac-link-wheel.toml and ac-full.toml: 
 variables, reward Q and P, start state, 8 s trials at 0.02 s. Each has a realistic variant
 (`link-realistic`, ...): the same task on configs/plant-realistic.toml's plant, every real trial on
 its own draw, the learner seeing what the sensors report; there segctl runs mbac's realistic presets
-(mbac-link-memory.toml with that plant on link-only, for which no preset was tuned), and every
+(mbac-link-wheel-realistic, mbac-full-realistic, mbac-link-memory-realistic), and every
 method's final policy is also evaluated as `segctl evaluate --horizon 60 --plant
 configs/plant-realistic.toml --plant-draws 20 --set random_starts=0` would: the held fraction, the
 60-s return against the LQR's (with its Kalman filter) on the same draws, the wheel's drift. segctl's learners run from their
@@ -68,8 +68,8 @@ SEGCTL_PRESETS = {  # method -> task -> preset; every preset of a task shares it
     "segctl-mbac": {"link": "mbac-link.toml", "link-wheel": "mbac-link-wheel.toml", "full": "mbac-full.toml",
                     "link-wheel-realistic": "mbac-link-wheel-realistic.toml",
                     "full-realistic": "mbac-full-realistic.toml"},
-    # link-only with a memory of its input (input_memory); on the realistic plant untuned
-    "segctl-mbac-memory": {"link": "mbac-link-memory.toml", "link-realistic": "mbac-link-memory.toml"},
+    # link-only with a memory of its input (input_memory)
+    "segctl-mbac-memory": {"link": "mbac-link-memory.toml", "link-realistic": "mbac-link-memory-realistic.toml"},
 }
 EVALUATION = {"horizon": 60.0, "plant_draws": 20, "random_starts": 0}
 """The realistic tasks' evaluation of each final policy (EvaluateConfig; its plant is the task's)."""
