@@ -72,6 +72,16 @@ def segctl_in_process(runs_dir: Path) -> CliRunner:
     return run
 
 
+@pytest.fixture
+def refusing(request: pytest.FixtureRequest, segctl: CliRunner, runs_dir: Path) -> CliRunner:
+    """`segctl <args>` for a refusal: through the real command line in a test's first parametrisation, in
+    this interpreter in the others (a refusal needs no process of its own; the catalogue does the same)."""
+    indices = getattr(getattr(request.node, "callspec", None), "indices", {})
+    if all(index == 0 for index in indices.values()):
+        return segctl
+    return lambda *args, **_: in_process(runs_dir, *args)
+
+
 def run_dirs(runs_dir: Path, command: str) -> list[Path]:
     folder = runs_dir / command
     return sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []

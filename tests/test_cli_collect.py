@@ -60,8 +60,8 @@ BAD_INPUTS = [
 
 
 @pytest.mark.parametrize(("arguments", "message"), BAD_INPUTS)
-def test_bad_input_exits_2_without_a_run(segctl, runs_dir: Path, arguments: list[str], message: str) -> None:
-    result = segctl("collect", *arguments)
+def test_bad_input_exits_2_without_a_run(refusing, runs_dir: Path, arguments: list[str], message: str) -> None:
+    result = refusing("collect", *arguments)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
     assert "Traceback" not in result.stderr

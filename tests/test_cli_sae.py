@@ -102,8 +102,9 @@ def test_bad_data_files_exit_2(segctl, segctl_in_process, runs_dir: Path, tmp_pa
     ("layers=[4, 10, 6]", "code size 6 is larger than the input"),
     ("pretrain.iterations=[1]", "pretrain.iterations needs 3 entries"),
 ])
-def test_bad_architecture_exits_2(segctl, runs_dir: Path, collected: tuple[str, str], override: str, message: str) -> None:
-    result = segctl("train-sae", "--data", collected[0], *FAST, "--set", override)
+def test_bad_architecture_exits_2(refusing, runs_dir: Path, collected: tuple[str, str], override: str,
+                                  message: str) -> None:
+    result = refusing("train-sae", "--data", collected[0], *FAST, "--set", override)
     assert_input_error(result, message)
     assert not run_dirs(runs_dir, "train-sae")
 

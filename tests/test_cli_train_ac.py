@@ -94,8 +94,8 @@ BAD = [
 
 
 @pytest.mark.parametrize(("arguments", "message"), BAD)
-def test_bad_train_ac_config_exits_2(segctl, runs_dir: Path, arguments: list[str], message: str) -> None:
-    result = segctl("train-ac", *arguments)
+def test_bad_train_ac_config_exits_2(refusing, runs_dir: Path, arguments: list[str], message: str) -> None:
+    result = refusing("train-ac", *arguments)
     assert_input_error(result, message)
     assert not run_dirs(runs_dir, "train-ac")
 
@@ -214,6 +214,6 @@ def test_several_seeds_in_one_command_are_the_single_seed_runs(segctl, runs_dir:
     (["--jobs", "2"], "--jobs goes with --seeds"),
     (["--seeds", "0-1", "--set", "learning.discount=2"], "learning.discount"),
 ])
-def test_bad_seeds_exit_2_with_nothing_written(segctl, runs_dir: Path, arguments: list[str], message: str) -> None:
-    assert_input_error(segctl("train-ac", *QUICK, *arguments), message)
+def test_bad_seeds_exit_2_with_nothing_written(refusing, runs_dir: Path, arguments: list[str], message: str) -> None:
+    assert_input_error(refusing("train-ac", *QUICK, *arguments), message)
     assert run_dirs(runs_dir, "train-ac") == []

@@ -311,13 +311,24 @@ SWEEP_BAD_INPUT: list[tuple[list[str], str]] = [
 ]
 
 
-@pytest.mark.parametrize(("arguments", "message"), SWEEP_BAD_INPUT, ids=lambda v: None)
-def test_bad_sweep_input(tmp_path: Path, arguments: list[str], message: str) -> None:
+REAL_CLI_EVERY = 4
+"""Refusals run in this interpreter through the same Typer app (no process of their own to start); every
+REAL_CLI_EVERY-th through the real command line."""
+
+
+@pytest.mark.parametrize(("index", "arguments", "message"), [(i, *entry) for i, entry in enumerate(SWEEP_BAD_INPUT)],
+                         ids=lambda v: None)
+def test_bad_sweep_input(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, index: int, arguments: list[str],
+                         message: str) -> None:
     config = tiny_config(tmp_path)
     runs = tmp_path / "runs"
     runs.mkdir()
     before = snapshot(tmp_path)
-    result = cli(runs, "sweep", "--config", config, *arguments, timeout=60)  # never waits on a storage
+    if index % REAL_CLI_EVERY:
+        monkeypatch.chdir(REPO)  # relative config paths resolve as from the repository, as cli()'s do
+        result = in_process(runs, "sweep", "--config", config, *arguments)
+    else:
+        result = cli(runs, "sweep", "--config", config, *arguments, timeout=60)  # never waits on a storage
     assert_input_error(result, message)
     assert snapshot(tmp_path) == before
 
