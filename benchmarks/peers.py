@@ -153,6 +153,7 @@ def run_peer(method: str, config: TrainAcConfig, env_factory: Callable[[], Any],
     """
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
 
     torch.set_num_threads(1)
     env = env_factory()
@@ -173,6 +174,8 @@ def run_peer(method: str, config: TrainAcConfig, env_factory: Callable[[], Any],
         model = build_model(method, env, config.learning.discount, seed)
         evaluations, clock = [], {"wall": 0.0, "cpu": 0.0}
     clock.update(since=time.perf_counter(), cpu_since=time.process_time(), saved=time.perf_counter())
+    # a logger that writes nothing: SB3's default makes an empty tempdir/SB3-<date> folder at every learn()
+    model.set_logger(Logger(None, []))
     policy = PredictPolicy(model, observed_indices(config.observed), u_max)
 
     def stopped() -> bool:
