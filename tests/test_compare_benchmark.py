@@ -134,6 +134,7 @@ def test_a_plateau_compares_the_best_return_early_and_late() -> None:
         plateau([-5.0])
 
 
+@pytest.mark.learning  # the LQR holding on these draws is a control outcome
 def test_a_realistic_task_learns_on_its_plant_and_is_judged_over_a_minute(monkeypatch: pytest.MonkeyPatch) -> None:
     """A '-realistic' task is the thesis task on configs/plant-realistic.toml's plant, mbac's realistic preset
     where one was tuned; its final policy is judged on fresh draws (a shorter evaluation here), and the same

@@ -159,6 +159,7 @@ def test_a_linear_start_run_designs_once_ready_and_resumes_bit_for_bit() -> None
             np.testing.assert_array_equal(resumed.state()[name], array)
 
 
+@pytest.mark.learning  # trial 1's design beating the actor in the model is a learning outcome
 def test_designs_from_the_first_trial_tested_without_exploration() -> None:
     """`linear_after_hold = false` designs after trial 1 already; `linear_test = "greedy"` runs the trial that
     tests a design without exploration (the generator draws as before), and only that trial."""
@@ -210,6 +211,9 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     assert_input_error(result, "learner.linear_start designs a feedback of the observed variables")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.actor_average=0.01")
     assert_input_error(result, "learner.linear_start and learner.actor_average both choose the policy")
+    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
+                        'learner.linear_test="greedy"')
+    assert_input_error(result, "learner.linear_test and learner.linear_after_hold are for linear_start")
 
 
 def test_a_policy_is_scored_in_the_model_without_learning() -> None:

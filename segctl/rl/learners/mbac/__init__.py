@@ -196,6 +196,9 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
     if opts.linear_upright and (not opts.linear_start or config.observed[0] != "alpha"):
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
+    if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold):
+        raise ValueError("learner.linear_test and learner.linear_after_hold are for linear_start; set "
+                         "learner.linear_start = true")
     if opts.linear_start and opts.actor_average:
         raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
     if opts.imagined_actor == "lookahead" and config.learning.actor_lag > 0:

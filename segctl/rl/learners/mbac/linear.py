@@ -45,9 +45,9 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
     from segctl.rl.learners.mbac.linear_start import held_upright
 
     learner, config = interval.learner, interval.config
-    store, sample_time, band = learner.arrays, learner.settings.sample_time, config.balance
+    store, sample_time, band, opts = learner.arrays, learner.settings.sample_time, config.balance, options(config)
     held = held_upright(interval.trial.sensed, sample_time, band.window, band.threshold)
-    greedy_test = options(config).linear_test == "greedy"
+    greedy_test = opts.linear_test == "greedy"
     metrics: dict[str, Any] = {}
     if store["mbac_linear_pending"][0]:
         store["mbac_linear_pending"][0] = 0.0
@@ -58,7 +58,7 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
         else:
             learner.actor[:] = store["mbac_linear_fallback"]
             store["mbac_linear_ready"][0] = 0.0
-    if held or not options(config).linear_after_hold:
+    if held or not opts.linear_after_hold:
         store["mbac_linear_ready"][0] = 1.0
     return metrics
 
