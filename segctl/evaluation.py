@@ -5,7 +5,7 @@ From each start (the thesis start and `random_starts` seeded ones) on each plant
 same plant, the same sensor noise and the same start. On an imperfect plant the LQR acts on what
 the policy sees, through a steady-state Kalman filter (rl/policies/policy.py: ObserverLqrPolicy).
 Each rollout is judged on the true state: its return (and over the training trial's length), held
-(inside the balance band throughout after `hold_after` seconds), fell (|alpha| past pi/2) and the
+(inside the balance band throughout after `hold_after` seconds, and never fallen), fell (|alpha| past pi/2) and the
 drift at the end. `segctl evaluate` writes these rows; benchmarks/compare.py reads them in process.
 """
 
@@ -68,11 +68,13 @@ def judge(trajectory: Trajectory, sample_time: float, threshold: float, hold_aft
     alphas = np.abs(wrap_angle(trajectory.states[:, 0]))
     after = min(int(round(hold_after / sample_time)), len(alphas) - 1)
     last_second = max(1, int(round(1.0 / sample_time)))
+    fell = bool(np.any(alphas > np.pi / 2))
     return {
         "return": trajectory.total_reward,
         "trial_return": float(np.sum(trajectory.rewards[:trial_steps])),
-        "held": bool(np.all(alphas[after:] < threshold)),
-        "fell": bool(np.any(alphas > np.pi / 2)),
+        # a link that went over and came round again is upright by its wrapped angle, but it fell
+        "held": not fell and bool(np.all(alphas[after:] < threshold)),
+        "fell": fell,
         "drift_wheel_rate": float(abs(np.mean(trajectory.states[-last_second:, 3]))),
         "drift_wheel_angle": float(abs(trajectory.states[-1, 1])),
     }

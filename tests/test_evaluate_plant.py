@@ -43,6 +43,10 @@ def test_a_policy_that_rolls_away_is_held_with_its_drift_and_one_that_falls_is_f
     settling = np.full(steps + 1, 0.02)
     settling[:400] = 0.3  # outside the band only in the first 10 s: held
     assert judge(trajectory(settling, 0.0), 0.02, 0.1, 10.0, 400)["held"]
+    spun = np.full(steps + 1, 2 * np.pi + 0.02)
+    spun[:300] = np.linspace(0.02, 2 * np.pi + 0.02, 300)  # over and round again in 6 s, then upright
+    spin = judge(trajectory(spun, 0.0), 0.02, 0.1, 10.0, 400)
+    assert spin["fell"] and not spin["held"]  # its wrapped angle is in the band after 10 s: still a fall
 
 
 @pytest.mark.learning
