@@ -206,7 +206,8 @@ def test_mbac_balances_link_and_wheel_on_the_realistic_plant_in_a_few_trials() -
     trial 2 under x86-64-v3, 3 under x86-64-v2; seed 1 from 3 under both; hold-out seeds, with the linear
     start, by trial 4)."""
     config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic.toml", [
-        "trials=6", "learner.linear_start=false", "learner.linear_upright=0", "learner.linear_horizon=0"])
+        "trials=6", "learner.linear_start=false", "learner.linear_upright=0", "learner.linear_horizon=0",
+        "learner.linear_after_hold=true", 'learner.linear_test="learning"'])
     assert config.plant.input_delay > 0 and "difference" in config.plant.rates  # the realistic plant itself
     trainer = Trainer(config, learner_settings(config))
     records = [trainer.next_trial() for _ in range(config.trials)]
