@@ -18,6 +18,7 @@ from segctl.config import TrainAcConfig, load_config
 from segctl.rl.kernel.actor_critic import ActorCritic, learner_observations
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.learned_model import (
+    NO_BREAKS,
     LearnedModel,
     accumulate,
     decoder_weights,
@@ -45,7 +46,7 @@ def fit(observations, next_observations, inputs, periodic, grid, ridge, batches=
     for part in np.array_split(np.arange(len(inputs)), batches):
         rows = np.empty((len(part), m2))
         targets = np.empty((len(part), observations.shape[1]))
-        design_rows(observations[part], next_observations[part], inputs[part], np.zeros((len(part), 0)), periodic, grid.record(), rows, targets)
+        design_rows(observations[part], next_observations[part], inputs[part], np.zeros((len(part), 0)), periodic, grid.record(), rows, targets, NO_BREAKS)
         accumulate(gram, cross, rows, targets)
     return least_squares_weights(gram, cross, ridge)
 
@@ -63,7 +64,7 @@ def test_fit_equals_direct_least_squares_on_a_known_linear_system() -> None:
     weights = fit(observations, next_observations, inputs, periodic, grid, ridge=1e-10, batches=3)
     rows = np.empty((500, weights.shape[0] * 2))
     targets = np.empty((500, 2))
-    design_rows(observations, next_observations, inputs, np.zeros((500, 0)), periodic, grid.record(), rows, targets)
+    design_rows(observations, next_observations, inputs, np.zeros((500, 0)), periodic, grid.record(), rows, targets, NO_BREAKS)
     np.testing.assert_allclose(targets, observations @ a.T + np.outer(inputs, b), atol=1e-15)
     direct, *_ = np.linalg.lstsq(rows, targets, rcond=None)  # the same problem, solved in one go
     m = weights.shape[0]
@@ -79,10 +80,49 @@ def test_fit_equals_direct_least_squares_on_a_known_linear_system() -> None:
         least_squares_weights(np.eye(4), np.zeros((4, 1)), 0.0)
 
 
+def test_input_breaks_hold_a_dead_zone_the_affine_input_term_cannot() -> None:
+    """x' - x = A x + b (u - clip(u, -0.5, 0.5)): a linear plant behind a motor whose 0.5 moves nothing. The
+    model with a break at 0.5 fits it exactly; without one it cannot, and a model step with the break
+    predicts that a small input does nothing."""
+    rng = np.random.default_rng(4)
+    a, b, dead = np.array([[0.0, 0.02], [0.4, -0.01]]), np.array([0.001, -0.05]), 0.5
+    observations, inputs = rng.uniform(-1, 1, (600, 2)), rng.uniform(-3, 3, 600)
+    acted = inputs - np.clip(inputs, -dead, dead)
+    next_observations = observations + observations @ a.T + np.outer(acted, b)
+    grid = RbfGrid.build([-1.0, -1.0], [1.0, 1.0], [4, 4], [0.3, 0.3], [3, 3])
+    periodic = np.array([False, False])
+    errors = {}
+    for breaks in (NO_BREAKS, np.array([dead]), np.array([0.25, dead, 1.0])):
+        data = trial_rows(np.vstack([observations, observations[-1:]]), inputs, periodic, grid, np.zeros(0),
+                          breaks=breaks)
+        data.targets[:] = next_observations - observations  # independent transitions, not one trajectory
+        gram, cross = np.zeros((data.rows.shape[1],) * 2), np.zeros((data.rows.shape[1], 2))
+        accumulate(gram, cross, data.rows, data.targets)
+        weights = least_squares_weights(gram, cross, 1e-10, len(breaks))
+        assert weights.shape == (1 + 2 + grid.size + len(breaks), 2, 2)
+        errors[len(breaks)] = one_step_error(weights, data.rows, data.targets)
+        if len(breaks) == 1:
+            model = LearnedModel(weights, grid.record(), np.full(2, -1e9), np.full(2, 1e9), np.zeros(0), np.zeros(0),
+                                 np.zeros((0, 2)), breaks)
+    assert errors[1] < 1e-7 and errors[3] < 1e-7  # the dead zone is inside the class, with other breaks too
+    assert errors[0] > 1e-3  # the affine input term alone misses it by orders of magnitude more
+    config = load_config(TrainAcConfig, LINK_WHEEL, ["observed=[\"alpha\", \"alpha_dot\"]", "features.counts=[4, 4]",
+                                                      "features.ranges=[[-1.0, 1.0], [-1.0, 1.0]]", "features.widths=[0.3, 0.3]",
+                                                      "reward.state_weights=[3.0, 0.1]"])
+    plant = learner_settings(config).plant()
+    x = np.array([0.3, 0.0, -0.2, 0.0])
+    for u in (0.4, -0.4, 2.0):  # inside the dead zone nothing acts; outside, u - 0.5 does
+        moved = x.copy()
+        assert model_step(moved, u, plant, model, model.grid, model_step_work(plant, model))
+        observed = x[[0, 2]]
+        expected = observed + a @ observed + b * (u - np.clip(u, -dead, dead))
+        np.testing.assert_allclose(moved[[0, 2]], expected, atol=1e-6)
+
+
 def test_design_rows_wrap_the_angle() -> None:
     grid = RbfGrid.build([-np.pi], [np.pi], [3], [1.0], [3])
     rows, targets = np.empty((1, 2 * 5)), np.empty((1, 1))
-    design_rows(np.array([[3.1]]), np.array([[-3.1]]), np.array([0.0]), np.zeros((1, 0)), np.array([True]), grid.record(), rows, targets)
+    design_rows(np.array([[3.1]]), np.array([[-3.1]]), np.array([0.0]), np.zeros((1, 0)), np.array([True]), grid.record(), rows, targets, NO_BREAKS)
     assert targets[0, 0] == pytest.approx(2 * np.pi - 6.2)
 
 
@@ -231,7 +271,7 @@ def test_input_filters_let_the_model_see_what_the_inputs_drove() -> None:
     for h in (hidden[:-1], np.zeros((400, 0))):
         m2 = 2 * (2 + h.shape[1] + 3)
         rows, targets = np.empty((400, m2)), np.empty((400, 1))
-        design_rows(x[:-1], x[1:], inputs, h, periodic, grid.record(), rows, targets)
+        design_rows(x[:-1], x[1:], inputs, h, periodic, grid.record(), rows, targets, NO_BREAKS)
         gram, cross = np.zeros((m2, m2)), np.zeros((m2, 1))
         accumulate(gram, cross, rows, targets)
         errors.append(one_step_error(least_squares_weights(gram, cross, 1e-9), rows, targets))
@@ -381,7 +421,7 @@ def test_an_imagined_trial_follows_the_model_with_its_filters_and_history() -> N
     dense = RbfGrid.build(list(grid.lows), list(grid.highs), list(grid.counts), list(grid.widths), list(grid.active))
     for k in range(50):
         rows, targets = np.empty((1, data.rows.shape[1])), np.empty((1, 3))
-        design_rows(x[None], x[None], np.zeros(1), hidden[None], observed == 0, dense.record(), rows, targets)
+        design_rows(x[None], x[None], np.zeros(1), hidden[None], observed == 0, dense.record(), rows, targets, NO_BREAKS)
         change = rows[0, : weights.shape[0]] @ weights[:, :, 0]
         hidden = np.array([0.9 * hidden[0], *change])  # the filter of u = 0, then the change just predicted
         x = x + change

@@ -69,7 +69,7 @@ def test_the_lookahead_gradient_is_the_derivative_of_q_through_the_model() -> No
     scratch = model_work(3, window_sizes(grid)[1])
     model_input_response(model.weights, work, scratch.prediction, scratch.slope)
     change = np.empty(2)
-    predicted_change(model.weights, work.indices, work.values, n, 1.3, change)
+    predicted_change(model.weights, work.indices, work.values, n, 1.3, change, model.input_breaks)
     np.testing.assert_allclose(change, scratch.prediction[:2] + 1.3 * scratch.slope[:2], rtol=1e-12, atol=1e-12)
 
     x = np.concatenate([y, memory])

@@ -17,6 +17,13 @@ z = (psi, u psi)), so a refit costs one solve and the data need not be stored:
 
     W = (G + ridge I)^-1 B.
 
+With input breaks d_1 < .. < d_b (`input_breaks`), the change also holds a term of its own per
+break, sum_j clip(u_k, -d_j, d_j) c_j (c_j fitted with W, rows of the constant only): an odd
+piecewise-linear map of the input, wide enough for a motor's dead zone (an input of width d that
+moves nothing acts as u - clip(u, -d, d)), which the affine input term alone cannot hold. Why: a
+design in a model without it expects a small input to act; on a plant with a dead zone it does not,
+and the design regulates too softly (docs/realistic-plant.md).
+
 The model is trusted inside the box of the observations it was fitted on, widened by a
 margin; an imagined trial is cut where it leaves that box (see rl/kernel/actor_critic.py).
 It never calls the simulator.
@@ -41,6 +48,10 @@ from segctl.rl.kernel.records import PlantRecord
 from segctl.segway.reward import observe, wrapped
 
 
+NO_BREAKS = np.zeros(0)
+NO_BREAKS.flags.writeable = False
+
+
 class LearnedModel(NamedTuple):
     """The model as the compiled trial takes it; `weights` with no rows means "the simulator steps"."""
 
@@ -51,6 +62,7 @@ class LearnedModel(NamedTuple):
     poles: np.ndarray  # (filters,) rho_i of the input filters
     hidden_start: np.ndarray  # h at the imagined trial's start: (filters,), or (filters + dims,) with history
     decoder: np.ndarray  # (len(psi), observed) D on a code; no rows: the model's variables are the observed ones
+    input_breaks: np.ndarray = NO_BREAKS  # (b,) d_j; weights then has b more rows, c_j in [len(psi) + j, :, 0]
 
 
 def model_rows(dims: int, hidden: int, grid_size: int) -> int:
@@ -122,15 +134,26 @@ def model_scratch_sizes(grid: GridRecord, dims: int, hidden: int) -> tuple[int, 
     return 1 + dims + hidden + max_active, widest
 
 
+@inlined_kernel
+def clipped_input(u: float, limit: float) -> float:
+    """clip(u, -limit, limit): what a dead zone of width `limit` takes from u (it acts as u - this)."""
+    return min(max(u, -limit), limit)
+
+
 @kernel
 def predicted_change(
-    weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, out: np.ndarray
+    weights: np.ndarray, indices: np.ndarray, values: np.ndarray, n: int, u: float, out: np.ndarray,
+    breaks: np.ndarray,
 ) -> None:
-    """out_o = sum_j psi_j (W_0[j, o] + u W_1[j, o]): the predicted change of each observed variable."""
+    """out_o = sum_j psi_j (W_0[j, o] + u W_1[j, o]) + sum_j clip(u, -d_j, d_j) c_j[o]: the predicted change of
+    each observed variable (c_j the last len(breaks) rows of W_0)."""
+    first_break = weights.shape[0] - breaks.shape[0]
     for o in range(out.shape[0]):
         total = 0.0
         for j in range(n):
             total += values[j] * (weights[indices[j], o, 0] + u * weights[indices[j], o, 1])
+        for j in range(breaks.shape[0]):
+            total += clipped_input(u, breaks[j]) * weights[first_break + j, o, 0]
         out[o] = total
 
 
@@ -147,11 +170,12 @@ def decoded_observation(decoder: np.ndarray, indices: np.ndarray, values: np.nda
 @kernel
 def design_rows(
     observations: np.ndarray, next_observations: np.ndarray, inputs: np.ndarray, hidden: np.ndarray,
-    periodic: np.ndarray, grid: GridRecord, rows: np.ndarray, targets: np.ndarray,
+    periodic: np.ndarray, grid: GridRecord, rows: np.ndarray, targets: np.ndarray, breaks: np.ndarray,
 ) -> None:
-    """Dense least-squares rows z_k = (psi(x_k, h_k), u_k psi(x_k, h_k)) and targets x_{k+1} - x_k (angles wrapped)."""
+    """Dense least-squares rows z_k = (psi(x_k, h_k), u_k psi(x_k, h_k), clip(u_k, -d_j, d_j) for each break)
+    and targets x_{k+1} - x_k (angles wrapped)."""
     count, dims = observations.shape
-    m = rows.shape[1] // 2
+    m = (rows.shape[1] - breaks.shape[0]) // 2
     size, widest = model_scratch_sizes(grid, dims, hidden.shape[1])
     indices = np.empty(size, dtype=np.int64)
     values = np.empty(size)
@@ -163,6 +187,8 @@ def design_rows(
         for j in range(n):
             rows[k, indices[j]] += values[j]
             rows[k, m + indices[j]] += inputs[k] * values[j]
+        for j in range(breaks.shape[0]):
+            rows[k, 2 * m + j] = clipped_input(inputs[k], breaks[j])
         for d in range(dims):
             change = next_observations[k, d] - observations[k, d]
             targets[k, d] = wrapped(change) if periodic[d] else change
@@ -220,12 +246,12 @@ def observed_model_step(
 ) -> bool:
     """`model_step` of a model of the observed variables. Every record field is read once, at the top:
     read where it is used, each costs atomic reference counts every step."""
-    weights, low, high, poles = model.weights, model.low, model.high, model.poles
+    weights, low, high, poles, breaks = model.weights, model.low, model.high, model.poles, model.input_breaks
     observation, hidden, change = work.observation, work.hidden, work.change
     indices, values, scratch, starts = work.indices, work.values, work.scratch, work.starts
     observe(x, observed, observation)
     n = model_features(observation, hidden, model_grid, indices, values, scratch, starts)
-    predicted_change(weights, indices, values, n, u, change)
+    predicted_change(weights, indices, values, n, u, change, breaks)
     advance_hidden(hidden, poles, change, u)
     trusted = True
     for j in range(observation.shape[0]):
@@ -247,10 +273,11 @@ def coded_model_step(
     """`model_step` of a model of a code: the code in `work.observation` moves, the observed entries of x
     are decoded from it."""
     weights, low, high, poles, decoder = model.weights, model.low, model.high, model.poles, model.decoder
+    breaks = model.input_breaks
     observation, hidden, change, decoded = work.observation, work.hidden, work.change, work.decoded
     indices, values, scratch, starts = work.indices, work.values, work.scratch, work.starts
     n = model_features(observation, hidden, model_grid, indices, values, scratch, starts)
-    predicted_change(weights, indices, values, n, u, change)
+    predicted_change(weights, indices, values, n, u, change, breaks)
     advance_hidden(hidden, poles, change, u)
     trusted = True
     for j in range(observation.shape[0]):
@@ -284,16 +311,16 @@ def observed_variables(states: np.ndarray, observed: np.ndarray) -> np.ndarray:
 
 def trial_rows(
     observations: np.ndarray, inputs: np.ndarray, periodic: np.ndarray, grid: RbfGrid, poles: np.ndarray,
-    history: bool = False,
+    history: bool = False, breaks: np.ndarray = NO_BREAKS,
 ) -> TrialRows:
     """The design rows and targets of one trial of the model's variables x_0 .. x_N (alpha wrapped where
     `periodic`) and inputs u_0 .. u_{N-1}, started from rest (no input before it, so the filters start at zero)."""
     hidden = filtered_inputs(inputs, poles)
     if history:
         hidden = np.hstack([hidden, last_changes(observations, periodic)])
-    columns = 2 * model_rows(observations.shape[1], hidden.shape[1], grid.size)
+    columns = 2 * model_rows(observations.shape[1], hidden.shape[1], grid.size) + breaks.shape[0]
     rows, targets = np.empty((inputs.shape[0], columns)), np.empty((inputs.shape[0], observations.shape[1]))
-    design_rows(observations[:-1], observations[1:], inputs, hidden, periodic, grid.record(), rows, targets)
+    design_rows(observations[:-1], observations[1:], inputs, hidden, periodic, grid.record(), rows, targets, breaks)
     return TrialRows(observations, hidden, rows, targets)
 
 
@@ -303,13 +330,17 @@ def accumulate(gram: np.ndarray, cross: np.ndarray, rows: np.ndarray, targets: n
     cross += rows.T @ targets
 
 
-def least_squares_weights(gram: np.ndarray, cross: np.ndarray, ridge: float) -> np.ndarray:
-    """W = (G + ridge I)^-1 B as (rows, dims, 2); ValueError if ridge is not positive."""
+def least_squares_weights(gram: np.ndarray, cross: np.ndarray, ridge: float, breaks: int = 0) -> np.ndarray:
+    """W = (G + ridge I)^-1 B as (rows, dims, 2), with `breaks` input breaks' c_j as W_0's last rows (their
+    W_1 zero); ValueError if ridge is not positive."""
     if not ridge > 0.0:
         raise ValueError(f"the model's ridge must be positive, got {ridge}")
     solution = np.linalg.solve(gram + ridge * np.eye(gram.shape[0]), cross)
-    m = gram.shape[0] // 2
-    return np.stack([solution[:m], solution[m:]], axis=2)
+    m = (gram.shape[0] - breaks) // 2
+    weights = np.stack([solution[:m], solution[m:2 * m]], axis=2)
+    if not breaks:
+        return weights
+    return np.concatenate([weights, np.stack([solution[2 * m:], np.zeros_like(solution[2 * m:])], axis=2)])
 
 
 def decoder_weights(gram: np.ndarray, decoder_cross: np.ndarray, ridge: float) -> np.ndarray:
@@ -321,7 +352,10 @@ def decoder_weights(gram: np.ndarray, decoder_cross: np.ndarray, ridge: float) -
 
 
 def one_step_error(weights: np.ndarray, rows: np.ndarray, targets: np.ndarray) -> float:
-    """RMS over steps and variables of the model's one-step prediction error on (rows, targets)."""
-    m = weights.shape[0]
-    predicted = rows[:, :m] @ weights[:, :, 0] + rows[:, m:] @ weights[:, :, 1]
+    """RMS over steps and variables of the model's one-step prediction error on (rows, targets) (with input
+    breaks: len(psi) + b weight rows, 2 len(psi) + b columns)."""
+    m = rows.shape[1] - weights.shape[0]
+    breaks = weights.shape[0] - m
+    predicted = rows[:, :m] @ weights[:m, :, 0] + rows[:, m:2 * m] @ weights[:m, :, 1]
+    predicted += rows[:, 2 * m:] @ weights[m:, :, 0] if breaks else 0.0
     return float(np.sqrt(np.mean((predicted - targets) ** 2)))

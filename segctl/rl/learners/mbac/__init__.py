@@ -81,6 +81,10 @@ class MbacOptions(StrictModel):
                                        "(h+ = rho h + (1 - rho) u): a memory of what the inputs drove unobserved")
 
     history: bool = Field(False, description="the model also reads the observation's last change, x_k - x_{k-1}")
+    input_breaks: list[float] = Field(default_factory=list, max_length=8, description="break points d_j (the "
+                                      "input's units) of an odd piecewise-linear input map the model also fits, a "
+                                      "term clip(u, -d_j, d_j) c_j each: room for a motor's dead zone, which the "
+                                      "affine input term cannot hold (rl/kernel/learned_model.py)")
     model_delay: int = Field(0, ge=0, le=8, description="samples from a command to the motor (a plant's input "
                              "delay, as known): the model is fitted to the input that acted, and imagined trials "
                              "delay theirs as much")
@@ -111,6 +115,13 @@ class MbacOptions(StrictModel):
     imagined_actor: Literal["exploration", "lookahead"] = Field(
         "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "
         "MLAC's lookahead gradient dQ/du through the model (rl/kernel/model_lookahead.py; not on a code)")
+
+    @field_validator("input_breaks")
+    @classmethod
+    def _increasing(cls, breaks: list[float]) -> list[float]:
+        if any(d <= 0.0 for d in breaks) or any(b <= a for a, b in zip(breaks, breaks[1:])):
+            raise ValueError(f"input_breaks must be positive and increasing, got {breaks}")
+        return breaks
 
     @field_validator("input_filters")
     @classmethod
@@ -162,7 +173,9 @@ def model_size(config: TrainAcConfig) -> tuple[int, int]:
 def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
     rows, dims = model_size(config)
     observed = len(config.observed)
-    return {"mbac_gram": (2 * rows, 2 * rows), "mbac_cross": (2 * rows, dims), "mbac_weights": (rows, dims, 2),
+    breaks = len(options(config).input_breaks)
+    columns = 2 * rows + breaks  # z = (psi, u psi, the input breaks' clipped inputs)
+    return {"mbac_gram": (columns, columns), "mbac_cross": (columns, dims), "mbac_weights": (rows + breaks, dims, 2),
             "mbac_low": (dims,), "mbac_high": (dims,), "mbac_transitions": (1,),
             # on a code only: the decoder of the reward's variables (zeros and unused otherwise)
             "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed),
@@ -176,7 +189,7 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
             **({"mbac_linear_gains": (len(config.features.counts),), "mbac_linear_ready": (1,),
                 "mbac_linear_pending": (1,), "mbac_linear_fallback": (config.features.size,),
                 "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,),
-                **({"mbac_upright_gram": (2 * rows, 2 * rows), "mbac_upright_cross": (2 * rows, dims)}
+                **({"mbac_upright_gram": (columns, columns), "mbac_upright_cross": (columns, dims)}
                    if options(config).linear_upright else {})}
                if options(config).linear_start else {})}
 
@@ -201,6 +214,9 @@ def check(config: TrainAcConfig) -> None:
                          "learner.linear_start = true")
     if opts.linear_start and opts.actor_average:
         raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
+    if opts.imagined_actor == "lookahead" and opts.input_breaks:
+        raise ValueError("learner.input_breaks is not in the lookahead actor's gradient (learner.imagined_actor); "
+                         "use the exploration actor with it")
     if opts.imagined_actor == "lookahead" and config.learning.actor_lag > 0:
         raise ValueError("learning.actor_lag is for the exploration actor; the lookahead actor of imagined trials "
                          "(learner.imagined_actor) does not use it")
@@ -236,7 +252,8 @@ def memory(config: TrainAcConfig) -> list[Need]:
 
 
 def refit(
-    store: dict[str, Any], rows: Any, targets: Any, observations: Any, ridge: float, decoded: Any = None
+    store: dict[str, Any], rows: Any, targets: Any, observations: Any, ridge: float, decoded: Any = None,
+    breaks: int = 0,
 ) -> dict[str, Any]:
     """Add a real trial to the least-squares statistics and the trust box, and solve again; the old
     model's one-step error on the trial (before it has seen it) as the metric `model_error`. On a
@@ -255,7 +272,7 @@ def refit(
         store["mbac_high"][:] = observations.max(axis=0)
     accumulate(store["mbac_gram"], store["mbac_cross"], rows, targets)
     store["mbac_transitions"][0] += rows.shape[0]
-    store["mbac_weights"][:] = least_squares_weights(store["mbac_gram"], store["mbac_cross"], ridge)
+    store["mbac_weights"][:] = least_squares_weights(store["mbac_gram"], store["mbac_cross"], ridge, breaks)
     if decoded is not None:
         m = store["mbac_decoder"].shape[0]
         store["mbac_decoder_cross"] += rows[:, :m].T @ decoded
@@ -298,6 +315,7 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     settings = learner.settings
     grid = model_grid(config, settings.grid)
     poles = np.array(opts.input_filters, dtype=np.float64)
+    breaks = np.array(opts.input_breaks, dtype=np.float64)
     observed = observed_variables(trial.sensed, settings.observed_indices)  # what the sensors reported
     coded = settings.encoder.enabled and opts.model_space == "code"
     if coded:  # the model lives in the code's space; the decoder reads the reward's variables from it
@@ -305,13 +323,15 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     else:
         variables, periodic = observed, settings.observed_indices == 0
     acted = delayed_inputs(trial.inputs, opts.model_delay)  # what the motor got (rest before the trial)
-    observations, hidden, rows, targets = trial_rows(variables, acted, periodic, grid, poles, opts.history)
+    observations, hidden, rows, targets = trial_rows(variables, acted, periodic, grid, poles, opts.history, breaks)
     with single_blas_thread():  # the same numbers under a sweep's worker as alone (segctl/threads.py)
-        metrics = refit(store, rows, targets, observations, opts.ridge, observed[:-1] if coded else None)
+        metrics = refit(store, rows, targets, observations, opts.ridge, observed[:-1] if coded else None,
+                        breaks.shape[0])
     span = store["mbac_high"] - store["mbac_low"]
     decoder = store["mbac_decoder"] if coded else np.zeros((0, len(settings.observed_indices)))
     model = LearnedModel(store["mbac_weights"], grid.record(), store["mbac_low"] - opts.trust_margin * span,
-                         store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(hidden.shape[1]), decoder)
+                         store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(hidden.shape[1]), decoder,
+                         breaks)
 
     if opts.linear_start:
         from segctl.rl.learners.mbac.linear import choose_policy, confirm_linear, start_linear, upright_model

@@ -25,7 +25,8 @@ def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, ob
     near = np.abs(observations[:-1, 0]) < opts.linear_upright
     accumulate(store["mbac_upright_gram"], store["mbac_upright_cross"], rows[near], targets[near])
     with single_blas_thread():
-        weights = least_squares_weights(store["mbac_upright_gram"], store["mbac_upright_cross"], opts.ridge)
+        weights = least_squares_weights(store["mbac_upright_gram"], store["mbac_upright_cross"], opts.ridge,
+                                        len(opts.input_breaks))
     low, high = model.low.copy(), model.high.copy()
     low[0], high[0] = max(low[0], -opts.linear_upright), min(high[0], opts.linear_upright)
     return model._replace(weights=weights, low=low, high=high)
