@@ -110,6 +110,32 @@ def test_the_centre_values_follow_the_actors_order() -> None:
         assert values[flat] == np.clip(-gains @ centre, -1.5, 1.5)
 
 
+def test_linear_centre_values_make_the_actor_the_design_where_saturated_ones_soften_it() -> None:
+    """A stiff design on mbac-link-wheel-realistic.toml's grid (u_max 5 V): with the centres' values -k'c the
+    actor's output is sat(-k'x) everywhere, so its slope at the upright is the design's; with sat(-k'c) the
+    centres two spacings out are saturated and the actor there is a fifth softer (the realistic preset's
+    designs lost 1.13x -> 1.55x over 60 s to it)."""
+    from segctl.rl.policies.policy import RbfPolicy
+
+    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic.toml")
+    settings = learner_settings(config)
+    grid, gains, u_max = settings.grid, np.array([-9.47, -1.77, -0.46]), config.segway.max_input
+    rng = np.random.default_rng(0)
+    points = rng.uniform([-0.6, -5.0, -5.0], [0.6, 5.0, 5.0], (200, 3))
+    slopes = {}
+    for saturated in (True, False):
+        actor = centre_values(grid, gains, u_max, saturated)
+        policy = RbfPolicy(grid, actor, np.zeros(grid.size), tuple(config.observed), u_max, settings.encoder, {})
+        outputs = np.array([policy.input_for(p) for p in points])
+        if not saturated:
+            # up to the ripple of the tapered normalised features (about 0.01 V of the 5 V)
+            np.testing.assert_allclose(outputs, np.clip(-(points @ gains), -u_max, u_max), atol=0.02)
+        step = np.array([0.01, 0.0, 0.0])
+        slopes[saturated] = (policy.input_for(step) - policy.input_for(-step)) / 0.02
+    assert slopes[False] == pytest.approx(-gains[0], rel=0.03)  # the ripple: 2 % at the midpoint of two centres
+    assert slopes[True] < 0.9 * -gains[0]
+
+
 def test_held_upright_needs_two_seconds_in_a_row() -> None:
     states = np.zeros((401, 4))
     states[:, 0] = 0.5
@@ -213,7 +239,11 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     assert_input_error(result, "learner.linear_start and learner.actor_average both choose the policy")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_test="greedy"')
-    assert_input_error(result, "learner.linear_test and learner.linear_after_hold are for linear_start")
+    assert_input_error(result, "learner.linear_test, learner.linear_after_hold and learner.linear_centres are for "
+                               "linear_start")
+    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
+                        'learner.linear_centres="linear"')
+    assert_input_error(result, "learner.linear_centres are for linear_start")
 
 
 def test_a_policy_is_scored_in_the_model_without_learning() -> None:

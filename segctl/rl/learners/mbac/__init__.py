@@ -108,6 +108,10 @@ class MbacOptions(StrictModel):
     linear_test: Literal["learning", "greedy"] = Field(
         "learning", description="the real trial that tests a linear_start design: a learning trial with its "
         "exploration, or one without (the design alone; the critic and the model learn from it, the actor does not)")
+    linear_centres: Literal["saturated", "linear"] = Field(
+        "saturated", description="the actor's values at its centres for a linear_start design: sat(-k'c) (as "
+        "before), or -k'c, whose interpolation is the design itself, sat(-k'x) (the first acts softer near "
+        "saturation: rl/learners/mbac/linear_start.py)")
     linear_after_hold: bool = Field(True, description="linear_start designs only once a real trial held the link "
                                     "upright for a while; false: a design after every real trial from the first (the "
                                     "next real trial still tests it before the policy may take it)")
@@ -209,9 +213,10 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
     if opts.linear_upright and (not opts.linear_start or config.observed[0] != "alpha"):
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
-    if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold):
-        raise ValueError("learner.linear_test and learner.linear_after_hold are for linear_start; set "
-                         "learner.linear_start = true")
+    if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold
+                                  or opts.linear_centres != "saturated"):
+        raise ValueError("learner.linear_test, learner.linear_after_hold and learner.linear_centres are for "
+                         "linear_start; set learner.linear_start = true")
     if opts.linear_start and opts.actor_average:
         raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
     if opts.imagined_actor == "lookahead" and opts.input_breaks:

@@ -97,7 +97,7 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
         kept[:] = design.gains
         store["mbac_linear_fallback"][:] = learner.actor
         store["mbac_linear_pending"][0] = 1.0
-        learner.actor[:] = centre_values(settings.grid, design.gains, plant.u_max)
+        learner.actor[:] = centre_values(settings.grid, design.gains, plant.u_max, opts.linear_centres == "saturated")
     return {"linear_model_return": design.model_return, "actor_model_return": actor_return, "linear_taken": taken}
 
 
@@ -121,7 +121,7 @@ def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict
     opts = options(interval.config)
     greedy = np.zeros((1, design_steps(opts, settings.sample_time, settings.steps) + 1))
     plant = settings.plant()
-    design = centre_values(settings.grid, confirmed, plant.u_max)
+    design = centre_values(settings.grid, confirmed, plant.u_max, opts.linear_centres == "saturated")
     chosen = actor_model_cost(learner, design, model, start_state, greedy, opts.model_delay) < actor_model_cost(
         learner, actor, model, start_state, greedy, opts.model_delay)
     if chosen:

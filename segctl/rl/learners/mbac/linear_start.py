@@ -11,9 +11,10 @@ noise, common random numbers for every candidate), by Nelder-Mead; each evaluati
 imagined rollout, which never calls the simulator. The actor takes a candidate as its value at
 each RBF centre,
 
-    vartheta_i = sat(-k' c_i),
+    vartheta_i = sat(-k' c_i)   or, with `learner.linear_centres = "linear"`,   vartheta_i = -k' c_i,
 
-which, the features being normalised (Eq. 2.1.20), interpolates it between the centres.
+which, the features being normalised (Eq. 2.1.20), interpolates it between the centres: the second
+exactly (the policy's own saturation, Eq. 2.1.19, does the rest), the first softer near saturation.
 How mbac uses it (when, and how a real trial tests it) is in rl/learners/mbac/.
 
 Why: on the link-only task with one input memory, Algorithm 1's exploration gradient can settle
@@ -141,10 +142,15 @@ def local_gains(grid: RbfGrid, actor: np.ndarray, scales: np.ndarray) -> np.ndar
     return -coefficients[1:]
 
 
-def centre_values(grid: RbfGrid, gains: np.ndarray, u_max: float) -> np.ndarray:
-    """vartheta_i = sat(-k' c_i) at every centre c_i, in the grid's flat order (the actor's)."""
+def centre_values(grid: RbfGrid, gains: np.ndarray, u_max: float, saturated: bool = True) -> np.ndarray:
+    """vartheta_i = sat(-k' c_i) at every centre c_i, in the grid's flat order (the actor's); with `saturated`
+    false, -k' c_i. Why both: the normalised features interpolate the centre values, so the second gives
+    the actor's output sat(vartheta' phi(x)) = sat(-k' x), the design itself, while the first is softer
+    wherever a centre within the features' reach is saturated: near the upright for stiff gains (a
+    design whose centres two spacings out already exceed u_max acts there at about 80 % of its gains)."""
     centres = np.stack(np.meshgrid(*[grid.centres(d) for d in range(grid.dimensions)], indexing="ij"), axis=-1)
-    return np.clip(-(centres.reshape(-1, grid.dimensions) @ gains), -u_max, u_max)
+    values = -(centres.reshape(-1, grid.dimensions) @ gains)
+    return np.clip(values, -u_max, u_max) if saturated else values
 
 
 def actor_model_cost(
