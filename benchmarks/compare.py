@@ -50,7 +50,7 @@ from benchmarks.peers import PEER_SETTINGS, PEERS, PredictPolicy, export_actor, 
 from segctl.config import EvaluateConfig, TrainAcConfig, read_toml, validate_config
 from segctl.evaluation import evaluate_policy, evaluation_summary
 from segctl.rl.kernel.actor_critic import first_balanced_index
-from segctl.rl.policies.policy import ObserverLqrPolicy, Policy, env_for, rollout
+from segctl.rl.policies.policy import Policy, env_for
 from segctl.rl.policies.policy import lqr_return as config_lqr_return
 from segctl.rl.policies.sysid import SysidLqr
 from segctl.rl.training import Trainer, learner_settings
@@ -224,13 +224,8 @@ def export_run(root: Path, task: str, actor: Any, result: dict[str, Any], method
 
 
 def lqr_return(task: str) -> float:
-    """The saturated LQR's return on the task; on a realistic task the LQR that sees through a Kalman filter
-    (as `segctl evaluate` compares), on the plant's draw of seed 0 (the plain LQR falls on link-only there)."""
-    config = task_config(task)
-    if config.plant.ideal:
-        return config_lqr_return(config)
-    lqr = ObserverLqrPolicy.design(config, config.plant)
-    return rollout(lqr, env_for(config), np.array(config.trial.start_state), 0).total_reward
+    """The saturated LQR's return on the task (on a realistic task the observer LQR: the library's lqr_return)."""
+    return config_lqr_return(task_config(task))
 
 
 def run_job(job: Job) -> tuple[str, str, int, dict[str, Any]]:

@@ -87,3 +87,19 @@ def test_evaluate_over_a_minute_on_drawn_plants(runs_dir: Path) -> None:
         assert handle["lqr/states"].shape == (2, 3001, 4)  # the first draw's rollouts, a minute each
     refused = in_process(runs_dir, "evaluate", "latest", "--plant", CONFIGS / "ac-link.toml")
     assert refused.returncode == 2 and "has no [plant] table" in refused.stderr
+
+
+def test_the_reference_return_on_an_imperfect_plant_is_the_observer_lqrs() -> None:
+    """train-ac's and a sweep's return ratio divide by `lqr_return`: on the realistic link-only plant the plain
+    LQR falls (a return of thousands), so the reference is the LQR through its Kalman filter, as `segctl
+    evaluate` compares, which balances; on the ideal plant it stays the plain LQR's (segway-model.md: -9.8)."""
+    from segctl.rl.policies.policy import lqr_baseline, lqr_return
+
+    realistic = load_config(TrainAcConfig, CONFIGS / "mbac-link-memory-realistic.toml")
+    start = np.array(realistic.trial.start_state)
+    plain = rollout(lqr_baseline(realistic), env_for(realistic), start, 0)
+    assert plain.total_reward < -1000 and np.abs(plain.states[:, 0]).max() > np.pi / 2  # it fell
+    observer = rollout(ObserverLqrPolicy.design(realistic, realistic.plant), env_for(realistic), start, 0)
+    assert lqr_return(realistic) == observer.total_reward > -100
+    ideal = load_config(TrainAcConfig, CONFIGS / "mbac-link-memory.toml")
+    assert lqr_return(ideal) == pytest.approx(-9.78, abs=0.05)

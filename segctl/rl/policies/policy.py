@@ -247,13 +247,15 @@ _LQR_RETURNS: dict[str, float] = {}
 
 def lqr_return(trained: TrainAcConfig) -> float:
     """The saturated LQR's return on a training config's own reward, from its start (cached per reward,
-    model and trial: a sweep asks for it once per seed)."""
+    model and trial: a sweep asks for it once per seed). On an imperfect plant it is the LQR that sees
+    through a Kalman filter, as `segctl evaluate` compares (the plain LQR falls on link-only there), on
+    one fixed draw (seed 0), so the figure is a number of the config, not of the moment."""
     key = json.dumps(trained.model_dump(mode="json", exclude={"seed", "trials", "eval_every", "checkpoint_every"}),
                      sort_keys=True)
     if key not in _LQR_RETURNS:
-        # an imperfect plant: one fixed draw (seed 0), so the figure is a number of the config, not of the moment
-        seed = None if trained.plant.ideal else 0
-        trajectory = rollout(lqr_baseline(trained), env_for(trained), np.array(trained.trial.start_state), seed)
+        ideal = trained.plant.ideal
+        lqr = lqr_baseline(trained) if ideal else ObserverLqrPolicy.design(trained, trained.plant)
+        trajectory = rollout(lqr, env_for(trained), np.array(trained.trial.start_state), None if ideal else 0)
         _LQR_RETURNS[key] = trajectory.total_reward
     return _LQR_RETURNS[key]
 
