@@ -160,13 +160,11 @@ def _policy_maps(run: Run, folder: Path, prefix: str) -> list[Figure]:
     policy = load_policy(run.artifact("policy.npz"))
     alphas = np.linspace(-np.pi, np.pi, 81)
     alpha_dots = np.linspace(-25, 25, 81)
-    critic = np.empty((len(alpha_dots), len(alphas)))
-    actor = np.empty_like(critic)
-    for i, alpha_dot in enumerate(alpha_dots):
-        for j, alpha in enumerate(alphas):
-            state = np.array([alpha, 0.0, alpha_dot, 0.0])
-            critic[i, j] = policy.value(state)  # with an input memory: at rest, h = 0
-            actor[i, j] = policy.input_for(policy.observation(state))
+    states = np.zeros((len(alpha_dots), len(alphas), 4))
+    states[..., 0], states[..., 2] = np.meshgrid(alphas, alpha_dots)
+    observations = policy.observations(states.reshape(-1, 4))  # with an input memory: at rest, h = 0
+    critic = np.array([policy.grid.values_sparse(policy.critic, o) for o in observations]).reshape(states.shape[:2])
+    actor = np.array([policy.input_for(o) for o in observations]).reshape(states.shape[:2])
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, values, title in ((axes[0], critic, "critic V(x)"), (axes[1], actor, "actor π(x)")):
         image = ax.pcolormesh(alphas, alpha_dots, values, shading="auto", cmap="viridis")

@@ -83,8 +83,9 @@ class EncoderArrays:
         """Codes of a batch of full states (N, 4) -> (N, code_size), as the learner computes them."""
         states = np.atleast_2d(np.asarray(states, dtype=np.float64))
         out = np.empty((states.shape[0], self.code_size))
+        record = self.record()  # built once: each build copies every layer
         for i in range(states.shape[0]):
-            encode_state(states[i], self.record(), out[i])
+            encode_state(states[i], record, out[i])
         return out
 
 

@@ -61,13 +61,19 @@ class RbfPolicy:
 
     def observation(self, state: np.ndarray) -> np.ndarray:
         """What the learner observes: the observed variables (or the code), then the input memory."""
-        full = np.asarray(state, dtype=np.float64)
+        return self.observations(np.asarray(state, dtype=np.float64)[None])[0]
+
+    def observations(self, states: np.ndarray) -> np.ndarray:
+        """`observation` of each of a batch of full states (N, 4), all with the memory as it stands."""
+        full = np.atleast_2d(np.asarray(states, dtype=np.float64))
         if self.encoder.enabled:
-            seen = self.encoder.encode(with_wrapped_link_angle(full))[0]
+            seen = self.encoder.encode(with_wrapped_link_angle(full))
         else:
-            seen = np.empty(len(self.observed))
-            observe(full, observed_indices(self.observed), seen)
-        return np.concatenate([seen, self.memory])
+            indices = observed_indices(self.observed)
+            seen = np.empty((full.shape[0], len(indices)))
+            for row, state in zip(seen, full):
+                observe(state, indices, row)
+        return np.hstack([seen, np.broadcast_to(self.memory, (full.shape[0], len(self.memory)))])
 
     def input_for(self, observation: np.ndarray) -> float:
         """sat(vartheta' phi(observation)), changing nothing."""
