@@ -620,10 +620,13 @@ class Choices(StrictModel):
 
 
 Dimension = Annotated[FloatRange | IntRange | Choices, Field(discriminator="kind")]
-Objective = Literal["first_balanced_trial", "return_ratio", "seconds_to_balance", "train_mse", "validation_mse",
-                    "seconds"]
+Objective = Literal["first_balanced_trial", "return_ratio", "seconds_to_balance", "evaluation_unheld",
+                    "evaluation_return_ratio", "train_mse", "validation_mse", "seconds"]
+EVALUATION_OBJECTIVES = ("evaluation_unheld", "evaluation_return_ratio")
+"""From the sweep's `evaluation` of each seed's final policy (segctl/evaluation.py): the fraction of its
+rollouts not held, and the median ratio of its return to the LQR's over them."""
 OBJECTIVES_OF = {
-    "train-ac": ("first_balanced_trial", "return_ratio", "seconds_to_balance"),
+    "train-ac": ("first_balanced_trial", "return_ratio", "seconds_to_balance", *EVALUATION_OBJECTIVES),
     "train-sae": ("train_mse", "validation_mse", "seconds"),
 }
 """What each base command produces: a sweep's objectives must be among its command's."""
@@ -639,6 +642,9 @@ class SweepConfig(StrictModel):
     validation: str | None = Field(None, description="train-sae: the collect run to validate on")
     set: list[str] = Field(default_factory=list, max_length=100, description="fixed --set overrides of the base")
     encoder: str | None = Field(None, description="a train-sae run: configurations run as train-ac --encoder")
+    evaluation: EvaluateConfig | None = Field(None, description="train-ac: each seed's final policy evaluated so "
+                                              "(segctl evaluate's table), for the objectives evaluation_unheld and "
+                                              "evaluation_return_ratio (a realistic plant's draws over a minute, say)")
     space: dict[str, Dimension] = Field(min_length=1, max_length=50, description="config key -> range or choices")
     seeds: list[Seed] = Field(default_factory=lambda: list(range(5)), min_length=1, max_length=100)
     holdout_seeds: list[Seed] = Field(default_factory=lambda: list(range(1000, 1010)), max_length=1000)
@@ -680,6 +686,10 @@ class SweepConfig(StrictModel):
         if foreign:
             raise ValueError(f"{self.command} does not produce the objective(s) {foreign}; it produces "
                              f"{', '.join(OBJECTIVES_OF[self.command])}")
+        evaluated = [o for o in self.objectives if o in EVALUATION_OBJECTIVES]
+        if evaluated and self.evaluation is None:
+            raise ValueError(f"the objective(s) {evaluated} need an [evaluation] table (horizon, plant, plant_draws, "
+                             "random_starts)")
         if self.command == "train-sae" and self.data is None:
             raise ValueError("a train-sae sweep needs `data` (a collect run or data.h5)")
         if "validation_mse" in self.objectives and self.validation is None:

@@ -111,6 +111,32 @@ def test_a_sequential_sweep_with_a_fixed_seed_repeats_its_configurations(tmp_pat
     assert chosen[0] == chosen[1] and len(chosen[0]) == 3
 
 
+def test_a_sweep_optimises_what_the_evaluation_of_each_final_policy_reports(tmp_path: Path) -> None:
+    """objectives from an [evaluation] table (here a noisy plant's draws): each seed's figures are those
+    `segctl evaluate` reports for the same run, horizon, plant, draws and starts."""
+    plant = tmp_path / "plant.toml"
+    plant.write_text("[plant]\nnoise_std = [0.01, 0.01, 0.01, 0.01]\n")
+    config = tmp_path / "evaluated.toml"
+    config.write_text(TINY.format(trials=20, configurations=1).replace(
+        'objectives = ["first_balanced_trial", "return_ratio"]',
+        'objectives = ["evaluation_unheld", "evaluation_return_ratio"]\nseeds = [0]').replace("seeds = [0, 1]\n", "")
+        + "\n[evaluation]\nhorizon = 3.0\nrandom_starts = 1\nplant_draws = 2\nhold_after = 1.0\n"
+        + "plant = {noise_std = [0.01, 0.01, 0.01, 0.01]}\n")
+    runs = tmp_path / "runs"
+    result = cli(runs, "sweep", "--config", config, "--set", "holdout_seeds=[]")
+    assert result.returncode == 0, result.stderr
+    (trial,) = complete(journal_study(run_dirs(runs, "sweep")[0]))
+    (seed,) = trial.user_attrs["seeds"]
+    evaluation = cli(runs, "evaluate", seed["run"], "--horizon", "3", "--plant", plant, "--plant-draws", "2",
+                     "--set", "random_starts=1", "--set", "hold_after=1.0")
+    assert evaluation.returncode == 0, evaluation.stderr
+    reported = json.loads((run_dirs(runs, "evaluate")[0] / "summary.json").read_text())
+    assert reported["rollouts"] == 4
+    assert seed["evaluation_unheld"] == pytest.approx(1.0 - reported["policy_held_fraction"])
+    assert seed["evaluation_return_ratio"] == pytest.approx(reported["median_return_ratio"])
+    assert list(trial.values) == [seed["evaluation_unheld"], seed["evaluation_return_ratio"]]
+
+
 def test_a_grid_sweep_runs_every_point_of_its_grid(tmp_path: Path) -> None:
     """Optuna's GridSampler stops its study after the last point, which in a worker's ask-and-tell
     raised before the last configuration was stored."""
@@ -297,6 +323,7 @@ SWEEP_BAD_INPUT: list[tuple[list[str], str]] = [
     (["--set", "objectives=[\"validation_mse\"]", "--set", "command=\"train-ac\""],
      "train-ac does not produce the objective(s) ['validation_mse']"),
     (["--set", "command=\"train-sae\"", "--set", "objectives=[\"train_mse\"]"], "a train-sae sweep needs `data`"),
+    (["--set", "objectives=[\"evaluation_unheld\"]"], "the objective(s) ['evaluation_unheld'] need an [evaluation] table"),
     (["--join", "some-study"], "--join needs --storage URL"),
     (["--storage", "postgresql://nobody@127.0.0.1:1/none"], "cannot use the storage postgresql://nobody@127.0.0.1:1/none"),
     (["--storage", "notaurl"], "cannot use the storage"),

@@ -40,7 +40,8 @@ def figures(results: list[dict[str, Any]], command: str, seed: int) -> dict[str,
     if command == "train-ac":
         found["balanced_seeds"] = sum(r["first_balanced_trial"] is not None for r in results)
     for objective in OBJECTIVES_OF[command]:
-        if all(r.get(objective) is not None or command == "train-ac" for r in results):
+        # train-ac's figures are penalised where missing (never balanced); the evaluation's only with one
+        if all(objective in r and (r[objective] is not None or command == "train-ac") for r in results):
             found[objective] = describe([penalised(r, objective) for r in results], seed)
     return found
 

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from segctl.config import SweepConfig, TrainAcConfig
+from segctl.config import EvaluateConfig, SweepConfig, TrainAcConfig
 from segctl.errors import RunInterrupted, SegctlError, StoreError
 from segctl.sweep.sampler import (
     DUPLICATE_ATTR,
@@ -69,7 +69,9 @@ def penalised(result: dict[str, Any], objective: str) -> float:
     if objective == "seconds_to_balance":
         first = result["first_balanced_trial"]
         return float((first if first is not None else budget) * result["ms_per_trial"] / 1000.0)
-    ratio = result["return_ratio"]
+    if objective == "evaluation_unheld":
+        return float(result[objective])
+    ratio = result[objective]  # return_ratio or evaluation_return_ratio
     return float(ratio if ratio is not None else 1e6)
 
 
@@ -122,7 +124,20 @@ def run_seed(spec: WorkerSpec, overrides: list[str], seed: int) -> dict[str, Any
         "return_ratio": abs(final) / abs(lqr) if final is not None and lqr else None,
         "lqr_return": lqr,
         "ms_per_trial": summary["ms_per_trial"], "trials": summary["trials"],
+        **(evaluated_figures(sweep.evaluation, config, run.artifact("policy.npz")) if sweep.evaluation else {}),
     }
+
+
+def evaluated_figures(evaluation: EvaluateConfig, config: TrainAcConfig, policy_file: Path) -> dict[str, Any]:
+    """The evaluation objectives of a run's final policy: the fraction of its rollouts not held and the median
+    ratio of its return to the LQR's (None where no LQR rollout had a return to compare)."""
+    from segctl.evaluation import evaluate_policy, evaluation_summary
+    from segctl.rl.policies.policy import load_policy
+
+    rows = evaluate_policy(evaluation, config, load_policy(policy_file)).rows
+    summary = evaluation_summary(rows, evaluation.horizon or config.trial.duration)
+    return {"evaluation_unheld": 1.0 - summary["policy_held_fraction"],
+            "evaluation_return_ratio": summary["median_return_ratio"]}
 
 
 def next_trial(study: Any, total: int, poll_seconds: float = 1.0) -> Any | None:
