@@ -202,12 +202,12 @@ def test_collect_on_an_imperfect_plant_measures_through_its_encoders(runs_dir) -
 def test_mbac_balances_link_and_wheel_on_the_realistic_plant_in_a_few_trials() -> None:
     """mbac-link-wheel-realistic.toml's learner (its linear start off, for speed), every real trial on its
     own draw of plant-realistic.toml's noise, bias, counts, differenced wheel rate, 20 ms delay, dead zone
-    and spread: balanced within six real trials and held from there to the end (seed 0 balanced from
-    trial 2 under x86-64-v3, 3 under x86-64-v2; seed 1 from 3 under both; hold-out seeds, with the linear
-    start, by trial 4)."""
+    and spread, and its input breaks: balanced within six real trials and held from there to the end (seeds
+    0 and 1 balanced from trial 2 and 3 under x86-64-v3 and x86-64-v2 alike; the hold-out seeds, with the
+    linear start, by trial 3 on the median)."""
     config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic.toml", [
         "trials=6", "learner.linear_start=false", "learner.linear_upright=0", "learner.linear_horizon=0",
-        "learner.linear_after_hold=true", 'learner.linear_test="learning"'])
+        "learner.linear_after_hold=true", 'learner.linear_test="learning"', 'learner.linear_centres="saturated"'])
     assert config.plant.input_delay > 0 and "difference" in config.plant.rates  # the realistic plant itself
     trainer = Trainer(config, learner_settings(config))
     records = [trainer.next_trial() for _ in range(config.trials)]
