@@ -163,7 +163,7 @@ def _policy_maps(run: Run, folder: Path, prefix: str) -> list[Figure]:
     states = np.zeros((len(alpha_dots), len(alphas), 4))
     states[..., 0], states[..., 2] = np.meshgrid(alphas, alpha_dots)
     observations = policy.observations(states.reshape(-1, 4))  # with an input memory: at rest, h = 0
-    critic = np.array([policy.grid.values_sparse(policy.critic, o) for o in observations]).reshape(states.shape[:2])
+    critic = np.array([policy.value_for(o) for o in observations]).reshape(states.shape[:2])
     actor = np.array([policy.input_for(o) for o in observations]).reshape(states.shape[:2])
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, values, title in ((axes[0], critic, "critic V(x)"), (axes[1], actor, "actor π(x)")):

@@ -134,8 +134,8 @@ def evaluated_figures(evaluation: EvaluateConfig, config: TrainAcConfig, policy_
     from segctl.evaluation import evaluate_policy, evaluation_summary
     from segctl.rl.policies.policy import load_policy
 
-    rows = evaluate_policy(evaluation, config, load_policy(policy_file)).rows
-    summary = evaluation_summary(rows, evaluation.horizon or config.trial.duration)
+    evaluated = evaluate_policy(evaluation, config, load_policy(policy_file))
+    summary = evaluation_summary(evaluated.rows, evaluated.horizon)
     return {"evaluation_unheld": 1.0 - summary["policy_held_fraction"],
             "evaluation_return_ratio": summary["median_return_ratio"]}
 

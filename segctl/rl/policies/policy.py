@@ -85,8 +85,12 @@ class RbfPolicy:
         filter_input(self.memory, self.input_memory, u)
         return u
 
+    def value_for(self, observation: np.ndarray) -> float:
+        """V(observation) = theta' phi(observation), the critic's value."""
+        return self.grid.values_sparse(self.critic, observation)
+
     def value(self, state: np.ndarray) -> float:
-        return self.grid.values_sparse(self.critic, self.observation(state))
+        return self.value_for(self.observation(state))
 
 
 @dataclass
