@@ -93,14 +93,16 @@ def test_input_breaks_hold_a_dead_zone_the_affine_input_term_cannot() -> None:
     periodic = np.array([False, False])
     errors = {}
     for breaks in (NO_BREAKS, np.array([dead]), np.array([0.25, dead, 1.0])):
-        data = trial_rows(np.vstack([observations, observations[-1:]]), inputs, periodic, grid, np.zeros(0),
-                          breaks=breaks)
-        data.targets[:] = next_observations - observations  # independent transitions, not one trajectory
-        gram, cross = np.zeros((data.rows.shape[1],) * 2), np.zeros((data.rows.shape[1], 2))
-        accumulate(gram, cross, data.rows, data.targets)
+        columns = 2 * (1 + 2 + grid.size) + len(breaks)
+        rows, targets = np.empty((600, columns)), np.empty((600, 2))
+        design_rows(observations, next_observations, inputs, np.zeros((600, 0)), periodic, grid.record(), rows,
+                    targets, breaks)
+        np.testing.assert_array_equal(rows[:, columns - len(breaks):], np.clip(inputs[:, None], -breaks, breaks))
+        gram, cross = np.zeros((columns, columns)), np.zeros((columns, 2))
+        accumulate(gram, cross, rows, targets)
         weights = least_squares_weights(gram, cross, 1e-10, len(breaks))
         assert weights.shape == (1 + 2 + grid.size + len(breaks), 2, 2)
-        errors[len(breaks)] = one_step_error(weights, data.rows, data.targets)
+        errors[len(breaks)] = one_step_error(weights, rows, targets)
         if len(breaks) == 1:
             model = LearnedModel(weights, grid.record(), np.full(2, -1e9), np.full(2, 1e9), np.zeros(0), np.zeros(0),
                                  np.zeros((0, 2)), breaks)
@@ -218,6 +220,11 @@ def test_mbac_refuses_bad_options(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", LINK_WHEEL, "--set", "learner.actor_average=0.01",
                         "--set", "learner.imagined_trials=0")
     assert_input_error(result, "learner.actor_average averages the actor over imagined trials")
+    result = in_process(runs_dir, "train-ac", "--config", LINK_WHEEL, "--set", "learner.input_breaks=[0.5, 0.25]")
+    assert_input_error(result, "input_breaks must be positive and increasing, got [0.5, 0.25]")
+    result = in_process(runs_dir, "train-ac", "--config", LINK_WHEEL, "--set", "learner.input_breaks=[0.5]",
+                        "--set", 'learner.imagined_actor="lookahead"')
+    assert_input_error(result, "learner.input_breaks is not in the lookahead actor's gradient")
     assert not run_dirs(runs_dir, "train-ac")
 
 
