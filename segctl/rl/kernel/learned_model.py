@@ -49,7 +49,8 @@ from segctl.segway.reward import observe, wrapped
 
 
 NO_BREAKS = np.zeros(0)
-NO_BREAKS.flags.writeable = False
+"""No input breaks. Writable like every other model array (it is empty: nothing can be written): numba
+types a read-only array apart, and a read-only default here compiled run_trial a second time."""
 
 
 class LearnedModel(NamedTuple):
