@@ -210,6 +210,31 @@ def test_designs_from_the_first_trial_tested_without_exploration() -> None:
     assert np.any(waiting.exploration())  # the default: a design is tested by a learning trial
 
 
+@pytest.mark.learning  # trial 1's design beating the actor in the model is a learning outcome
+def test_an_untested_design_is_the_policy_at_once_a_tested_one_only_after_its_test() -> None:
+    """`linear_policy = "untested"`: the greedy evaluation after trial 1 is trial 1's design, as the
+    identification recipe's LQR would be; by default the policy keeps what the design replaced until a
+    real trial has tested it."""
+    overrides = ["learner.imagined_trials=40", "learner.linear_start=true", "learner.linear_restarts=1", "trials=3",
+                 "learner.linear_after_hold=false", 'learner.linear_test="greedy"']
+    policies = {}
+    for policy in ("tested", "untested"):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml",
+                             [*overrides, f'learner.linear_policy="{policy}"'])
+        trainer = Trainer(config, learner_settings(config))
+        first = trainer.next_trial()
+        store = trainer.learner.arrays
+        assert first["linear_taken"] and store["mbac_linear_pending"][0] == 1.0
+        assert first["linear_policy"] == (policy == "untested")
+        policies[policy] = (store["policy_actor"].copy(), trainer.learner.actor.copy(), store["mbac_linear_fallback"].copy())
+    tested_policy, tested_actor, tested_fallback = policies["tested"]
+    untested_policy, untested_actor, _ = policies["untested"]
+    np.testing.assert_array_equal(tested_actor, untested_actor)  # the same design, taken by the actor in both
+    np.testing.assert_array_equal(untested_policy, untested_actor)  # and by the policy at once
+    np.testing.assert_array_equal(tested_policy, tested_fallback)  # or not before its test
+    assert np.abs(tested_policy - tested_actor).max() > 0.1
+
+
 def test_the_upright_model_is_fitted_on_the_upright_transitions_only() -> None:
     config = load_config(TrainAcConfig, LINK_MEMORY, ["learner.linear_start=true", "learner.linear_upright=0.4"])
     rng = np.random.default_rng(5)
@@ -239,11 +264,14 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     assert_input_error(result, "learner.linear_start and learner.actor_average both choose the policy")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_test="greedy"')
-    assert_input_error(result, "learner.linear_test, learner.linear_after_hold and learner.linear_centres are for "
-                               "linear_start")
+    assert_input_error(result, "learner.linear_test, learner.linear_after_hold, learner.linear_centres and "
+                               "learner.linear_policy are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_centres="linear"')
-    assert_input_error(result, "learner.linear_centres are for linear_start")
+    assert_input_error(result, "learner.linear_centres and learner.linear_policy are for linear_start")
+    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
+                        'learner.linear_policy="untested"')
+    assert_input_error(result, "learner.linear_policy are for linear_start")
 
 
 def test_a_policy_is_scored_in_the_model_without_learning() -> None:

@@ -115,6 +115,10 @@ class MbacOptions(StrictModel):
     linear_after_hold: bool = Field(True, description="linear_start designs only once a real trial held the link "
                                     "upright for a while; false: a design after every real trial from the first (the "
                                     "next real trial still tests it before the policy may take it)")
+    linear_policy: Literal["tested", "untested"] = Field(
+        "tested", description="which linear_start designs the policy (greedy evaluations, policy.npz) may take: "
+        "only one that held in a real trial, or a design as soon as the model rates it above the actor, as the "
+        "identification recipe trusts its LQR (the next real trial still tests it; a failed test takes it back)")
 
     imagined_actor: Literal["exploration", "lookahead"] = Field(
         "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "
@@ -214,9 +218,9 @@ def check(config: TrainAcConfig) -> None:
     if opts.linear_upright and (not opts.linear_start or config.observed[0] != "alpha"):
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
     if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold
-                                  or opts.linear_centres != "saturated"):
-        raise ValueError("learner.linear_test, learner.linear_after_hold and learner.linear_centres are for "
-                         "linear_start; set learner.linear_start = true")
+                                  or opts.linear_centres != "saturated" or opts.linear_policy != "tested"):
+        raise ValueError("learner.linear_test, learner.linear_after_hold, learner.linear_centres and "
+                         "learner.linear_policy are for linear_start; set learner.linear_start = true")
     if opts.linear_start and opts.actor_average:
         raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
     if opts.imagined_actor == "lookahead" and opts.input_breaks:

@@ -103,22 +103,21 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
 
 def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict[str, Any]:
     """`linear_start`'s policy (greedy evaluations, policy.npz): the learning actor as imagination left it
-    (before a design awaiting its test replaced it), or the last design that held in a real trial, whichever
-    the model rates higher (greedy, from the task's start)."""
+    (before a design awaiting its test replaced it; with `linear_policy = "untested"` the design itself), or
+    the last design that held in a real trial, whichever the model rates higher (greedy, from the task's start)."""
     import numpy as np
 
+    from segctl.rl.learners.mbac import options
     from segctl.rl.learners.mbac.linear_start import actor_model_cost, centre_values
 
-    learner = interval.learner
+    learner, opts = interval.learner, options(interval.config)
     settings, store = learner.settings, learner.arrays
-    actor = store["mbac_linear_fallback"] if store["mbac_linear_pending"][0] else learner.actor
+    untested = opts.linear_policy == "untested"
+    actor = store["mbac_linear_fallback"] if store["mbac_linear_pending"][0] and not untested else learner.actor
     store["policy_actor"][:] = actor
     confirmed = store["mbac_linear_confirmed"]
     if not np.any(confirmed):
-        return {"linear_policy": False}
-    from segctl.rl.learners.mbac import options
-
-    opts = options(interval.config)
+        return {"linear_policy": bool(untested and store["mbac_linear_pending"][0])}
     greedy = np.zeros((1, design_steps(opts, settings.sample_time, settings.steps) + 1))
     plant = settings.plant()
     design = centre_values(settings.grid, confirmed, plant.u_max, opts.linear_centres == "saturated")
