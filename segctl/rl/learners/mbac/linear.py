@@ -112,12 +112,13 @@ def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict
 
     learner, opts = interval.learner, options(interval.config)
     settings, store = learner.settings, learner.arrays
-    untested = opts.linear_policy == "untested"
-    actor = store["mbac_linear_fallback"] if store["mbac_linear_pending"][0] and not untested else learner.actor
+    pending = bool(store["mbac_linear_pending"][0])
+    untested_policy = pending and opts.linear_policy == "untested"  # the design awaiting its test acts already
+    actor = store["mbac_linear_fallback"] if pending and not untested_policy else learner.actor
     store["policy_actor"][:] = actor
     confirmed = store["mbac_linear_confirmed"]
     if not np.any(confirmed):
-        return {"linear_policy": bool(untested and store["mbac_linear_pending"][0])}
+        return {"linear_policy": untested_policy}
     greedy = np.zeros((1, design_steps(opts, settings.sample_time, settings.steps) + 1))
     plant = settings.plant()
     design = centre_values(settings.grid, confirmed, plant.u_max, opts.linear_centres == "saturated")
@@ -125,4 +126,4 @@ def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict
         learner, actor, model, start_state, greedy, opts.model_delay)
     if chosen:
         store["policy_actor"][:] = design
-    return {"linear_policy": bool(chosen)}
+    return {"linear_policy": bool(chosen) or untested_policy}
