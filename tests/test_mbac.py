@@ -28,6 +28,7 @@ from segctl.rl.kernel.learned_model import (
     least_squares_weights,
     model_step,
     model_step_work,
+    no_model,
     observed_variables,
     one_step_error,
     trial_rows,
@@ -456,3 +457,16 @@ def test_a_model_delay_fits_the_input_that_acted_and_imagines_it_as_late() -> No
     at_once = learner.imagined_trial(model, start, shifted, learn=False, actor=zero)
     np.testing.assert_array_equal(late.states, at_once.states)
     assert not np.array_equal(late.states, learner.imagined_trial(model, start, pushes, learn=False, actor=zero).states)
+
+
+def test_the_real_trials_model_record_has_the_types_of_a_learned_one() -> None:
+    """numba compiles run_trial once per argument type: the record a real trial passes (no_model) must type as
+    a learned model without input breaks does (a read-only empty default once made every mbac preset compile
+    run_trial twice)."""
+    import numba
+
+    opts = options(load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml"))
+    learned_breaks = np.array(opts.input_breaks, dtype=np.float64)  # as mbac builds its model (no breaks here)
+    assert numba.typeof(no_model(3).input_breaks) == numba.typeof(learned_breaks)
+    default_breaks = LearnedModel(*no_model(3)[:-1])  # input_breaks left to its default
+    assert numba.typeof(default_breaks) == numba.typeof(no_model(3)._replace(input_breaks=learned_breaks))
