@@ -33,6 +33,7 @@ from segctl.rl.kernel.features import (
     separable_features,
     window_sizes,
 )
+from segctl.rl.kernel.input_compensation import NO_COMPENSATION, compensated_input
 from segctl.rl.kernel.learned_model import (
     LearnedModel,
     coded_model_step,
@@ -88,7 +89,7 @@ def trace_window(trace_decay: float, discount: float, tolerance: float) -> int:
 
 class TrialArrays(NamedTuple):
     states: np.ndarray  # (steps + 1, 4), x_0 .. x_N
-    inputs: np.ndarray  # (steps,), u_0 .. u_{N-1}
+    inputs: np.ndarray  # (steps,), u_0 .. u_{N-1}, as commanded (through the dead-zone inverse, where one acts)
     rewards: np.ndarray  # (steps,), r_1 .. r_N
     td_errors: np.ndarray  # (steps,), delta_1 .. delta_N
     measured: np.ndarray  # (steps + 1, 4), what the sensors reported of x_0 .. x_N (the states, on the ideal plant)
@@ -293,6 +294,10 @@ def run_trial(
     sensing = draw.sensing and not imagined
     dead_band, delay_line = draw.dead_band, np.zeros(draw.delay)
     shapes_input = (draw.delay > 0 or dead_band > 0.0) and not imagined
+    # the controller's dead-zone inverse (rl/kernel/input_compensation.py): the motor, the model and the reward
+    # get the command it makes of u; the learner's exploration and memory stay on u
+    compensation = start.compensation
+    compensating = compensation[0] > 0.0
     plant_u_max = segway[U_MAX_INDEX]
     previous_angles = np.zeros(2)
     x = start.state.copy()
@@ -316,11 +321,12 @@ def run_trial(
     applied_exploration = u - policy  # Delta u_0: the random first input is exploration too
 
     for k in range(1, plant.steps + 1):
-        inputs[k - 1] = u
+        command = compensated_input(u, compensation, u_max) if compensating else u
+        inputs[k - 1] = command
         filter_input(memory, memory_poles, u)  # the learner's memory of its input (`input_memory`)
         if imagined:  # the model moves x in place: it becomes x_k (model_step's dispatch, written
             # out: through model_step its four records would cost reference counts every step)
-            model_input = applied_input(u, k - 1, delay_line, 0.0, plant_u_max) if delay_line.shape[0] > 0 else u
+            model_input = applied_input(command, k - 1, delay_line, 0.0, plant_u_max) if delay_line.shape[0] > 0 else command
             if coded_model:
                 trusted = coded_model_step(x, model_input, observed, model, model_grid, step_work)
             else:
@@ -331,7 +337,7 @@ def run_trial(
                 flush_trace(critic, trace)
                 return -k
         else:
-            motor_input = applied_input(u, k - 1, delay_line, dead_band, plant_u_max) if shapes_input else u
+            motor_input = applied_input(command, k - 1, delay_line, dead_band, plant_u_max) if shapes_input else command
             integrate_into(x, motor_input, plant.sample_time, plant.substeps, plant.integrator, segway, stages, x)
             for i in range(4):
                 states[k, i] = x[i]
@@ -339,7 +345,7 @@ def run_trial(
                 measure_into(x, k, noise, bias, quantum, difference, previous_angles, plant.sample_time, seen)
         for i in range(4):
             measured[k, i] = sensed[i]
-        reward = quadratic_reward_into(sensed, u, observed, state_weights, plant.input_weight, reward_scratch)
+        reward = quadratic_reward_into(sensed, command, observed, state_weights, plant.input_weight, reward_scratch)
         rewards[k - 1] = reward
         if coded_model:
             observation[:] = step_work.observation
@@ -444,7 +450,7 @@ class ActorCritic:
         if steps != s.steps:
             plant = plant._replace(steps=steps)
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
-                           exploration, learn, first_input is not None, draw)
+                           exploration, learn, first_input is not None, draw, self.compensation)
         weights = self._weights()
         if actor is not None:
             if learn:
@@ -474,7 +480,8 @@ class ActorCritic:
             rates = rates._replace(step_kind=LOOKAHEAD_STEP)
         out = TrialArrays.empty(steps)
         draw = self._ideal_draw if delay == 0 else self._ideal_draw._replace(delay=delay)  # the model's input delay
-        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False, draw)
+        start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False, draw,
+                           self.compensation)
         weights = self._weights()
         if actor is not None:
             if learn:
@@ -505,6 +512,13 @@ class ActorCritic:
         array where it keeps one (mbac's average of its actor, say), else the learning actor itself."""
         kept = self.arrays.get("policy_actor")
         return kept if kept is not None and kept.size else self.actor
+
+    @property
+    def compensation(self) -> np.ndarray:
+        """(band, width) of the dead-zone inverse in front of the motor (rl/kernel/input_compensation.py): the
+        learner's `input_compensation` array where it keeps one (mbac's `compensate_dead_zone`), else none."""
+        kept = self.arrays.get("input_compensation")
+        return kept if kept is not None else NO_COMPENSATION
 
     def greedy_trial(self, start_state: np.ndarray, plant_draw: PlantDraw | None = None, steps: int | None = None
                      ) -> TrialResult:

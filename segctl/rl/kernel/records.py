@@ -86,3 +86,4 @@ class TrialStart(NamedTuple):
     learn: bool
     random_first: bool
     plant: PlantDraw  # this trial's segway, sensors and input path (segway/plant.py); ideal_draw for the ideal plant
+    compensation: np.ndarray  # (band, width) of the controller's dead-zone inverse (rl/kernel/input_compensation.py)

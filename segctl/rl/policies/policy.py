@@ -19,6 +19,7 @@ from segctl.config import TrainAcConfig
 from segctl.errors import InputError
 from segctl.files import load_npz, write_npz_atomic
 from segctl.rl.kernel.features import RbfGrid
+from segctl.rl.kernel.input_compensation import NO_COMPENSATION, check_compensation, compensated_input
 from segctl.rl.kernel.learned_model import filter_input
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.angles import with_wrapped_link_angle
@@ -40,7 +41,9 @@ class Policy(Protocol):
 @dataclass
 class RbfPolicy:
     """pi(x) = sat(vartheta' phi(x)) (Eq. 2.1.19), phi on the observed variables or the code, and the
-    learner's input memory h when it has one (config's `input_memory`; rl/kernel/actor_critic.py)."""
+    learner's input memory h when it has one (config's `input_memory`; rl/kernel/actor_critic.py). With an
+    `input_compensation` (mbac's `compensate_dead_zone`) the motor gets the dead-zone inverse's command of
+    pi(x) (rl/kernel/input_compensation.py), as in the learner's own trials."""
 
     grid: RbfGrid
     actor: np.ndarray
@@ -50,6 +53,7 @@ class RbfPolicy:
     encoder: EncoderArrays
     metadata: dict[str, Any]
     input_memory: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the memory's poles rho_i
+    input_compensation: np.ndarray = field(default_factory=lambda: NO_COMPENSATION.copy())  # (band, width)
     memory: np.ndarray = field(init=False)  # h, zero at an episode's start
 
     def __post_init__(self) -> None:
@@ -80,10 +84,10 @@ class RbfPolicy:
         return float(np.clip(self.grid.values_sparse(self.actor, observation), -self.u_max, self.u_max))
 
     def input(self, state: np.ndarray) -> float:
-        """The input for the next step of an episode; the memory then remembers it."""
+        """The command for the next step of an episode; the memory then remembers the policy's input."""
         u = self.input_for(self.observation(state))
         filter_input(self.memory, self.input_memory, u)
-        return u
+        return float(compensated_input(u, self.input_compensation, self.u_max))
 
     def value_for(self, observation: np.ndarray) -> float:
         """V(observation) = theta' phi(observation), the critic's value."""
@@ -299,6 +303,7 @@ def save_policy(path: Path, policy: RbfPolicy) -> None:
         observed=np.array(policy.observed, dtype=np.str_),
         u_max=np.array(policy.u_max),
         input_memory=np.asarray(policy.input_memory, dtype=np.float64),
+        input_compensation=np.asarray(policy.input_compensation, dtype=np.float64),
         encoder_weights=encoder.weights, encoder_biases=encoder.biases, encoder_shapes=encoder.shapes,
         encoder_activation=np.array(encoder.activation),
         encoder_mean=encoder.input_mean, encoder_scale=encoder.input_scale, encoder_skip=encoder.skip,
@@ -370,6 +375,8 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray]) -> RbfPolicy:
     if len(counts) != seen + len(memory):
         raise ValueError(f"the grid has {len(counts)} dimensions for {seen} observed (or code) variables and "
                          f"{len(memory)} input memories")
+    compensation = arrays["input_compensation"] if "input_compensation" in arrays else NO_COMPENSATION.copy()
+    check_compensation(compensation)  # files before it had none
     metadata = json.loads(str(arrays["metadata"])) if "metadata" in arrays else {}
     return RbfPolicy(grid, arrays["actor"], arrays["critic"], observed, float(arrays["u_max"]), encoder, metadata,
-                     memory)
+                     memory, compensation.astype(np.float64))

@@ -85,6 +85,11 @@ class MbacOptions(StrictModel):
                                       "input's units) of an odd piecewise-linear input map the model also fits, a "
                                       "term clip(u, -d_j, d_j) c_j each: room for a motor's dead zone, which the "
                                       "affine input term cannot hold (rl/kernel/learned_model.py)")
+    compensate_dead_zone: bool = Field(False, description="a dead-zone inverse in front of the motor, its band the "
+                                       "one the model's input breaks imply, refitted after every real trial "
+                                       "(rl/learners/mbac/dead_zone.py; needs input_breaks)")
+    compensation_width: float = Field(0.02, gt=0, le=100, description="the inverse's smoothing, in the input's "
+                                      "units: command = sat(u + band tanh(u / width)) (rl/kernel/input_compensation.py)")
     model_delay: int = Field(0, ge=0, le=8, description="samples from a command to the motor (a plant's input "
                              "delay, as known): the model is fitted to the input that acted, and imagined trials "
                              "delay theirs as much")
@@ -185,6 +190,8 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
     columns = 2 * rows + breaks  # z = (psi, u psi, the input breaks' clipped inputs)
     return {"mbac_gram": (columns, columns), "mbac_cross": (columns, dims), "mbac_weights": (rows + breaks, dims, 2),
             "mbac_low": (dims,), "mbac_high": (dims,), "mbac_transitions": (1,),
+            # with compensate_dead_zone only: (band, width) of the inverse in front of the motor
+            **({"input_compensation": (2,)} if options(config).compensate_dead_zone else {}),
             # on a code only: the decoder of the reward's variables (zeros and unused otherwise)
             "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed),
             # with actor_average only: the averaged actor and how many imagined trials it has seen
@@ -211,6 +218,12 @@ def check(config: TrainAcConfig) -> None:
                              f"got {len(opts.model_ranges)}")
         if not all(low < high for low, high in opts.model_ranges):
             raise ValueError(f"learner.model_ranges must have low < high, got {opts.model_ranges}")
+    if opts.compensate_dead_zone and not opts.input_breaks:
+        raise ValueError("learner.compensate_dead_zone reads the dead zone off the model's input breaks; set "
+                         "learner.input_breaks")
+    if opts.compensate_dead_zone and opts.imagined_actor == "lookahead":
+        raise ValueError("learner.compensate_dead_zone is not in the lookahead actor's gradient "
+                         "(learner.imagined_actor); use the exploration actor with it")
     if opts.actor_average and not opts.imagined_trials:
         raise ValueError("learner.actor_average averages the actor over imagined trials; set learner.imagined_trials")
     if opts.linear_start and config.features.ranges == "auto":
@@ -342,6 +355,11 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
                          store["mbac_high"] + opts.trust_margin * span, poles, np.zeros(hidden.shape[1]), decoder,
                          breaks)
 
+    if opts.compensate_dead_zone:  # the imagined trials, designs and the next real trial command through it
+        from segctl.rl.learners.mbac.dead_zone import implied_dead_zone
+
+        store["input_compensation"][:] = (implied_dead_zone(model, settings.plant()), opts.compensation_width)
+        metrics["compensation_band"] = float(store["input_compensation"][0])
     if opts.linear_start:
         from segctl.rl.learners.mbac.linear import choose_policy, confirm_linear, start_linear, upright_model
 

@@ -90,7 +90,7 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
         exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
         for _ in range(opts.linear_noisy_trials)])
     design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, plant, model,
-                           opts.linear_restarts, explorations, interval.rng, opts.model_delay)
+                           opts.linear_restarts, explorations, interval.rng, opts.model_delay, learner.compensation)
     actor_return = -actor_model_cost(learner, learner.actor, model, start_state, explorations, opts.model_delay)
     taken = design.model_return > actor_return
     if taken:

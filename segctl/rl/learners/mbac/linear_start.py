@@ -35,6 +35,7 @@ from scipy.optimize import minimize
 
 from segctl.compiled import kernel
 from segctl.rl.kernel.features import RbfGrid
+from segctl.rl.kernel.input_compensation import NO_COMPENSATION, compensated_input
 from segctl.rl.kernel.learned_model import LearnedModel, filter_input, model_step, model_step_work
 from segctl.rl.kernel.records import PlantRecord
 from segctl.rl.kernel.updates import saturate
@@ -53,12 +54,13 @@ more than any step's reward, so a rollout that stays in the box always beats one
 @kernel
 def linear_feedback_cost(
     gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel, exploration: np.ndarray,
-    delay: int = 0,
+    delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
 ) -> float:
     """-(return) of u_k = sat(sat(-k'(y_k, h_k)) + Delta u_k) over plant.steps in the learned model from
     `start` (Eq. 2.1.15's exploration, `exploration[k]`), plus _CUT_COST for each step not run where the
     rollout leaves the model's trust box. With `delay`, each input reaches the model that many samples
-    late (mbac's `learner.model_delay`; at rest before the first)."""
+    late (mbac's `learner.model_delay`; at rest before the first); with a `compensation`, the model and the
+    reward get its command of u (rl/kernel/input_compensation.py), as in a real trial."""
     delay_line = np.zeros(delay)
     x = start.copy()
     work = model_step_work(plant, model)
@@ -66,6 +68,7 @@ def linear_feedback_cost(
     observed = np.empty(plant.observed.shape[0])
     memory = np.zeros(plant.memory_poles.shape[0])
     scratch = np.empty(plant.observed.shape[0])
+    compensating = compensation[0] > 0.0
     cost = 0.0
     for k in range(plant.steps):
         observe(x, plant.observed, observed)
@@ -76,18 +79,20 @@ def linear_feedback_cost(
             drive += gains[observed.shape[0] + j] * memory[j]
         u = saturate(saturate(-drive, plant.u_max) + exploration[k], plant.u_max)
         filter_input(memory, plant.memory_poles, u)
-        acting = applied_input(u, k, delay_line, 0.0, plant.u_max) if delay > 0 else u
+        command = compensated_input(u, compensation, plant.u_max) if compensating else u
+        acting = applied_input(command, k, delay_line, 0.0, plant.u_max) if delay > 0 else command
         if not model_step(x, acting, plant, model, model_grid, work):
             return cost + _CUT_COST * (plant.steps - k)
-        cost -= quadratic_reward_into(x, u, plant.observed, plant.state_weights, plant.input_weight, scratch)
+        cost -= quadratic_reward_into(x, command, plant.observed, plant.state_weights, plant.input_weight, scratch)
     return cost
 
 
 def design_cost(gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel,
-                explorations: np.ndarray, delay: int = 0) -> float:
+                explorations: np.ndarray, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION) -> float:
     """The mean of `linear_feedback_cost` over the rows of `explorations` (the same sequences for every
     candidate: common random numbers, so the search sees the gains' effect, not the draws')."""
-    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay) for row in explorations]))
+    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay, compensation)
+                          for row in explorations]))
 
 
 class LinearDesign(NamedTuple):
@@ -97,7 +102,7 @@ class LinearDesign(NamedTuple):
 
 def linear_design(
     start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, model: LearnedModel, restarts: int,
-    explorations: np.ndarray, rng: np.random.Generator, delay: int = 0,
+    explorations: np.ndarray, rng: np.random.Generator, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
 ) -> LinearDesign:
     """The best gains by `design_cost` (over the rows of `explorations`) found by Nelder-Mead from each of
     `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1)))."""
@@ -109,7 +114,7 @@ def linear_design(
     first = np.asarray(start_gains[0], dtype=np.float64)
     starts = [np.asarray(g, dtype=np.float64) for g in start_gains]
     starts += [first * np.exp(rng.normal(0.0, 1.0, size)) for _ in range(restarts)]
-    arguments = (start, plant, model, explorations, delay)
+    arguments = (start, plant, model, explorations, delay, compensation)
     best_gains, best_cost = first, design_cost(first, *arguments)
     for gains in starts:
         found = minimize(design_cost, gains, args=arguments, method="Nelder-Mead",

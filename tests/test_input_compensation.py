@@ -1,0 +1,115 @@
+"""mbac's dead-zone inverse (`learner.compensate_dead_zone`): the command it makes, the band its model implies,
+the trials that command through it, and the policy file that carries it to `segctl evaluate`."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import CONFIGS
+
+from segctl.config import TrainAcConfig, load_config
+from segctl.errors import InputError
+from segctl.rl.kernel.actor_critic import ActorCritic
+from segctl.rl.kernel.features import RbfGrid
+from segctl.rl.kernel.input_compensation import NO_COMPENSATION, check_compensation, compensated_input
+from segctl.rl.kernel.learned_model import LearnedModel, accumulate, design_rows, least_squares_weights
+from segctl.rl.learners.mbac.dead_zone import implied_dead_zone
+from segctl.rl.policies.policy import RbfPolicy, load_policy, save_policy
+from segctl.rl.training import learner_settings
+from segctl.segway.plant import dead_zone_input
+
+LINK_WHEEL = CONFIGS / "mbac-link-wheel.toml"
+TWO_D = ["observed=[\"alpha\", \"alpha_dot\"]", "features.counts=[4, 4]", "features.ranges=[[-1.0, 1.0], [-1.0, 1.0]]",
+         "features.widths=[0.3, 0.3]", "reward.state_weights=[3.0, 0.1]"]
+
+
+def test_the_command_adds_the_band_back_smoothly_and_saturates() -> None:
+    compensation = np.array([0.5, 0.3])
+    for u in (-4.0, -1.0, -0.1, 0.0, 0.05, 0.7, 3.0):
+        assert compensated_input(u, compensation, 5.0) == pytest.approx(min(max(u + 0.5 * math.tanh(u / 0.3), -5), 5))
+    assert compensated_input(4.8, compensation, 5.0) == 5.0  # still within the motor's limit
+    # away from zero the motor behind a 0.5 dead zone then gets what was asked for
+    assert dead_zone_input(compensated_input(2.0, compensation, 5.0), 0.5, 5.0) == pytest.approx(2.0, abs=1e-5)
+    assert compensated_input(0.3, NO_COMPENSATION, 5.0) == 0.3  # no band: u itself
+    with pytest.raises(ValueError, match="band >= 0 and, with a band, width > 0"):
+        check_compensation(np.array([0.5, 0.0]))
+    check_compensation(NO_COMPENSATION)  # none: accepted
+    with pytest.raises(ValueError, match="two finite numbers"):
+        check_compensation(np.array([0.5, np.nan]))
+
+
+def fitted_model(dead: float, breaks: np.ndarray) -> tuple[LearnedModel, object]:
+    """The least-squares model, with `breaks`, of x' - x = A x + b (u - clip(u, -dead, dead)), and its plant."""
+    rng = np.random.default_rng(4)
+    a, b = np.array([[0.0, 0.02], [0.4, -0.01]]), np.array([0.001, -0.05])
+    observations, inputs = rng.uniform(-1, 1, (800, 2)), rng.uniform(-5, 5, 800)
+    next_observations = observations + observations @ a.T + np.outer(inputs - np.clip(inputs, -dead, dead), b)
+    grid = RbfGrid.build([-1.0, -1.0], [1.0, 1.0], [4, 4], [0.3, 0.3], [3, 3])
+    columns = 2 * (1 + 2 + grid.size) + len(breaks)
+    rows, targets = np.empty((800, columns)), np.empty((800, 2))
+    design_rows(observations, next_observations, inputs, np.zeros((800, 0)), np.array([False, False]), grid.record(),
+                rows, targets, breaks)
+    gram, cross = np.zeros((columns, columns)), np.zeros((columns, 2))
+    accumulate(gram, cross, rows, targets)
+    weights = least_squares_weights(gram, cross, 1e-10, len(breaks))
+    model = LearnedModel(weights, grid.record(), np.full(2, -1e9), np.full(2, 1e9), np.zeros(0), np.zeros(0),
+                         np.zeros((0, 2)), breaks)
+    return model, learner_settings(load_config(TrainAcConfig, LINK_WHEEL, TWO_D)).plant()
+
+
+@pytest.mark.parametrize("dead", [0.0, 0.3, 0.5, 0.8])
+def test_the_model_implies_the_plants_dead_zone(dead: float) -> None:
+    """Fitted on a linear plant behind a dead zone it is not told of, with the breaks mbac's realistic preset
+    uses, the model implies that dead zone (none where there is none)."""
+    model, plant = fitted_model(dead, np.array([0.25, 0.5, 1.0, 2.0]))
+    assert implied_dead_zone(model, plant) == pytest.approx(dead, abs=0.02)
+
+
+def test_no_breaks_imply_nothing() -> None:
+    model, plant = fitted_model(0.5, np.zeros(0))
+    assert implied_dead_zone(model, plant) == 0.0
+
+
+def test_a_trial_commands_through_the_inverse_and_the_motor_gets_the_policys_input() -> None:
+    """A real trial with a compensation records the commands (what the model is fitted to), and on a plant
+    whose dead zone the band matches, the motor then acts as the policy's input asked away from zero."""
+    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic.toml",
+                         ["learner.compensate_dead_zone=true"])
+    settings = learner_settings(config)
+    learner = ActorCritic(settings)
+    learner.actor[:] = np.random.default_rng(0).normal(0.0, 3.0, settings.grid.size)
+    exploration = np.zeros(settings.steps + 1)
+    plain = learner.trial(np.array(config.trial.start_state), exploration, None, learn=False)
+    learner.arrays["input_compensation"][:] = (0.5, 0.3)
+    compensated = learner.trial(np.array(config.trial.start_state), exploration, None, learn=False)
+    first = compensated.inputs[0]  # the same first state, so the same policy input, commanded through the inverse
+    assert first == pytest.approx(compensated_input(plain.inputs[0], np.array([0.5, 0.3]), 5.0))
+    assert abs(first) > abs(plain.inputs[0])
+    assert not np.allclose(plain.states, compensated.states)
+
+
+def test_the_policy_file_carries_the_compensation(tmp_path) -> None:
+    config = load_config(TrainAcConfig, LINK_WHEEL, TWO_D)
+    settings = learner_settings(config)
+    actor = np.linspace(-2.0, 2.0, settings.grid.size)
+    policy = RbfPolicy(settings.grid, actor, np.zeros(settings.grid.size), tuple(config.observed), 5.0,
+                       settings.encoder, {}, np.zeros(0), np.array([0.4, 0.2]))
+    save_policy(tmp_path / "policy.npz", policy)
+    loaded = load_policy(tmp_path / "policy.npz")
+    np.testing.assert_array_equal(loaded.input_compensation, [0.4, 0.2])
+    state = np.array([0.05, 0.0, 0.1, 0.0])
+    u = loaded.input_for(loaded.observation(state))
+    assert loaded.input(state) == pytest.approx(compensated_input(u, np.array([0.4, 0.2]), 5.0))
+    assert loaded.input(state) != pytest.approx(u)
+    arrays = dict(np.load(tmp_path / "policy.npz"))
+    arrays["input_compensation"] = np.array([-0.4, 0.2])
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(InputError, match="is not a usable policy: an input compensation needs band >= 0"):
+        load_policy(tmp_path / "bad.npz")
+
+
+def test_compensation_needs_the_input_breaks() -> None:
+    with pytest.raises(InputError, match="set learner.input_breaks"):
+        load_config(TrainAcConfig, LINK_WHEEL, ["learner.compensate_dead_zone=true"])
