@@ -15,9 +15,18 @@ from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.learned_model import LearnedModel
 from segctl.rl.learners.mbac import options
 from segctl.rl.learners.mbac.linear import upright_model
-from segctl.rl.learners.mbac.linear_start import centre_values, design_cost, held_upright, linear_design, linear_feedback_cost
+from segctl.rl.learners.mbac.linear_start import (
+    centre_values,
+    design_cost,
+    held_upright,
+    identified_lqr,
+    identify,
+    linear_design,
+    linear_feedback_cost,
+)
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.angles import wrap_angle
+from segctl.segway.control import discrete_lqr
 
 LINK_MEMORY = CONFIGS / "mbac-link-memory.toml"
 # y+ = A y + b u on (alpha, alpha_dot): an unstable link sampled at 0.02 s, pushed back by u
@@ -264,14 +273,17 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     assert_input_error(result, "learner.linear_start and learner.actor_average both choose the policy")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_test="greedy"')
-    assert_input_error(result, "learner.linear_test, learner.linear_after_hold, learner.linear_centres and "
-                               "learner.linear_policy are for linear_start")
+    assert_input_error(result, "learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
+                               "learner.linear_policy and learner.linear_lqr are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_centres="linear"')
-    assert_input_error(result, "learner.linear_centres and learner.linear_policy are for linear_start")
+    assert_input_error(result, "learner.linear_lqr are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_policy="untested"')
-    assert_input_error(result, "learner.linear_policy are for linear_start")
+    assert_input_error(result, "learner.linear_lqr are for linear_start")
+    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
+                        "learner.linear_lqr=true")
+    assert_input_error(result, "learner.linear_lqr are for linear_start")
 
 
 def test_a_policy_is_scored_in_the_model_without_learning() -> None:
@@ -292,3 +304,42 @@ def test_a_policy_is_scored_in_the_model_without_learning() -> None:
     np.testing.assert_array_equal(learner.actor, before[1])
     with pytest.raises(ValueError, match="a trial that learns uses the learning actor"):
         learner.imagined_trial(model, start, np.zeros(401), actor=other)
+
+
+def test_the_identified_lqr_is_the_lqr_of_the_system_its_transitions_came_from() -> None:
+    """`identify` keeps the least squares of y+ = A y + b u on the transitions near the upright only (those from
+    |alpha| >= 0.8 follow another law here); `identified_lqr` is then the discrete LQR of A, b on the reward's
+    Q and P, with a zero gain on the input memory; with a delay, the y-part of the delayed design's LQR."""
+    rng = np.random.default_rng(2)
+    record = plant()
+    observations = np.column_stack([rng.uniform(-1.2, 1.2, 401), rng.uniform(-2.0, 2.0, 401)])
+    acted = rng.uniform(-3.0, 3.0, 400)
+    following = observations[:-1] @ A.T + np.outer(acted, B)
+    far = np.abs(observations[:-1, 0]) >= 0.8
+    following[far] = -observations[:-1][far]  # not the upright's law: left out of the fit
+    gram, cross = np.zeros((3, 3)), np.zeros((3, 2))
+    assert identified_lqr(gram, cross, record) is None  # nothing fitted yet
+    for k in range(400):  # each transition as a trial of one step
+        identify(gram, cross, np.vstack([observations[k], following[k]]), acted[k:k + 1])
+    expected = discrete_lqr(A, B, record.state_weights, record.input_weight)
+    np.testing.assert_allclose(identified_lqr(gram, cross, record), [*expected, 0.0], rtol=1e-6, atol=1e-9)
+    a_delayed = np.zeros((3, 3))
+    a_delayed[:2, :2], a_delayed[:2, 2] = A, B
+    q_delayed = np.zeros((3, 3))
+    q_delayed[:2, :2] = record.state_weights
+    delayed = discrete_lqr(a_delayed, np.array([0.0, 0.0, 1.0]), q_delayed + 1e-9 * np.eye(3), record.input_weight)
+    np.testing.assert_allclose(identified_lqr(gram, cross, record, delay=1), [*delayed[:2], 0.0], rtol=1e-5)
+
+
+@pytest.mark.learning  # the identified LQR balancing from trial 1 is a learning outcome
+def test_the_identified_lqr_balances_from_the_first_trial_where_the_search_cannot() -> None:
+    """mbac-link-wheel-linear.toml on seed 1: after its first (falling) trial every searched design leaves the
+    model's trust box at once and none is taken, so the greedy evaluation falls; with `linear_lqr` the first
+    design is the identified LQR, taken and balancing already."""
+    results = {}
+    for lqr in (False, True):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-linear.toml",
+                             ["seed=1", "trials=1", f"learner.linear_lqr={str(lqr).lower()}"])
+        results[lqr] = Trainer(config, learner_settings(config)).next_trial()
+    assert not results[False]["linear_taken"] and not results[False]["greedy_balanced"]
+    assert results[True]["linear_taken"] and results[True]["linear_lqr"] and results[True]["greedy_balanced"]

@@ -125,6 +125,11 @@ class MbacOptions(StrictModel):
         "only one that held in a real trial, or a design as soon as the model rates it above the actor, as the "
         "identification recipe trusts its LQR (the next real trial still tests it; a failed test takes it back)")
 
+    linear_lqr: bool = Field(False, description="until a linear_start design has held in a real trial, the design is "
+                             "the LQR of a linear model identified by least squares on the real transitions near the "
+                             "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
+                             "search's: a model of one falling trial rates every candidate alike")
+
     imagined_actor: Literal["exploration", "lookahead"] = Field(
         "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "
         "MLAC's lookahead gradient dQ/du through the model (rl/kernel/model_lookahead.py; not on a code)")
@@ -205,7 +210,10 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
                 "mbac_linear_pending": (1,), "mbac_linear_fallback": (config.features.size,),
                 "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,),
                 **({"mbac_upright_gram": (columns, columns), "mbac_upright_cross": (columns, dims)}
-                   if options(config).linear_upright else {})}
+                   if options(config).linear_upright else {}),
+                # with linear_lqr: the least-squares statistics of the identified linear model
+                **({"mbac_identified_gram": (observed + 1, observed + 1), "mbac_identified_cross": (observed + 1, observed)}
+                   if options(config).linear_lqr else {})}
                if options(config).linear_start else {})}
 
 
@@ -226,14 +234,17 @@ def check(config: TrainAcConfig) -> None:
                          "(learner.imagined_actor); use the exploration actor with it")
     if opts.actor_average and not opts.imagined_trials:
         raise ValueError("learner.actor_average averages the actor over imagined trials; set learner.imagined_trials")
+    if opts.linear_lqr and config.observed[0] != "alpha":
+        raise ValueError("learner.linear_lqr fits the transitions near the upright: alpha must be the first observed variable")
     if opts.linear_start and config.features.ranges == "auto":
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
     if opts.linear_upright and (not opts.linear_start or config.observed[0] != "alpha"):
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
     if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold
-                                  or opts.linear_centres != "saturated" or opts.linear_policy != "tested"):
-        raise ValueError("learner.linear_test, learner.linear_after_hold, learner.linear_centres and "
-                         "learner.linear_policy are for linear_start; set learner.linear_start = true")
+                                  or opts.linear_centres != "saturated" or opts.linear_policy != "tested"
+                                  or opts.linear_lqr):
+        raise ValueError("learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
+                         "learner.linear_policy and learner.linear_lqr are for linear_start; set learner.linear_start = true")
     if opts.linear_start and opts.actor_average:
         raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
     if opts.imagined_actor == "lookahead" and opts.input_breaks:
@@ -382,6 +393,10 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         imagined_steps += imagined.rewards.shape[0]
         if opts.actor_average:
             average_actor(store["policy_actor"], learner.actor, store["mbac_averaged"], opts.actor_average)
+    if opts.linear_lqr:  # the identification recipe's data: the observed variables and the input that acted
+        from segctl.rl.learners.mbac.linear_start import identify
+
+        identify(store["mbac_identified_gram"], store["mbac_identified_cross"], observations, acted)
     if opts.linear_start:
         design_model = upright_model(store, model, rows, targets, observations, opts) if opts.linear_upright else model
         metrics.update(start_linear(interval, design_model, start_state, opts))

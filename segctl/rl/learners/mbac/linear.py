@@ -75,7 +75,15 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
     tests it, and the policy (greedy evaluations, policy.npz) takes it only once it has held there."""
     import numpy as np
 
-    from segctl.rl.learners.mbac.linear_start import actor_model_cost, centre_values, linear_design, local_gains
+    from segctl.rl.learners.mbac.linear_start import (
+        LinearDesign,
+        actor_model_cost,
+        centre_values,
+        design_cost,
+        identified_lqr,
+        linear_design,
+        local_gains,
+    )
     from segctl.rl.training import exploration_sequence
 
     learner, config = interval.learner, interval.config
@@ -85,20 +93,30 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
     steps = design_steps(opts, settings.sample_time, settings.steps)
     plant = settings.plant()._replace(steps=steps)
     kept = store["mbac_linear_gains"]
-    start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
     explorations = np.array([np.zeros(steps + 1)] + [
         exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
         for _ in range(opts.linear_noisy_trials)])
-    design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, plant, model,
-                           opts.linear_restarts, explorations, interval.rng, opts.model_delay, learner.compensation)
     actor_return = -actor_model_cost(learner, learner.actor, model, start_state, explorations, opts.model_delay)
-    taken = design.model_return > actor_return
+    # linear_lqr: until a design has held, the identification recipe's LQR, whatever a model of a few falling
+    # trials rates it (there every candidate may leave its trust box at once and score alike)
+    lqr = (identified_lqr(store["mbac_identified_gram"], store["mbac_identified_cross"], plant, opts.model_delay)
+           if opts.linear_lqr and not np.any(store["mbac_linear_confirmed"]) else None)
+    if lqr is not None:
+        design = LinearDesign(lqr, -design_cost(lqr, start_state, plant, model, explorations, opts.model_delay,
+                                                learner.compensation))
+    else:
+        start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
+        design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, plant,
+                               model, opts.linear_restarts, explorations, interval.rng, opts.model_delay,
+                               learner.compensation)
+    taken = lqr is not None or design.model_return > actor_return
     if taken:
         kept[:] = design.gains
         store["mbac_linear_fallback"][:] = learner.actor
         store["mbac_linear_pending"][0] = 1.0
         learner.actor[:] = centre_values(settings.grid, design.gains, plant.u_max, opts.linear_centres == "saturated")
-    return {"linear_model_return": design.model_return, "actor_model_return": actor_return, "linear_taken": taken}
+    return {"linear_model_return": design.model_return, "actor_model_return": actor_return, "linear_taken": taken,
+            **({"linear_lqr": lqr is not None} if opts.linear_lqr else {})}
 
 
 def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict[str, Any]:

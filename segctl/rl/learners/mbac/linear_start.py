@@ -124,6 +124,56 @@ def linear_design(
     return LinearDesign(best_gains, -best_cost)
 
 
+IDENTIFIED_ANGLE = 0.8
+"""rad: `identified_lqr` fits the transitions from |alpha| below this, as the identification recipe does
+(rl/policies/sysid.py's DEFAULT_FIT_ANGLE)."""
+
+
+def identified_lqr(gram: np.ndarray, cross: np.ndarray, plant: PlantRecord, delay: int = 0) -> np.ndarray | None:
+    """Gains, as a linear design (zero on the input memory), of the discrete LQR (the reward's Q and P) of the
+    linear model y+ = A y + b u fitted by least squares to the statistics `gram`, `cross` of z = (y, u) and
+    y+ (`identify`): the identification recipe's controller (rl/policies/sysid.py) on mbac's own real
+    transitions. With `delay` the design's state carries the inputs on their way (u the input that acted)
+    and the static feedback keeps its gains on y. None before the fit is determined or where the Riccati
+    equation has no solution."""
+    from segctl.segway.control import discrete_lqr
+
+    dims, memories = plant.observed.shape[0], plant.memory_poles.shape[0]
+    if np.linalg.matrix_rank(gram) < dims + 1:
+        return None
+    theta = np.linalg.solve(gram + 1e-9 * np.trace(gram) * np.eye(dims + 1), cross)  # (dims + 1, dims)
+    a_matrix, b_vector = theta[:dims].T, theta[dims]
+    size = dims + delay  # z = [y, u_{k-1} .. u_{k-d}], y+ = A y + b u_{k-d}
+    a_aug, b_aug, q_aug = np.zeros((size, size)), np.zeros(size), np.zeros((size, size))
+    a_aug[:dims, :dims] = a_matrix
+    if delay:
+        a_aug[:dims, size - 1] = b_vector
+        a_aug[dims + 1:, dims:size - 1] = np.eye(delay - 1)
+        b_aug[dims] = 1.0
+    else:
+        b_aug[:] = b_vector
+    q_aug[:dims, :dims] = plant.state_weights
+    try:
+        gain = discrete_lqr(a_aug, b_aug, q_aug + 1e-9 * np.eye(size), max(plant.input_weight, 1e-8))
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    if not np.all(np.isfinite(gain)):
+        return None
+    return np.concatenate([gain[:dims], np.zeros(memories)])
+
+
+def identify(gram: np.ndarray, cross: np.ndarray, observations: np.ndarray, acted: np.ndarray) -> None:
+    """Add a real trial's transitions from |alpha| < IDENTIFIED_ANGLE to `identified_lqr`'s statistics, in place:
+    observations (N + 1, dims), alpha first and wrapped; acted (N,), the inputs that moved the plant."""
+    near = np.abs(observations[:-1, 0]) < IDENTIFIED_ANGLE
+    regressors = np.column_stack([observations[:-1], acted])[near]
+    following = observations[1:][near]
+    following_alpha = following[:, 0] - regressors[:, 0]
+    following[:, 0] = regressors[:, 0] + np.arctan2(np.sin(following_alpha), np.cos(following_alpha))  # no wrap jump
+    gram += regressors.T @ regressors
+    cross += regressors.T @ following
+
+
 def held_upright(states: np.ndarray, sample_time: float, window: float = 2.0, threshold: float = 0.1) -> bool:
     """|alpha| < threshold (wrapped) throughout some `window` seconds of a trial: it has balanced for a while."""
     steps = max(1, int(round(window / sample_time)))
