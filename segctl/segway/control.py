@@ -55,6 +55,25 @@ def discrete_lqr(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: float) -> np.
     return gain.ravel()
 
 
+def delayed_lqr(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: float, delay: int) -> np.ndarray:
+    """`discrete_lqr` of x+ = Ad x + bd u_{k-delay}: the design's state z = [x, u_{k-1} .. u_{k-delay}] carries
+    the inputs still on their way, so the gain (on z; its first len(x) entries on x) acts on them too.
+    A tiny weight on every state of z keeps the Riccati equation well posed where Q leaves some unweighted."""
+    n = ad.shape[0]
+    a_aug = np.zeros((n + delay, n + delay))
+    a_aug[:n, :n] = ad
+    b_aug = np.zeros(n + delay)
+    if delay:
+        a_aug[:n, n + delay - 1] = bd
+        a_aug[n + 1:, n:n + delay - 1] = np.eye(delay - 1)
+        b_aug[n] = 1.0
+    else:
+        b_aug[:n] = bd
+    q_aug = np.zeros((n + delay, n + delay))
+    q_aug[:n, :n] = q
+    return discrete_lqr(a_aug, b_aug, q_aug + 1e-9 * np.eye(n + delay), max(r, 1e-8))
+
+
 def kalman_gain(
     ad: np.ndarray, c: np.ndarray, process_covariance: np.ndarray, measurement_covariance: np.ndarray
 ) -> np.ndarray:

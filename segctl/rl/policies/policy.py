@@ -23,7 +23,7 @@ from segctl.rl.kernel.input_compensation import NO_COMPENSATION, check_compensat
 from segctl.rl.kernel.learned_model import filter_input
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.angles import with_wrapped_link_angle
-from segctl.segway.control import discrete_lqr, discretise, kalman_gain, linearise
+from segctl.segway.control import delayed_lqr, discrete_lqr, discretise, kalman_gain, linearise
 from segctl.segway.env import SegwayEnv
 from segctl.segway.parameters import STATE_NAMES, SegwayParameters
 from segctl.segway.plant import PlantConfig
@@ -175,19 +175,7 @@ class ObserverLqrPolicy:
         a_matrix, b_vector = linearise(trained.segway)
         ad, bd = discretise(a_matrix[np.ix_(kept, kept)], b_vector[kept], trained.trial.sample_time)
         delay, n = plant.delay_samples(trained.trial.sample_time), len(kept)
-        # the delayed design: z = [x, u_{k-1} .. u_{k-d}], x+ = Ad x + bd u_{k-d}
-        a_aug = np.zeros((n + delay, n + delay))
-        a_aug[:n, :n] = ad
-        b_aug = np.zeros(n + delay)
-        if delay:
-            a_aug[:n, n + delay - 1] = bd
-            a_aug[n + 1:, n:n + delay - 1] = np.eye(delay - 1)
-            b_aug[n] = 1.0
-        else:
-            b_aug[:n] = bd
-        q_aug = np.zeros((n + delay, n + delay))
-        q_aug[:n, :n] = q_full[np.ix_(kept, kept)]
-        gain = discrete_lqr(a_aug, b_aug, q_aug + 1e-9 * np.eye(n + delay), max(trained.reward.input_weight, 1e-8))
+        gain = delayed_lqr(ad, bd, q_full[np.ix_(kept, kept)], trained.reward.input_weight, delay)
         measured = np.array([int(np.where(kept == i)[0][0]) for i in observed if i in kept], dtype=np.int64)
         c = np.zeros((len(measured), n))
         c[np.arange(len(measured)), measured] = 1.0

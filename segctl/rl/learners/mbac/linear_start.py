@@ -136,25 +136,14 @@ def identified_lqr(gram: np.ndarray, cross: np.ndarray, plant: PlantRecord, dela
     transitions. With `delay` the design's state carries the inputs on their way (u the input that acted)
     and the static feedback keeps its gains on y. None before the fit is determined or where the Riccati
     equation has no solution."""
-    from segctl.segway.control import discrete_lqr
+    from segctl.segway.control import delayed_lqr
 
     dims, memories = plant.observed.shape[0], plant.memory_poles.shape[0]
     if np.linalg.matrix_rank(gram) < dims + 1:
         return None
     theta = np.linalg.solve(gram + 1e-9 * np.trace(gram) * np.eye(dims + 1), cross)  # (dims + 1, dims)
-    a_matrix, b_vector = theta[:dims].T, theta[dims]
-    size = dims + delay  # z = [y, u_{k-1} .. u_{k-d}], y+ = A y + b u_{k-d}
-    a_aug, b_aug, q_aug = np.zeros((size, size)), np.zeros(size), np.zeros((size, size))
-    a_aug[:dims, :dims] = a_matrix
-    if delay:
-        a_aug[:dims, size - 1] = b_vector
-        a_aug[dims + 1:, dims:size - 1] = np.eye(delay - 1)
-        b_aug[dims] = 1.0
-    else:
-        b_aug[:] = b_vector
-    q_aug[:dims, :dims] = plant.state_weights
     try:
-        gain = discrete_lqr(a_aug, b_aug, q_aug + 1e-9 * np.eye(size), max(plant.input_weight, 1e-8))
+        gain = delayed_lqr(theta[:dims].T, theta[dims], plant.state_weights, plant.input_weight, delay)
     except (ValueError, np.linalg.LinAlgError):
         return None
     if not np.all(np.isfinite(gain)):
