@@ -339,7 +339,7 @@ def test_the_identified_lqr_balances_from_the_first_trial_where_the_search_canno
     results = {}
     for lqr in (False, True):
         config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-linear.toml",
-                             ["seed=1", "trials=1", f"learner.linear_lqr={str(lqr).lower()}"])
+                             ["seed=1", "trials=1", "learner.imagined_trials=40", f"learner.linear_lqr={str(lqr).lower()}"])
         results[lqr] = Trainer(config, learner_settings(config)).next_trial()
     assert not results[False]["linear_taken"] and not results[False]["greedy_balanced"]
     assert results[True]["linear_taken"] and results[True]["linear_lqr"] and results[True]["greedy_balanced"]
