@@ -17,7 +17,7 @@ from segctl.rl.kernel.input_compensation import NO_COMPENSATION, check_compensat
 from segctl.rl.kernel.learned_model import LearnedModel, accumulate, design_rows, least_squares_weights
 from segctl.rl.learners.mbac.dead_zone import implied_dead_zone
 from segctl.rl.policies.policy import RbfPolicy, load_policy, save_policy
-from segctl.rl.training import learner_settings
+from segctl.rl.training import check_extra_state, extra_state_shapes, learner_settings
 from segctl.segway.plant import dead_zone_input
 
 LINK_WHEEL = CONFIGS / "mbac-link-wheel.toml"
@@ -113,3 +113,14 @@ def test_the_policy_file_carries_the_compensation(tmp_path) -> None:
 def test_compensation_needs_the_input_breaks() -> None:
     with pytest.raises(InputError, match="set learner.input_breaks"):
         load_config(TrainAcConfig, LINK_WHEEL, ["learner.compensate_dead_zone=true"])
+
+
+def test_a_checkpoints_compensation_is_checked_before_a_trial_reads_it() -> None:
+    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic.toml", ["learner.compensate_dead_zone=true"])
+    state = {name: np.zeros(shape, dtype=np.int64 if name == "replay_counters" else np.float64)
+             for name, shape in extra_state_shapes(config).items()}
+    state["input_compensation"][:] = (0.1, 0.02)
+    check_extra_state(state, config)  # a band and its width: accepted
+    state["input_compensation"][:] = (0.1, 0.0)
+    with pytest.raises(ValueError, match="with a band, width > 0"):
+        check_extra_state(state, config)

@@ -142,6 +142,10 @@ def check_extra_state(state: dict[str, np.ndarray], config: TrainAcConfig) -> No
             raise ValueError(f"its {name!r} holds {state[name].dtype}, not {np.dtype(expected)}")
         if not np.isfinite(state[name]).all():
             raise ValueError(f"its {name!r} holds non-finite values")
+    if "input_compensation" in state:  # the kernel divides by its width
+        from segctl.rl.kernel.input_compensation import check_compensation
+
+        check_compensation(state["input_compensation"])
     if "replay_counters" in state:
         held, slot = (int(v) for v in state["replay_counters"])
         if not (0 <= held <= config.replay.capacity and 0 <= slot < max(config.replay.capacity, 1)):
