@@ -15,8 +15,14 @@ from segctl.rl.kernel.actor_critic import ActorCritic
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.input_compensation import NO_COMPENSATION, check_compensation, compensated_input
 from segctl.rl.kernel.learned_model import LearnedModel, accumulate, design_rows, least_squares_weights
-from segctl.rl.learners.mbac.dead_zone import implied_dead_zone
-from segctl.rl.policies.policy import RbfPolicy, load_policy, save_policy
+from segctl.rl.learners.mbac.dead_zone import (
+    add_to_profile,
+    implied_dead_zone,
+    profile_bands,
+    profile_statistics_shapes,
+    profiled_dead_zone,
+)
+from segctl.rl.policies.policy import ObserverLqrPolicy, RbfPolicy, env_for, load_policy, save_policy
 from segctl.rl.training import check_extra_state, extra_state_shapes, learner_settings
 from segctl.segway.plant import dead_zone_input
 
@@ -124,3 +130,48 @@ def test_a_checkpoints_compensation_is_checked_before_a_trial_reads_it() -> None
     state["input_compensation"][:] = (0.1, 0.0)
     with pytest.raises(ValueError, match="with a band, width > 0"):
         check_extra_state(state, config)
+
+
+def profiled_band(dead_zone_volts: float, parameter_spread: float, trials: int = 4) -> float:
+    """The band `dead_zone_estimate = "profile"` reads off `trials` trials of the observer LQR (with a little
+    exploration) on the realistic plant, its dead zone and parameter spread set as given."""
+    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic.toml",
+                         [f"plant.dead_zone={dead_zone_volts}", f"plant.parameter_spread={parameter_spread}"])
+    env, rng = env_for(config, config.plant), np.random.default_rng(0)
+    store = {name: np.zeros(shape) for name, shape in profile_statistics_shapes(3).items()}
+    for trial in range(trials):
+        policy = ObserverLqrPolicy.design(config, config.plant)
+        env.reset(seed=trial, options={"state": np.array(config.trial.start_state)})
+        observations, commands = [env.measured[[0, 2, 3]].copy()], []
+        for _ in range(400):
+            commands.append(float(np.clip(policy.input(env.measured) + 0.3 * rng.standard_normal(), -5, 5)))
+            env.step(np.array([commands[-1] / 5]))
+            observations.append(env.measured[[0, 2, 3]].copy())
+        seen = np.array(observations)
+        seen[:, 0] = np.arctan2(np.sin(seen[:, 0]), np.cos(seen[:, 0]))
+        add_to_profile(store, seen, np.concatenate([[0.0], commands[:-1]]), 5.0)  # the 20 ms delay: one sample
+    return profiled_dead_zone(store, 5.0)
+
+
+@pytest.mark.parametrize("volts", [0.0, 0.5, 1.5])
+def test_the_profile_finds_the_realistic_plants_dead_zone(volts: float) -> None:
+    """Noise, counts, the differenced wheel rate and the delay: the band whose linear model fits best is the
+    motor's dead zone (volts / 25 V of u_max = 5), to one candidate's step (0.01); with +-10 % parameters (the
+    motor's gain among them, so the band in the input's units moves per trial) within 10 %."""
+    assert profiled_band(volts, 0.0) == pytest.approx(volts / 5.0, abs=0.011)
+    assert profiled_band(volts, 0.1) == pytest.approx(volts / 5.0, rel=0.1, abs=0.011)
+
+
+def test_the_profile_waits_for_data() -> None:
+    store = {name: np.zeros(shape) for name, shape in profile_statistics_shapes(3).items()}
+    assert profiled_dead_zone(store, 5.0) == 0.0
+    assert len(profile_bands(5.0)) == 51 and profile_bands(5.0)[-1] == pytest.approx(0.5)
+
+
+def test_the_profile_needs_no_breaks_but_the_upright_first() -> None:
+    profile = ["learner.compensate_dead_zone=true", "learner.dead_zone_estimate=\"profile\""]
+    load_config(TrainAcConfig, LINK_WHEEL, profile)  # no input breaks: accepted
+    with pytest.raises(InputError, match="alpha must be the first observed variable"):
+        load_config(TrainAcConfig, LINK_WHEEL, [*profile, "observed=[\"alpha_dot\", \"alpha\", \"beta_dot\"]"])
+    with pytest.raises(InputError, match="dead_zone_estimate is for compensate_dead_zone"):
+        load_config(TrainAcConfig, LINK_WHEEL, ["learner.dead_zone_estimate=\"profile\""])

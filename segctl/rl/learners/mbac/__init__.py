@@ -88,6 +88,10 @@ class MbacOptions(StrictModel):
     compensate_dead_zone: bool = Field(False, description="a dead-zone inverse in front of the motor, its band the "
                                        "one the model's input breaks imply, refitted after every real trial "
                                        "(rl/learners/mbac/dead_zone.py; needs input_breaks)")
+    dead_zone_estimate: Literal["breaks", "profile"] = Field(
+        "breaks", description="how compensate_dead_zone reads the band: off the model's input breaks, or as the "
+        "band whose linear model of the real transitions near the upright fits best, of 51 from 0 to u_max / 10 "
+        "(rl/learners/mbac/dead_zone.py; needs alpha first)")
     compensation_width: float = Field(0.02, gt=0, le=100, description="the inverse's smoothing, in the input's "
                                       "units: command = sat(u + band tanh(u / width)) (rl/kernel/input_compensation.py)")
     model_delay: int = Field(0, ge=0, le=8, description="samples from a command to the motor (a plant's input "
@@ -188,7 +192,15 @@ def model_size(config: TrainAcConfig) -> tuple[int, int]:
     return model_rows(dims, hidden, opts.model_counts ** dims), dims
 
 
+def profiled(config: TrainAcConfig) -> bool:
+    """Whether the dead zone's band is profiled over candidates (`dead_zone_estimate = "profile"`)."""
+    opts = options(config)
+    return opts.compensate_dead_zone and opts.dead_zone_estimate == "profile"
+
+
 def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
+    from segctl.rl.learners.mbac.dead_zone import profile_statistics_shapes
+
     rows, dims = model_size(config)
     observed = len(config.observed)
     breaks = len(options(config).input_breaks)
@@ -197,6 +209,8 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
             "mbac_low": (dims,), "mbac_high": (dims,), "mbac_transitions": (1,),
             # with compensate_dead_zone only: (band, width) of the inverse in front of the motor
             **({"input_compensation": (2,)} if options(config).compensate_dead_zone else {}),
+            # with dead_zone_estimate = "profile": every candidate band's least-squares statistics
+            **(profile_statistics_shapes(dims) if profiled(config) else {}),
             # on a code only: the decoder of the reward's variables (zeros and unused otherwise)
             "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed),
             # with actor_average only: the averaged actor and how many imagined trials it has seen
@@ -226,9 +240,14 @@ def check(config: TrainAcConfig) -> None:
                              f"got {len(opts.model_ranges)}")
         if not all(low < high for low, high in opts.model_ranges):
             raise ValueError(f"learner.model_ranges must have low < high, got {opts.model_ranges}")
-    if opts.compensate_dead_zone and not opts.input_breaks:
+    if opts.compensate_dead_zone and opts.dead_zone_estimate == "breaks" and not opts.input_breaks:
         raise ValueError("learner.compensate_dead_zone reads the dead zone off the model's input breaks; set "
-                         "learner.input_breaks")
+                         "learner.input_breaks (or learner.dead_zone_estimate = 'profile')")
+    if opts.dead_zone_estimate != "breaks" and not opts.compensate_dead_zone:
+        raise ValueError("learner.dead_zone_estimate is for compensate_dead_zone; set learner.compensate_dead_zone = true")
+    if profiled(config) and (config.observed[0] != "alpha" or config.features.ranges == "auto"):
+        raise ValueError("learner.dead_zone_estimate = 'profile' fits the observed transitions near the upright: "
+                         "alpha must be the first observed variable, and it does not run on a code")
     if opts.compensate_dead_zone and opts.imagined_actor == "lookahead":
         raise ValueError("learner.compensate_dead_zone is not in the lookahead actor's gradient "
                          "(learner.imagined_actor); use the exploration actor with it")
@@ -267,6 +286,9 @@ def check_on_code(config: TrainAcConfig) -> None:
     opts = options(config)
     if opts.linear_start:
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
+    if profiled(config):
+        raise ValueError("learner.dead_zone_estimate = 'profile' fits the observed transitions near the upright; "
+                         "it does not run on a code")
     if opts.imagined_actor == "lookahead":
         raise ValueError("learner.imagined_actor = 'lookahead' needs the observed variables: its gradient does not "
                          "pass through an encoder")
@@ -367,9 +389,15 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
                          breaks)
 
     if opts.compensate_dead_zone:  # the imagined trials, designs and the next real trial command through it
-        from segctl.rl.learners.mbac.dead_zone import implied_dead_zone
+        from segctl.rl.learners.mbac.dead_zone import add_to_profile, implied_dead_zone, profiled_dead_zone
 
-        store["input_compensation"][:] = (implied_dead_zone(model, settings.plant()), opts.compensation_width)
+        u_max = settings.plant().u_max
+        if opts.dead_zone_estimate == "profile":
+            add_to_profile(store, observations, acted, u_max)
+            band = profiled_dead_zone(store, u_max)
+        else:
+            band = implied_dead_zone(model, settings.plant())
+        store["input_compensation"][:] = (band, opts.compensation_width)
         metrics["compensation_band"] = float(store["input_compensation"][0])
     if opts.linear_start:
         from segctl.rl.learners.mbac.linear import choose_policy, confirm_linear, start_linear, upright_model
