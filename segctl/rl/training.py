@@ -202,7 +202,8 @@ class Trainer:
         """The greedy policy learned so far (what policy.npz holds), with `metadata` for its file."""
         return RbfPolicy(self.settings.grid, self.learner.policy_actor, self.learner.critic,
                          tuple(self.config.observed), self.config.segway.max_input, self.settings.encoder, metadata,
-                         np.array(self.config.input_memory, dtype=np.float64), self.learner.compensation.copy())
+                         np.array(self.config.input_memory, dtype=np.float64), self.learner.compensation.copy(),
+                         self.learner.wheel_integral)
 
     def exploration(self) -> np.ndarray:
         """The next real trial's exploration (Eq. 2.1.15's noise), scaled as the learner asks; draws from the generator."""

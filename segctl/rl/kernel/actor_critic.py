@@ -34,6 +34,7 @@ from segctl.rl.kernel.features import (
     window_sizes,
 )
 from segctl.rl.kernel.input_compensation import NO_COMPENSATION, compensated_input
+from segctl.rl.kernel.wheel_integral import integral_input
 from segctl.rl.kernel.learned_model import (
     LearnedModel,
     coded_model_step,
@@ -298,6 +299,10 @@ def run_trial(
     # get the command it makes of u; the learner's exploration and memory stay on u
     compensation = start.compensation
     compensating = compensation[0] > 0.0
+    # integral action on the wheel (rl/kernel/wheel_integral.py): the command is of
+    # u - g s_k, s_k the measured wheel rates summed before step k; the learner's exploration stays on u
+    wheel_integral, wheel_sum = start.wheel_integral, 0.0
+    integrating = wheel_integral != 0.0
     plant_u_max = segway[U_MAX_INDEX]
     previous_angles = np.zeros(2)
     x = start.state.copy()
@@ -321,7 +326,10 @@ def run_trial(
     applied_exploration = u - policy  # Delta u_0: the random first input is exploration too
 
     for k in range(1, plant.steps + 1):
-        command = compensated_input(u, compensation, u_max) if compensating else u
+        shaped = integral_input(u, wheel_integral, wheel_sum, u_max) if integrating else u
+        command = compensated_input(shaped, compensation, u_max) if compensating else shaped
+        if integrating:
+            wheel_sum += sensed[3]
         inputs[k - 1] = command
         filter_input(memory, memory_poles, u)  # the learner's memory of its input (`input_memory`)
         if imagined:  # the model moves x in place: it becomes x_k (model_step's dispatch, written
@@ -450,7 +458,7 @@ class ActorCritic:
         if steps != s.steps:
             plant = plant._replace(steps=steps)
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
-                           exploration, learn, first_input is not None, draw, self.compensation)
+                           exploration, learn, first_input is not None, draw, self.compensation, self.wheel_integral)
         weights = self._weights()
         if actor is not None:
             if learn:
@@ -481,7 +489,7 @@ class ActorCritic:
         out = TrialArrays.empty(steps)
         draw = self._ideal_draw if delay == 0 else self._ideal_draw._replace(delay=delay)  # the model's input delay
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False, draw,
-                           self.compensation)
+                           self.compensation, self.wheel_integral)
         weights = self._weights()
         if actor is not None:
             if learn:
@@ -519,6 +527,13 @@ class ActorCritic:
         learner's `input_compensation` array where it keeps one (mbac's `compensate_dead_zone`), else none."""
         kept = self.arrays.get("input_compensation")
         return kept if kept is not None else NO_COMPENSATION
+
+    @property
+    def wheel_integral(self) -> float:
+        """g of the integral action on the wheel (rl/kernel/wheel_integral.py): the
+        learner's `wheel_integral` array where it keeps one (mbac's `learner.wheel_integral`), else 0 (none)."""
+        kept = self.arrays.get("wheel_integral")
+        return float(kept[0]) if kept is not None else 0.0
 
     def greedy_trial(self, start_state: np.ndarray, plant_draw: PlantDraw | None = None, steps: int | None = None
                      ) -> TrialResult:

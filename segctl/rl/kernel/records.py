@@ -87,3 +87,4 @@ class TrialStart(NamedTuple):
     random_first: bool
     plant: PlantDraw  # this trial's segway, sensors and input path (segway/plant.py); ideal_draw for the ideal plant
     compensation: np.ndarray  # (band, width) of the controller's dead-zone inverse (rl/kernel/input_compensation.py)
+    wheel_integral: float  # g of the actor's input minus g * (the measured wheel rates summed so far); 0: none

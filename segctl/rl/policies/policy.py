@@ -20,6 +20,7 @@ from segctl.errors import InputError
 from segctl.files import load_npz, write_npz_atomic
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.input_compensation import NO_COMPENSATION, check_compensation, compensated_input
+from segctl.rl.kernel.wheel_integral import check_wheel_integral, integral_input
 from segctl.rl.kernel.learned_model import filter_input
 from segctl.sae.encoder_kernel import EncoderArrays
 from segctl.segway.angles import with_wrapped_link_angle
@@ -43,7 +44,9 @@ class RbfPolicy:
     """pi(x) = sat(vartheta' phi(x)) (Eq. 2.1.19), phi on the observed variables or the code, and the
     learner's input memory h when it has one (config's `input_memory`; rl/kernel/actor_critic.py). With an
     `input_compensation` (mbac's `compensate_dead_zone`) the motor gets the dead-zone inverse's command of
-    pi(x) (rl/kernel/input_compensation.py), as in the learner's own trials."""
+    pi(x) (rl/kernel/input_compensation.py), and with a `wheel_integral` g (mbac's `wheel_integral`) of
+    pi(x) - g s, s the measured wheel rates summed so far (rl/kernel/wheel_integral.py), as in the
+    learner's own trials."""
 
     grid: RbfGrid
     actor: np.ndarray
@@ -54,14 +57,17 @@ class RbfPolicy:
     metadata: dict[str, Any]
     input_memory: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the memory's poles rho_i
     input_compensation: np.ndarray = field(default_factory=lambda: NO_COMPENSATION.copy())  # (band, width)
+    wheel_integral: float = 0.0  # g, the integral's gain per sample; 0: none
     memory: np.ndarray = field(init=False)  # h, zero at an episode's start
+    wheel_sum: float = field(init=False)  # s, zero at an episode's start
 
     def __post_init__(self) -> None:
         self.reset()
 
     def reset(self) -> None:
-        """The start of an episode: the input memory at rest, as in a learning trial."""
+        """The start of an episode: the input memory at rest and the wheel's sum at zero, as in a learning trial."""
         self.memory = np.zeros(len(self.input_memory))
+        self.wheel_sum = 0.0
 
     def observation(self, state: np.ndarray) -> np.ndarray:
         """What the learner observes: the observed variables (or the code), then the input memory."""
@@ -87,7 +93,9 @@ class RbfPolicy:
         """The command for the next step of an episode; the memory then remembers the policy's input."""
         u = self.input_for(self.observation(state))
         filter_input(self.memory, self.input_memory, u)
-        return float(compensated_input(u, self.input_compensation, self.u_max))
+        shaped = integral_input(u, self.wheel_integral, self.wheel_sum, self.u_max) if self.wheel_integral else u
+        self.wheel_sum += float(state[3])
+        return float(compensated_input(shaped, self.input_compensation, self.u_max))
 
     def value_for(self, observation: np.ndarray) -> float:
         """V(observation) = theta' phi(observation), the critic's value."""
@@ -292,6 +300,7 @@ def save_policy(path: Path, policy: RbfPolicy) -> None:
         u_max=np.array(policy.u_max),
         input_memory=np.asarray(policy.input_memory, dtype=np.float64),
         input_compensation=np.asarray(policy.input_compensation, dtype=np.float64),
+        wheel_integral=np.array([policy.wheel_integral], dtype=np.float64),
         encoder_weights=encoder.weights, encoder_biases=encoder.biases, encoder_shapes=encoder.shapes,
         encoder_activation=np.array(encoder.activation),
         encoder_mean=encoder.input_mean, encoder_scale=encoder.input_scale, encoder_skip=encoder.skip,
@@ -365,6 +374,10 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray]) -> RbfPolicy:
                          f"{len(memory)} input memories")
     compensation = arrays["input_compensation"] if "input_compensation" in arrays else NO_COMPENSATION.copy()
     check_compensation(compensation)  # files before it had none
+    integral = arrays["wheel_integral"] if "wheel_integral" in arrays else np.zeros(1)  # nor this
+    if integral.shape != (1,):
+        raise ValueError(f"the wheel integral's gain has shape {integral.shape}, not (1,)")
+    check_wheel_integral(float(integral[0]))
     metadata = json.loads(str(arrays["metadata"])) if "metadata" in arrays else {}
     return RbfPolicy(grid, arrays["actor"], arrays["critic"], observed, float(arrays["u_max"]), encoder, metadata,
-                     memory, compensation.astype(np.float64))
+                     memory, compensation.astype(np.float64), float(integral[0]))

@@ -94,6 +94,10 @@ class MbacOptions(StrictModel):
         "(rl/learners/mbac/dead_zone.py; needs alpha first)")
     compensation_width: float = Field(0.02, gt=0, le=100, description="the inverse's smoothing, in the input's "
                                       "units: command = sat(u + band tanh(u / width)) (rl/kernel/input_compensation.py)")
+    wheel_integral: float = Field(0.0, ge=0, le=1e6, description="integral action on the wheel: the command is "
+                                  "of u - g s, s the measured wheel rates summed, g from the LQR of the identified "
+                                  "linear model widened by s with this weight on the wheel's angle, refitted after "
+                                  "every real trial (rl/kernel/wheel_integral.py); 0: none. Needs beta_dot observed")
     model_delay: int = Field(0, ge=0, le=8, description="samples from a command to the motor (a plant's input "
                              "delay, as known): the model is fitted to the input that acted, and imagined trials "
                              "delay theirs as much")
@@ -192,6 +196,12 @@ def model_size(config: TrainAcConfig) -> tuple[int, int]:
     return model_rows(dims, hidden, opts.model_counts ** dims), dims
 
 
+def identifies(config: TrainAcConfig) -> bool:
+    """Whether mbac keeps the identification recipe's linear model (`linear_lqr`, `wheel_integral`)."""
+    opts = options(config)
+    return (opts.linear_start and opts.linear_lqr) or opts.wheel_integral > 0
+
+
 def profiled(config: TrainAcConfig) -> bool:
     """Whether the dead zone's band is profiled over candidates (`dead_zone_estimate = "profile"`)."""
     opts = options(config)
@@ -225,10 +235,13 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
                 "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,),
                 **({"mbac_upright_gram": (columns, columns), "mbac_upright_cross": (columns, dims)}
                    if options(config).linear_upright else {}),
-                # with linear_lqr: the least-squares statistics of the identified linear model
-                **({"mbac_identified_gram": (observed + 1, observed + 1), "mbac_identified_cross": (observed + 1, observed)}
-                   if options(config).linear_lqr else {})}
-               if options(config).linear_start else {})}
+                }
+               if options(config).linear_start else {}),
+            # with linear_lqr or wheel_integral: the least-squares statistics of the identified linear model
+            **({"mbac_identified_gram": (observed + 1, observed + 1), "mbac_identified_cross": (observed + 1, observed)}
+               if identifies(config) else {}),
+            # with wheel_integral only: g of the integral action on the wheel
+            **({"wheel_integral": (1,)} if options(config).wheel_integral else {})}
 
 
 def check(config: TrainAcConfig) -> None:
@@ -255,6 +268,10 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.actor_average averages the actor over imagined trials; set learner.imagined_trials")
     if opts.linear_lqr and config.observed[0] != "alpha":
         raise ValueError("learner.linear_lqr fits the transitions near the upright: alpha must be the first observed variable")
+    if opts.wheel_integral and ("beta_dot" not in config.observed or config.observed[0] != "alpha"
+                                or config.features.ranges == "auto"):
+        raise ValueError("learner.wheel_integral sums the measured wheel rate and fits the transitions near the "
+                         "upright: beta_dot must be observed, alpha first, and it does not run on a code")
     if opts.linear_start and config.features.ranges == "auto":
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
     if opts.linear_upright and (not opts.linear_start or config.observed[0] != "alpha"):
@@ -286,6 +303,8 @@ def check_on_code(config: TrainAcConfig) -> None:
     opts = options(config)
     if opts.linear_start:
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
+    if opts.wheel_integral:
+        raise ValueError("learner.wheel_integral sums the measured wheel rate; it does not run on a code")
     if profiled(config):
         raise ValueError("learner.dead_zone_estimate = 'profile' fits the observed transitions near the upright; "
                          "it does not run on a code")
@@ -399,6 +418,15 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
             band = implied_dead_zone(model, settings.plant())
         store["input_compensation"][:] = (band, opts.compensation_width)
         metrics["compensation_band"] = float(store["input_compensation"][0])
+    if identifies(config):  # the identification recipe's data: the observed variables and the input that acted
+        from segctl.rl.learners.mbac.linear_start import identified_wheel_integral, identify
+
+        identify(store["mbac_identified_gram"], store["mbac_identified_cross"], observations, acted)
+        if opts.wheel_integral:  # the imagined trials, designs and the next real trial act with it
+            store["wheel_integral"][0] = identified_wheel_integral(
+                store["mbac_identified_gram"], store["mbac_identified_cross"], settings.plant(), opts.model_delay,
+                opts.wheel_integral)
+            metrics["wheel_integral"] = float(store["wheel_integral"][0])
     if opts.linear_start:
         from segctl.rl.learners.mbac.linear import choose_policy, confirm_linear, start_linear, upright_model
 
@@ -421,10 +449,6 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         imagined_steps += imagined.rewards.shape[0]
         if opts.actor_average:
             average_actor(store["policy_actor"], learner.actor, store["mbac_averaged"], opts.actor_average)
-    if opts.linear_lqr:  # the identification recipe's data: the observed variables and the input that acted
-        from segctl.rl.learners.mbac.linear_start import identify
-
-        identify(store["mbac_identified_gram"], store["mbac_identified_cross"], observations, acted)
     if opts.linear_start:
         design_model = upright_model(store, model, rows, targets, observations, opts) if opts.linear_upright else model
         metrics.update(start_linear(interval, design_model, start_state, opts))

@@ -103,12 +103,12 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
            if opts.linear_lqr and not np.any(store["mbac_linear_confirmed"]) else None)
     if lqr is not None:
         design = LinearDesign(lqr, -design_cost(lqr, start_state, plant, model, explorations, opts.model_delay,
-                                                learner.compensation))
+                                                learner.compensation, learner.wheel_integral))
     else:
         start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
         design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, plant,
                                model, opts.linear_restarts, explorations, interval.rng, opts.model_delay,
-                               learner.compensation)
+                               learner.compensation, learner.wheel_integral)
     taken = lqr is not None or design.model_return > actor_return
     if taken:
         kept[:] = design.gains

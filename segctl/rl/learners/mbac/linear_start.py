@@ -36,6 +36,7 @@ from scipy.optimize import minimize
 from segctl.compiled import kernel
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.input_compensation import NO_COMPENSATION, compensated_input
+from segctl.rl.kernel.wheel_integral import integral_input
 from segctl.rl.kernel.learned_model import LearnedModel, filter_input, model_step, model_step_work
 from segctl.rl.kernel.records import PlantRecord
 from segctl.rl.kernel.updates import saturate
@@ -54,13 +55,14 @@ more than any step's reward, so a rollout that stays in the box always beats one
 @kernel
 def linear_feedback_cost(
     gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel, exploration: np.ndarray,
-    delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
+    delay: int = 0, compensation: np.ndarray = NO_COMPENSATION, wheel_integral: float = 0.0,
 ) -> float:
     """-(return) of u_k = sat(sat(-k'(y_k, h_k)) + Delta u_k) over plant.steps in the learned model from
     `start` (Eq. 2.1.15's exploration, `exploration[k]`), plus _CUT_COST for each step not run where the
     rollout leaves the model's trust box. With `delay`, each input reaches the model that many samples
     late (mbac's `learner.model_delay`; at rest before the first); with a `compensation`, the model and the
-    reward get its command of u (rl/kernel/input_compensation.py), as in a real trial."""
+    reward get its command of u (rl/kernel/input_compensation.py), and with a `wheel_integral` g of
+    u - g s (rl/kernel/wheel_integral.py), as in a real trial."""
     delay_line = np.zeros(delay)
     x = start.copy()
     work = model_step_work(plant, model)
@@ -69,6 +71,7 @@ def linear_feedback_cost(
     memory = np.zeros(plant.memory_poles.shape[0])
     scratch = np.empty(plant.observed.shape[0])
     compensating = compensation[0] > 0.0
+    integrating, wheel_sum = wheel_integral != 0.0, 0.0
     cost = 0.0
     for k in range(plant.steps):
         observe(x, plant.observed, observed)
@@ -79,7 +82,10 @@ def linear_feedback_cost(
             drive += gains[observed.shape[0] + j] * memory[j]
         u = saturate(saturate(-drive, plant.u_max) + exploration[k], plant.u_max)
         filter_input(memory, plant.memory_poles, u)
-        command = compensated_input(u, compensation, plant.u_max) if compensating else u
+        shaped = integral_input(u, wheel_integral, wheel_sum, plant.u_max) if integrating else u
+        command = compensated_input(shaped, compensation, plant.u_max) if compensating else shaped
+        if integrating:
+            wheel_sum += x[3]
         acting = applied_input(command, k, delay_line, 0.0, plant.u_max) if delay > 0 else command
         if not model_step(x, acting, plant, model, model_grid, work):
             return cost + _CUT_COST * (plant.steps - k)
@@ -88,10 +94,11 @@ def linear_feedback_cost(
 
 
 def design_cost(gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel,
-                explorations: np.ndarray, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION) -> float:
+                explorations: np.ndarray, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
+                wheel_integral: float = 0.0) -> float:
     """The mean of `linear_feedback_cost` over the rows of `explorations` (the same sequences for every
     candidate: common random numbers, so the search sees the gains' effect, not the draws')."""
-    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay, compensation)
+    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay, compensation, wheel_integral)
                           for row in explorations]))
 
 
@@ -103,6 +110,7 @@ class LinearDesign(NamedTuple):
 def linear_design(
     start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, model: LearnedModel, restarts: int,
     explorations: np.ndarray, rng: np.random.Generator, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
+    wheel_integral: float = 0.0,
 ) -> LinearDesign:
     """The best gains by `design_cost` (over the rows of `explorations`) found by Nelder-Mead from each of
     `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1)))."""
@@ -114,7 +122,7 @@ def linear_design(
     first = np.asarray(start_gains[0], dtype=np.float64)
     starts = [np.asarray(g, dtype=np.float64) for g in start_gains]
     starts += [first * np.exp(rng.normal(0.0, 1.0, size)) for _ in range(restarts)]
-    arguments = (start, plant, model, explorations, delay, compensation)
+    arguments = (start, plant, model, explorations, delay, compensation, wheel_integral)
     best_gains, best_cost = first, design_cost(first, *arguments)
     for gains in starts:
         found = minimize(design_cost, gains, args=arguments, method="Nelder-Mead",
@@ -136,19 +144,53 @@ def identified_lqr(gram: np.ndarray, cross: np.ndarray, plant: PlantRecord, dela
     transitions. With `delay` the design's state carries the inputs on their way (u the input that acted)
     and the static feedback keeps its gains on y. None before the fit is determined or where the Riccati
     equation has no solution."""
-    from segctl.segway.control import delayed_lqr
-
     dims, memories = plant.observed.shape[0], plant.memory_poles.shape[0]
+    fitted = identified_model(gram, cross)
+    if fitted is None:
+        return None
+    gain = finite_lqr(*fitted, plant.state_weights, plant.input_weight, delay)
+    return None if gain is None else np.concatenate([gain[:dims], np.zeros(memories)])
+
+
+def identified_model(gram: np.ndarray, cross: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(A, b) of y+ = A y + b u by least squares from `identify`'s statistics; None before it is determined."""
+    dims = cross.shape[1]
     if np.linalg.matrix_rank(gram) < dims + 1:
         return None
     theta = np.linalg.solve(gram + 1e-9 * np.trace(gram) * np.eye(dims + 1), cross)  # (dims + 1, dims)
+    return theta[:dims].T, theta[dims]
+
+
+def finite_lqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float, delay: int) -> np.ndarray | None:
+    """control.py's `delayed_lqr`, or None where the Riccati equation has no (finite) solution."""
+    from segctl.segway.control import delayed_lqr
+
     try:
-        gain = delayed_lqr(theta[:dims].T, theta[dims], plant.state_weights, plant.input_weight, delay)
+        gain = delayed_lqr(a, b, q, r, delay)
     except (ValueError, np.linalg.LinAlgError):
         return None
-    if not np.all(np.isfinite(gain)):
-        return None
-    return np.concatenate([gain[:dims], np.zeros(memories)])
+    return gain if np.all(np.isfinite(gain)) else None
+
+
+def identified_wheel_integral(gram: np.ndarray, cross: np.ndarray, plant: PlantRecord, delay: int,
+                              wheel_weight: float) -> float:
+    """g of the integral action on the wheel (rl/kernel/wheel_integral.py): the gain on s, the measured wheel
+    rates summed (s+ = s + beta_dot), of the discrete LQR of the identified model (`identified_model`) with its
+    state widened by s, the reward's Q and P, and `wheel_weight` on the wheel's angle (the sample time times s);
+    with `delay` as `identified_lqr`. 0 (none) before the fit is determined or where the Riccati equation has
+    no solution. The plant's observed variables must hold beta_dot."""
+    fitted = identified_model(gram, cross)
+    if fitted is None:
+        return 0.0
+    a, b = fitted
+    dims = a.shape[0]
+    wheel = int(np.where(plant.observed == 3)[0][0])  # beta_dot's place among the observed variables
+    widened_a, widened_b = np.zeros((dims + 1, dims + 1)), np.concatenate([b, [0.0]])
+    widened_a[:dims, :dims], widened_a[dims, dims], widened_a[dims, wheel] = a, 1.0, 1.0
+    q = np.zeros((dims + 1, dims + 1))
+    q[:dims, :dims], q[dims, dims] = plant.state_weights, wheel_weight * plant.sample_time ** 2
+    gain = finite_lqr(widened_a, widened_b, q, plant.input_weight, delay)
+    return 0.0 if gain is None else float(gain[dims])
 
 
 def identify(gram: np.ndarray, cross: np.ndarray, observations: np.ndarray, acted: np.ndarray) -> None:
