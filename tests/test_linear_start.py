@@ -343,3 +343,18 @@ def test_the_identified_lqr_balances_from_the_first_trial_where_the_search_canno
         results[lqr] = Trainer(config, learner_settings(config)).next_trial()
     assert not results[False]["linear_taken"] and not results[False]["greedy_balanced"]
     assert results[True]["linear_taken"] and results[True]["linear_lqr"] and results[True]["greedy_balanced"]
+
+
+def test_a_held_policy_keeps_the_last_design_that_held_whatever_the_model_rates_it() -> None:
+    """`linear_policy = "held"`: once a design has held in a real trial, the policy is that design, even where the
+    model rates the actor above it (here a weak design that cannot hold the link, which "tested" weighs and drops)."""
+    weak = np.array([0.5, 0.0, 0.0])
+    for policy in ("tested", "held"):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-linear.toml",
+                             ["learner.imagined_trials=20", "learner.linear_restarts=0", f'learner.linear_policy="{policy}"'])
+        trainer = Trainer(config, learner_settings(config))
+        trainer.learner.arrays["mbac_linear_confirmed"][:] = weak  # as if it had held
+        record = trainer.next_trial()
+        design = centre_values(trainer.settings.grid, weak, 5.0, options(config).linear_centres == "saturated")
+        taken = np.array_equal(trainer.learner.arrays["policy_actor"], design)
+        assert record["linear_policy"] == taken == (policy == "held"), policy

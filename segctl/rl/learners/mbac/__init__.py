@@ -128,10 +128,11 @@ class MbacOptions(StrictModel):
     linear_after_hold: bool = Field(True, description="linear_start designs only once a real trial held the link "
                                     "upright for a while; false: a design after every real trial from the first (the "
                                     "next real trial still tests it before the policy may take it)")
-    linear_policy: Literal["tested", "untested"] = Field(
+    linear_policy: Literal["tested", "untested", "held"] = Field(
         "tested", description="which linear_start designs the policy (greedy evaluations, policy.npz) may take: "
         "only one that held in a real trial, or a design as soon as the model rates it above the actor, as the "
-        "identification recipe trusts its LQR (the next real trial still tests it; a failed test takes it back)")
+        "identification recipe trusts its LQR (the next real trial still tests it; a failed test takes it back); "
+        "'held': once a design has held, the last that did, not weighed against the actor in the model")
 
     linear_lqr: bool = Field(False, description="until a linear_start design has held in a real trial, the design is "
                              "the LQR of a linear model identified by least squares on the real transitions near the "

@@ -122,7 +122,9 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
 def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict[str, Any]:
     """`linear_start`'s policy (greedy evaluations, policy.npz): the learning actor as imagination left it
     (before a design awaiting its test replaced it; with `linear_policy = "untested"` the design itself), or
-    the last design that held in a real trial, whichever the model rates higher (greedy, from the task's start)."""
+    the last design that held in a real trial, whichever the model rates higher (greedy, from the task's start);
+    with `linear_policy = "held"` that design whenever there is one. Why "held": a model of noisy, delayed
+    trials can rate an actor whose wheel runs away above a design the plant has kept up for trials on end."""
     import numpy as np
 
     from segctl.rl.learners.mbac import options
@@ -140,7 +142,8 @@ def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict
     greedy = np.zeros((1, design_steps(opts, settings.sample_time, settings.steps) + 1))
     plant = settings.plant()
     design = centre_values(settings.grid, confirmed, plant.u_max, opts.linear_centres == "saturated")
-    chosen = actor_model_cost(learner, design, model, start_state, greedy, opts.model_delay) < actor_model_cost(
+    chosen = opts.linear_policy == "held" or actor_model_cost(
+        learner, design, model, start_state, greedy, opts.model_delay) < actor_model_cost(
         learner, actor, model, start_state, greedy, opts.model_delay)
     if chosen:
         store["policy_actor"][:] = design
