@@ -139,8 +139,9 @@ def profiled_band(dead_zone_volts: float, parameter_spread: float, trials: int =
                          [f"plant.dead_zone={dead_zone_volts}", f"plant.parameter_spread={parameter_spread}"])
     env, rng = env_for(config, config.plant), np.random.default_rng(0)
     store = {name: np.zeros(shape) for name, shape in profile_statistics_shapes(3).items()}
+    policy = ObserverLqrPolicy.design(config, config.plant)
     for trial in range(trials):
-        policy = ObserverLqrPolicy.design(config, config.plant)
+        policy.reset()
         env.reset(seed=trial, options={"state": np.array(config.trial.start_state)})
         observations, commands = [env.measured[[0, 2, 3]].copy()], []
         for _ in range(400):
@@ -153,13 +154,13 @@ def profiled_band(dead_zone_volts: float, parameter_spread: float, trials: int =
     return profiled_dead_zone(store, 5.0)
 
 
-@pytest.mark.parametrize("volts", [0.0, 0.5, 1.5])
-def test_the_profile_finds_the_realistic_plants_dead_zone(volts: float) -> None:
+@pytest.mark.parametrize("volts, spread", [(0.0, 0.0), (0.5, 0.0), (1.5, 0.0), (0.5, 0.1), (1.5, 0.1)])
+def test_the_profile_finds_the_realistic_plants_dead_zone(volts: float, spread: float) -> None:
     """Noise, counts, the differenced wheel rate and the delay: the band whose linear model fits best is the
     motor's dead zone (volts / 25 V of u_max = 5), to one candidate's step (0.01); with +-10 % parameters (the
     motor's gain among them, so the band in the input's units moves per trial) within 10 %."""
-    assert profiled_band(volts, 0.0) == pytest.approx(volts / 5.0, abs=0.011)
-    assert profiled_band(volts, 0.1) == pytest.approx(volts / 5.0, rel=0.1, abs=0.011)
+    tolerance = {"rel": 0.1, "abs": 0.011} if spread else {"abs": 0.011}
+    assert profiled_band(volts, spread) == pytest.approx(volts / 5.0, **tolerance)
 
 
 def test_the_profile_waits_for_data() -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from segctl.rl.kernel.learned_model import LearnedModel, model_features, model_step_work, predicted_change
 from segctl.rl.kernel.records import PlantRecord
+from segctl.rl.learners.mbac.linear_start import IDENTIFIED_ANGLE
 
 
 def implied_dead_zone(model: LearnedModel, plant: PlantRecord) -> float:
@@ -53,9 +54,6 @@ PROFILE_CANDIDATES = 51
 the 25 V motor at u_max = 5)."""
 PROFILE_WIDEST = 0.1
 """The widest band tried, as a fraction of u_max: a tenth of full input (the battery's 1.5 V dead zone is 6 %)."""
-PROFILE_ANGLE = 0.8
-"""rad: the profile's model is fitted to the transitions from |alpha| below this, as the identification
-recipe's (rl/policies/sysid.py's DEFAULT_FIT_ANGLE)."""
 
 
 def profile_bands(u_max: float) -> np.ndarray:
@@ -74,7 +72,7 @@ def profile_regressors(observations: np.ndarray, acted: np.ndarray, band: float)
     dz(a_k), dz(a_{k-1}), 1] w, with a the inputs that acted and dz the dead zone of `band`: the state,
     its last change and the input before the one that acted, for a delayed input and a differenced rate
     (mbac's realistic preset reads the same). (regressors, targets) of the transitions from |alpha| <
-    PROFILE_ANGLE; observations (N + 1, dims), alpha first and wrapped; acted (N,)."""
+    IDENTIFIED_ANGLE, as the identified LQR's; observations (N + 1, dims), alpha first and wrapped; acted (N,)."""
     previous = np.vstack([observations[:1], observations[:-2]])
     before = np.concatenate([[0.0], acted[:-1]])
     change, last = observations[1:] - observations[:-1], observations[:-1] - previous
@@ -82,7 +80,7 @@ def profile_regressors(observations: np.ndarray, acted: np.ndarray, band: float)
         difference[:, 0] = np.arctan2(np.sin(difference[:, 0]), np.cos(difference[:, 0]))  # no wrap jump
     regressors = np.column_stack([observations[:-1], last, dead_zone_output(acted, band),
                                   dead_zone_output(before, band), np.ones(acted.shape[0])])
-    near = np.abs(observations[:-1, 0]) < PROFILE_ANGLE
+    near = np.abs(observations[:-1, 0]) < IDENTIFIED_ANGLE
     return regressors[near], change[near]
 
 
