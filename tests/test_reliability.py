@@ -7,13 +7,13 @@ import os
 import subprocess
 import sys
 from collections.abc import Iterator
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from pathlib import Path
 
 import h5py
 import numpy as np
 import torch
-from conftest import CONFIGS, REPO, run_dirs
+from conftest import CONFIGS, REPO, in_process, run_dirs
 
 
 def environment(runs: Path) -> dict[str, str]:
@@ -38,9 +38,13 @@ def test_sixteen_parallel_collects_and_a_listing_loop(tmp_path: Path) -> None:
     assert all(json.loads((p / "run.json").read_text())["status"] == "completed" for p in made)
 
 
-def run(runs: Path, *args: object) -> Path:
-    result = subprocess.run([sys.executable, "-m", "segctl.cli", *map(str, args)], cwd=REPO, env=environment(runs),
-                            capture_output=True, text=True)
+def run(runs: Path, *args: object, here: bool = False) -> Path:
+    """`segctl <args>` in its own process, or in this one (`here`); the run it made."""
+    if here:
+        result = in_process(runs, *args)
+    else:
+        result = subprocess.run([sys.executable, "-m", "segctl.cli", *map(str, args)], cwd=REPO,
+                                env=environment(runs), capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     command = args[0]
     return run_dirs(runs, str(command))[-1]
@@ -58,15 +62,17 @@ def summary(run_dir: Path) -> dict:
     return data
 
 
-def pipeline(runs: Path) -> tuple[Path, ...]:
-    """Every command once, on small settings: the runs it made."""
-    collected = run(runs, "collect", "--config", CONFIGS / "collect-wide.toml", "--set", "episodes=4", "--set", "duration=1")
+def pipeline(runs: Path, here: bool = False) -> tuple[Path, ...]:
+    """Every command once, on small settings, each in its own process or all in this one (`here`): the runs."""
+    collected = run(runs, "collect", "--config", CONFIGS / "collect-wide.toml", "--set", "episodes=4", "--set", "duration=1",
+                    here=here)
     sae = run(runs, "train-sae", "--data", collected.name, "--config", CONFIGS / "sae-wide.toml",
-              "--set", "finetune.iterations=2", "--set", "pretrain.iterations=[1,1,1]")
-    learner = run(runs, "train-ac", "--config", CONFIGS / "drl.toml", "--encoder", sae.name, "--set", "trials=12")
-    evaluation = run(runs, "evaluate", learner.name, "--set", "random_starts=2")
-    sae_evaluation = run(runs, "evaluate", sae.name, "--data", collected.name)
-    report = run(runs, "report", learner.name)
+              "--set", "finetune.iterations=2", "--set", "pretrain.iterations=[1,1,1]", here=here)
+    learner = run(runs, "train-ac", "--config", CONFIGS / "drl.toml", "--encoder", sae.name, "--set", "trials=12",
+                  here=here)
+    evaluation = run(runs, "evaluate", learner.name, "--set", "random_starts=2", here=here)
+    sae_evaluation = run(runs, "evaluate", sae.name, "--data", collected.name, here=here)
+    report = run(runs, "report", learner.name, here=here)
     return collected, sae, learner, evaluation, sae_evaluation, report
 
 
@@ -87,13 +93,13 @@ def busy_cpus() -> Iterator[None]:
 
 
 def test_every_command_is_deterministic(tmp_path: Path) -> None:
-    """Same config and seed, twice, in two stores, the second with every core busy: identical
-    metrics and artifacts (timings aside)."""
-    outputs = []
-    for store in ("a", "b"):
-        load = busy_cpus() if store == "b" else nullcontext()
-        with load:
-            outputs.append(pipeline(tmp_path / store))
+    """Same config and seed, twice, in two stores: once all in this process, once each command in a fresh
+    process with every core busy: identical metrics and artifacts (timings aside). Why the first here:
+    one interpreter that has run other tests before, against fresh ones under load, is the wider gap,
+    and it skips six interpreter starts."""
+    outputs = [pipeline(tmp_path / "a", here=True)]
+    with busy_cpus():
+        outputs.append(pipeline(tmp_path / "b"))
     first, second = outputs
     for a, b in zip(first, second):
         assert summary(a) == summary(b), a.parent.name
