@@ -24,6 +24,7 @@ from segctl.rl.learners.mbac.linear_start import (
     linear_design,
     linear_feedback_cost,
 )
+from segctl.rl.policies.policy import lqr_baseline
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.angles import wrap_angle
 from segctl.segway.control import discrete_lqr
@@ -274,16 +275,20 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_test="greedy"')
     assert_input_error(result, "learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
-                               "learner.linear_policy and learner.linear_lqr are for linear_start")
+                               "learner.linear_policy, learner.linear_lqr and learner.linear_confirm_cost are for "
+                               "linear_start")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_centres="linear"')
-    assert_input_error(result, "learner.linear_lqr are for linear_start")
+    assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_policy="untested"')
-    assert_input_error(result, "learner.linear_lqr are for linear_start")
+    assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         "learner.linear_lqr=true")
-    assert_input_error(result, "learner.linear_lqr are for linear_start")
+    assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
+    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
+                        "learner.linear_confirm_cost=2")
+    assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
 
 
 def test_a_policy_is_scored_in_the_model_without_learning() -> None:
@@ -358,3 +363,24 @@ def test_a_held_policy_keeps_the_last_design_that_held_whatever_the_model_rates_
         design = centre_values(trainer.settings.grid, weak, 5.0, options(config).linear_centres == "saturated")
         taken = np.array_equal(trainer.learner.arrays["policy_actor"], design)
         assert record["linear_policy"] == taken == (policy == "held"), policy
+
+
+def test_a_design_that_costs_far_more_than_the_last_confirmed_one_is_not_confirmed() -> None:
+    """`linear_confirm_cost = 2`: the exact LQR's design holds the link in its test trial; it is confirmed where
+    the last confirmed design's trial cost more than half as much (and its cost becomes the reference), and
+    not where that trial cost far less (a design can hold the link while the wheel runs away)."""
+    for reference, expected in ((1.0, False), (1e4, True)):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-linear.toml",
+                             ["learner.imagined_trials=0", "learner.linear_confirm_cost=2", "learner.linear_restarts=0",
+                              "learner.linear_horizon=8"])
+        trainer = Trainer(config, learner_settings(config))
+        store = trainer.learner.arrays
+        gains = lqr_baseline(config).gain[[0, 2, 3]]  # on (alpha, alpha_dot, beta_dot)
+        trainer.learner.actor[:] = centre_values(trainer.settings.grid, gains, 5.0, saturated=False)
+        store["mbac_linear_gains"][:], store["mbac_linear_pending"][0] = gains, 1.0
+        store["mbac_linear_confirmed_cost"][0] = reference
+        record = trainer.next_trial()
+        assert record["balanced"] and bool(record["linear_confirmed"]) == expected, record
+        cost = -record["return"]
+        assert store["mbac_linear_confirmed_cost"][0] == (cost if expected else reference)
+        assert np.array_equal(store["mbac_linear_confirmed"], gains) == expected

@@ -134,6 +134,11 @@ class MbacOptions(StrictModel):
         "identification recipe trusts its LQR (the next real trial still tests it; a failed test takes it back); "
         "'held': once a design has held, the last that did, not weighed against the actor in the model")
 
+    linear_confirm_cost: float = Field(0.0, ge=0, le=1e6, description="a design's test trial confirms it only "
+                                       "if, beside the link's test, its cost (minus its return) is at most this "
+                                       "multiple of the trial's that confirmed the last design; 0: the link alone "
+                                       "decides (a link held while the wheel runs away passes that test)")
+
     linear_lqr: bool = Field(False, description="until a linear_start design has held in a real trial, the design is "
                              "the LQR of a linear model identified by least squares on the real transitions near the "
                              "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
@@ -234,6 +239,8 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
             **({"mbac_linear_gains": (len(config.features.counts),), "mbac_linear_ready": (1,),
                 "mbac_linear_pending": (1,), "mbac_linear_fallback": (config.features.size,),
                 "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,),
+                # with linear_confirm_cost: the cost of the trial that confirmed the last design
+                **({"mbac_linear_confirmed_cost": (1,)} if options(config).linear_confirm_cost else {}),
                 **({"mbac_upright_gram": (columns, columns), "mbac_upright_cross": (columns, dims)}
                    if options(config).linear_upright else {}),
                 }
@@ -279,9 +286,10 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
     if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold
                                   or opts.linear_centres != "saturated" or opts.linear_policy != "tested"
-                                  or opts.linear_lqr):
+                                  or opts.linear_lqr or opts.linear_confirm_cost):
         raise ValueError("learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
-                         "learner.linear_policy and learner.linear_lqr are for linear_start; set learner.linear_start = true")
+                         "learner.linear_policy, learner.linear_lqr and learner.linear_confirm_cost are for linear_start; "
+                         "set learner.linear_start = true")
     if opts.linear_start and opts.actor_average:
         raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
     if opts.imagined_actor == "lookahead" and opts.input_breaks:

@@ -40,7 +40,11 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
     trials can exploit the model's errors: mbac-link-memory.toml's tuning seeds, 7 of 10 fallen at the
     end without this test). A test trial without exploration (`linear_test = "greedy"`) is judged as a
     greedy evaluation is, on what the sensors report: balanced over the trial's last window (a design
-    that holds the link for a while and then lets it fall is not confirmed)."""
+    that holds the link for a while and then lets it fall is not confirmed). With `linear_confirm_cost` c its
+    cost must also be at most c times the cost of the trial that confirmed the last design: on the realistic
+    plant a design has held the link while the wheel ran away at 13-18 rad/s, at 15 times the cost."""
+    import numpy as np
+
     from segctl.rl.kernel.actor_critic import balanced
     from segctl.rl.learners.mbac import options
     from segctl.rl.learners.mbac.linear_start import held_upright
@@ -53,6 +57,11 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
     if store["mbac_linear_pending"][0]:
         store["mbac_linear_pending"][0] = 0.0
         confirmed = balanced(interval.trial.sensed, sample_time, band.window, band.threshold) if greedy_test else held
+        if confirmed and opts.linear_confirm_cost:
+            cost, reference = -float(np.sum(interval.trial.rewards)), store["mbac_linear_confirmed_cost"]
+            confirmed = reference[0] == 0.0 or cost <= opts.linear_confirm_cost * reference[0]
+            if confirmed:
+                reference[0] = cost
         metrics["linear_confirmed"] = confirmed
         if confirmed:
             store["mbac_linear_confirmed"][:] = store["mbac_linear_gains"]
