@@ -277,18 +277,10 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     assert_input_error(result, "learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
                                "learner.linear_policy, learner.linear_lqr and learner.linear_confirm_cost are for "
                                "linear_start")
-    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
-                        'learner.linear_centres="linear"')
-    assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
-    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
-                        'learner.linear_policy="untested"')
-    assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
-    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
-                        "learner.linear_lqr=true")
-    assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
-    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
-                        "learner.linear_confirm_cost=2")
-    assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
+    for override in ('learner.linear_centres="linear"', 'learner.linear_policy="untested"', "learner.linear_lqr=true",
+                     "learner.linear_confirm_cost=2"):
+        result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set", override)
+        assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
 
 
 def test_a_policy_is_scored_in_the_model_without_learning() -> None:

@@ -67,21 +67,28 @@ def test_the_policy_file_acts_as_the_kernel_and_carries_the_gain(tmp_path) -> No
         load_policy(tmp_path / "bad.npz")
 
 
-def test_the_identified_gain_is_the_widened_lqrs() -> None:
-    """Fitted on the transitions of the exact linear model, the integral's gain is the LQR's of that model with
-    its state widened by the wheel rates' sum (weight 0.01 on the wheel's angle), and negative: a wheel that
-    has rolled forward is driven back."""
-    config = load_config(TrainAcConfig, LINK_WHEEL, INTEGRAL)
-    plant = learner_settings(config).plant()
+def identified_on_the_exact_model(config: TrainAcConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`identify`'s statistics of 300 random transitions of the exact linear model on (alpha, alpha_dot,
+    beta_dot), and that model's (Ad, bd)."""
     a, b = linearise(config.segway)
     kept = np.array([0, 2, 3])
     ad, bd = discretise(a[np.ix_(kept, kept)], b[kept], config.trial.sample_time)
     rng = np.random.default_rng(3)
     observations, acted = rng.uniform(-0.5, 0.5, (301, 3)), rng.uniform(-2, 2, 300)
     gram, cross = np.zeros((4, 4)), np.zeros((4, 3))
-    assert identified_wheel_integral(gram, cross, plant, 0, 0.01) == 0.0  # nothing fitted yet
     for k in range(300):
         identify(gram, cross, np.vstack([observations[k], ad @ observations[k] + bd * acted[k]]), acted[k:k + 1])
+    return gram, cross, ad, bd
+
+
+def test_the_identified_gain_is_the_widened_lqrs() -> None:
+    """Fitted on the transitions of the exact linear model, the integral's gain is the LQR's of that model with
+    its state widened by the wheel rates' sum (weight 0.01 on the wheel's angle), and negative: a wheel that
+    has rolled forward is driven back."""
+    config = load_config(TrainAcConfig, LINK_WHEEL, INTEGRAL)
+    plant = learner_settings(config).plant()
+    assert identified_wheel_integral(np.zeros((4, 4)), np.zeros((4, 3)), plant, 0, 0.01) == 0.0  # nothing fitted yet
+    gram, cross, ad, bd = identified_on_the_exact_model(config)
     widened_a, widened_b = np.zeros((4, 4)), np.concatenate([bd, [0.0]])
     widened_a[:3, :3], widened_a[3, 3], widened_a[3, 2] = ad, 1.0, 1.0
     q = np.diag([*config.reward.state_weights, 0.01 * 0.02 ** 2])
@@ -93,10 +100,13 @@ def test_the_identified_gain_is_the_widened_lqrs() -> None:
 def test_the_integral_takes_away_the_drift_a_gyro_bias_leaves() -> None:
     """The exact LQR as the actor, a gyro bias of 0.01 rad/s on the link rate and the wheel rate by differencing
     its encoder (as on the realistic plant; nothing else imperfect), 60 s: without the integral the wheel
-    settles rolling; with the identified gain it comes to rest (a biased wheel-rate sensor would leave its
-    own bias: the sum is of what the sensor reports)."""
+    settles rolling; with the gain identified from the exact model's transitions it comes to rest (a biased
+    wheel-rate sensor would leave its own bias: the sum is of what the sensor reports)."""
+    config = load_config(TrainAcConfig, LINK_WHEEL, INTEGRAL)
+    gram, cross, _, _ = identified_on_the_exact_model(config)
+    identified = identified_wheel_integral(gram, cross, learner_settings(config).plant(), 0, 0.01)
     drift = {}
-    for gain in (0.0, -0.0016):  # about the gain of test_the_identified_gain_is_the_widened_lqrs's design
+    for gain in (0.0, identified):
         learner, config = learner_with(exact_gains(load_config(TrainAcConfig, LINK_WHEEL, [])), gain,
                                        ["plant.gyro_bias=0.01", "plant.rates=[\"sensor\", \"difference\"]"])
         env = env_for(config, config.plant, horizon=60.0)
@@ -105,7 +115,7 @@ def test_the_integral_takes_away_the_drift_a_gyro_bias_leaves() -> None:
         rates = [abs(np.mean(rollout(learner_policy, env, np.array(config.trial.start_state), seed=s).states[-50:, 3]))
                  for s in range(3)]
         drift[gain] = float(np.median(rates))
-    assert drift[0.0] > 0.01 and drift[-0.0016] < drift[0.0] / 10, drift
+    assert drift[0.0] > 0.01 and drift[identified] < drift[0.0] / 10, drift
 
 
 def test_the_integral_needs_the_wheel_rate() -> None:
