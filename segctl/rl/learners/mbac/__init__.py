@@ -85,9 +85,9 @@ class MbacOptions(StrictModel):
                                       "input's units) of an odd piecewise-linear input map the model also fits, a "
                                       "term clip(u, -d_j, d_j) c_j each: room for a motor's dead zone, which the "
                                       "affine input term cannot hold (rl/kernel/learned_model.py)")
-    compensate_dead_zone: bool = Field(False, description="a dead-zone inverse in front of the motor, its band the "
-                                       "one the model's input breaks imply, refitted after every real trial "
-                                       "(rl/learners/mbac/dead_zone.py; needs input_breaks)")
+    compensate_dead_zone: bool = Field(False, description="a dead-zone inverse in front of the motor, its band read "
+                                       "off the real trials as dead_zone_estimate says, after every real trial "
+                                       "(rl/learners/mbac/dead_zone.py)")
     dead_zone_estimate: Literal["breaks", "profile"] = Field(
         "breaks", description="how compensate_dead_zone reads the band: off the model's input breaks, or as the "
         "band whose linear model of the real transitions near the upright fits best, of 51 from 0 to u_max / 10 "
