@@ -20,16 +20,19 @@ from segctl.rl.learners.mbac.linear_start import (
     design_cost,
     held_upright,
     identified_lqr,
+    identified_model,
     identify,
+    kinematic_wheel_angle,
     linear_design,
     linear_feedback_cost,
 )
 from segctl.rl.policies.policy import lqr_baseline
 from segctl.rl.training import Trainer, learner_settings
 from segctl.segway.angles import wrap_angle
-from segctl.segway.control import discrete_lqr
+from segctl.segway.control import discrete_lqr, discretise, linearise
 
 LINK_MEMORY = CONFIGS / "mbac-link-memory.toml"
+FULL_LINEAR = CONFIGS / "mbac-full-linear.toml"
 # y+ = A y + b u on (alpha, alpha_dot): an unstable link sampled at 0.02 s, pushed back by u
 A = np.array([[1.0, 0.02], [0.5, 1.0]])
 B = np.array([0.0, -0.1])
@@ -277,6 +280,13 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     assert_input_error(result, "learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
                                "learner.linear_policy, learner.linear_lqr and learner.linear_confirm_cost are for "
                                "linear_start")
+    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel-linear.toml", "--set",
+                        'learner.identified_wheel_angle="kinematic"', "--set", "learner.linear_lqr=true")
+    assert_input_error(result, "learner.identified_wheel_angle = 'kinematic' is the identified model's column for "
+                               "the wheel's angle: beta must be observed")
+    result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set",
+                        'learner.identified_wheel_angle="kinematic"', "--set", "learner.linear_lqr=false")
+    assert_input_error(result, "with learner.linear_lqr or learner.wheel_integral")
     for override in ('learner.linear_centres="linear"', 'learner.linear_policy="untested"', "learner.linear_lqr=true",
                      "learner.linear_confirm_cost=2"):
         result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set", override)
@@ -340,6 +350,53 @@ def test_the_identified_lqr_balances_from_the_first_trial_where_the_search_canno
         results[lqr] = Trainer(config, learner_settings(config)).next_trial()
     assert not results[False]["linear_taken"] and not results[False]["greedy_balanced"]
     assert results[True]["linear_taken"] and results[True]["linear_lqr"] and results[True]["greedy_balanced"]
+
+
+def test_a_kinematic_wheel_angle_is_fitted_as_the_exact_model_has_it_from_fewer_transitions() -> None:
+    """On the full state, the zero-order-hold model of Eq. 3.1.4 has the unit vector as its column for the
+    wheel's angle; `identified_model` with `wheel_angle` keeps that column and fits the rest: on the exact
+    model's transitions it recovers (Ad, bd), from four transitions already, where the free fit of five
+    regressors is not yet determined; on noisy ones the column stays the unit vector, where the free fit's
+    drifts off it."""
+    config = load_config(TrainAcConfig, FULL_LINEAR, [])
+    record = learner_settings(config).plant()
+    wheel_angle = kinematic_wheel_angle(record, True)
+    assert wheel_angle == config.observed.index("beta") and kinematic_wheel_angle(record, False) is None
+    a, b = linearise(config.segway)
+    order = record.observed  # the observed variables' places in the state (alpha, alpha_dot, beta, beta_dot)
+    ad, bd = discretise(a, b, config.trial.sample_time)
+    ad, bd = ad[np.ix_(order, order)], bd[order]
+    rng = np.random.default_rng(4)
+    observations, acted = rng.uniform(-0.5, 0.5, (201, 4)), rng.uniform(-2, 2, 200)
+    gram, cross = np.zeros((5, 5)), np.zeros((5, 4))
+    for k in range(200):
+        identify(gram, cross, np.vstack([observations[k], ad @ observations[k] + bd * acted[k]]), acted[k:k + 1])
+        if k == 3:
+            assert identified_model(gram, cross) is None
+            fitted = identified_model(gram, cross, wheel_angle)
+            assert fitted is not None
+            np.testing.assert_allclose(fitted[0], ad, atol=1e-6)
+            np.testing.assert_allclose(fitted[1], bd, atol=1e-6)
+    noisy_gram, noisy_cross = np.zeros((5, 5)), np.zeros((5, 4))
+    for k in range(200):
+        following = ad @ observations[k] + bd * acted[k] + rng.normal(0.0, 0.05, 4)
+        identify(noisy_gram, noisy_cross, np.vstack([observations[k], following]), acted[k:k + 1])
+    unit = np.eye(4)[:, wheel_angle]
+    np.testing.assert_array_equal(identified_model(noisy_gram, noisy_cross, wheel_angle)[0][:, wheel_angle], unit)
+    assert np.abs(identified_model(noisy_gram, noisy_cross)[0][:, wheel_angle] - unit).max() > 1e-3
+
+
+@pytest.mark.learning  # the identified LQR balancing from trial 1 is a learning outcome
+def test_on_the_full_state_the_kinematic_wheel_angle_balances_from_the_first_trial() -> None:
+    """mbac-full-linear.toml on seed 1: the LQR of the model fitted freely on the first (falling) trial's few
+    upright samples falls; with the wheel's angle kinematic it balances already."""
+    results = {}
+    for mode in ("fitted", "kinematic"):
+        config = load_config(TrainAcConfig, FULL_LINEAR, ["seed=1", "trials=1", "learner.imagined_trials=40",
+                                                          f'learner.identified_wheel_angle="{mode}"'])
+        results[mode] = Trainer(config, learner_settings(config)).next_trial()
+    assert results["fitted"]["linear_lqr"] and not results["fitted"]["greedy_balanced"]
+    assert results["kinematic"]["linear_lqr"] and results["kinematic"]["greedy_balanced"]
 
 
 def test_a_held_policy_keeps_the_last_design_that_held_whatever_the_model_rates_it() -> None:

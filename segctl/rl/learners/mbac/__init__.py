@@ -143,6 +143,10 @@ class MbacOptions(StrictModel):
                              "the LQR of a linear model identified by least squares on the real transitions near the "
                              "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
                              "search's: a model of one falling trial rates every candidate alike")
+    identified_wheel_angle: Literal["fitted", "kinematic"] = Field(
+        "fitted", description="the identified linear model's (linear_lqr, wheel_integral) column for the wheel's "
+        "angle, beta: fitted as any variable's, or 'kinematic', what a wheel on flat ground is (no change depends "
+        "on the angle, which moves by its own change only), one parameter fewer a row (needs beta observed)")
 
     imagined_actor: Literal["exploration", "lookahead"] = Field(
         "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "
@@ -274,6 +278,9 @@ def check(config: TrainAcConfig) -> None:
                          "(learner.imagined_actor); use the exploration actor with it")
     if opts.actor_average and not opts.imagined_trials:
         raise ValueError("learner.actor_average averages the actor over imagined trials; set learner.imagined_trials")
+    if opts.identified_wheel_angle != "fitted" and ("beta" not in config.observed or not identifies(config)):
+        raise ValueError("learner.identified_wheel_angle = 'kinematic' is the identified model's column for the "
+                         "wheel's angle: beta must be observed, with learner.linear_lqr or learner.wheel_integral")
     if opts.linear_lqr and config.observed[0] != "alpha":
         raise ValueError("learner.linear_lqr fits the transitions near the upright: alpha must be the first observed variable")
     if opts.wheel_integral and ("beta_dot" not in config.observed or config.observed[0] != "alpha"
@@ -428,13 +435,13 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         store["input_compensation"][:] = (band, opts.compensation_width)
         metrics["compensation_band"] = float(store["input_compensation"][0])
     if identifies(config):  # the identification recipe's data: the observed variables and the input that acted
-        from segctl.rl.learners.mbac.linear_start import identified_wheel_integral, identify
+        from segctl.rl.learners.mbac.linear_start import identified_wheel_integral, identify, kinematic_wheel_angle
 
         identify(store["mbac_identified_gram"], store["mbac_identified_cross"], observations, acted)
         if opts.wheel_integral:  # the imagined trials, designs and the next real trial act with it
             store["wheel_integral"][0] = identified_wheel_integral(
                 store["mbac_identified_gram"], store["mbac_identified_cross"], settings.plant(), opts.model_delay,
-                opts.wheel_integral)
+                opts.wheel_integral, kinematic_wheel_angle(settings.plant(), opts.identified_wheel_angle == "kinematic"))
             metrics["wheel_integral"] = float(store["wheel_integral"][0])
     if opts.linear_start:
         from segctl.rl.learners.mbac.linear import choose_policy, confirm_linear, start_linear, upright_model

@@ -90,6 +90,7 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
         centre_values,
         design_cost,
         identified_lqr,
+        kinematic_wheel_angle,
         linear_design,
         local_gains,
     )
@@ -108,7 +109,8 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
     actor_return = -actor_model_cost(learner, learner.actor, model, start_state, explorations, opts.model_delay)
     # linear_lqr: until a design has held, the identification recipe's LQR, whatever a model of a few falling
     # trials rates it (there every candidate may leave its trust box at once and score alike)
-    lqr = (identified_lqr(store["mbac_identified_gram"], store["mbac_identified_cross"], plant, opts.model_delay)
+    lqr = (identified_lqr(store["mbac_identified_gram"], store["mbac_identified_cross"], plant, opts.model_delay,
+                          kinematic_wheel_angle(plant, opts.identified_wheel_angle == "kinematic"))
            if opts.linear_lqr and not np.any(store["mbac_linear_confirmed"]) else None)
     if lqr is not None:
         design = LinearDesign(lqr, -design_cost(lqr, start_state, plant, model, explorations, opts.model_delay,

@@ -41,6 +41,7 @@ from segctl.rl.kernel.learned_model import LearnedModel, filter_input, model_ste
 from segctl.rl.kernel.records import PlantRecord
 from segctl.rl.kernel.updates import saturate
 from segctl.segway.angles import wrap_angle
+from segctl.segway.parameters import STATE_NAMES
 from segctl.segway.plant import applied_input
 from segctl.segway.reward import observe, quadratic_reward_into
 
@@ -137,28 +138,54 @@ IDENTIFIED_ANGLE = 0.8
 (rl/policies/sysid.py's DEFAULT_FIT_ANGLE)."""
 
 
-def identified_lqr(gram: np.ndarray, cross: np.ndarray, plant: PlantRecord, delay: int = 0) -> np.ndarray | None:
+def identified_lqr(gram: np.ndarray, cross: np.ndarray, plant: PlantRecord, delay: int = 0,
+                   wheel_angle: int | None = None) -> np.ndarray | None:
     """Gains, as a linear design (zero on the input memory), of the discrete LQR (the reward's Q and P) of the
     linear model y+ = A y + b u fitted by least squares to the statistics `gram`, `cross` of z = (y, u) and
     y+ (`identify`): the identification recipe's controller (rl/policies/sysid.py) on mbac's own real
     transitions. With `delay` the design's state carries the inputs on their way (u the input that acted)
     and the static feedback keeps its gains on y. None before the fit is determined or where the Riccati
-    equation has no solution."""
+    equation has no solution. `wheel_angle`: as `identified_model`'s."""
     dims, memories = plant.observed.shape[0], plant.memory_poles.shape[0]
-    fitted = identified_model(gram, cross)
+    fitted = identified_model(gram, cross, wheel_angle)
     if fitted is None:
         return None
     gain = finite_lqr(*fitted, plant.state_weights, plant.input_weight, delay)
     return None if gain is None else np.concatenate([gain[:dims], np.zeros(memories)])
 
 
-def identified_model(gram: np.ndarray, cross: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(A, b) of y+ = A y + b u by least squares from `identify`'s statistics; None before it is determined."""
+def identified_model(gram: np.ndarray, cross: np.ndarray,
+                     wheel_angle: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(A, b) of y+ = A y + b u by least squares from `identify`'s statistics; None before it is determined.
+
+    With `wheel_angle` (beta's place among the observed variables) the fit takes what a wheel on flat ground
+    is: no variable's change depends on the wheel's angle, and the angle moves only by its own change, so
+    A's column for it is fixed to the unit vector (exactly so in the zero-order-hold model of Eq. 3.1.4,
+    whose continuous A has a zero column there) and each row fits one parameter fewer from the few upright
+    samples of a falling trial."""
     dims = cross.shape[1]
-    if np.linalg.matrix_rank(gram) < dims + 1:
+    if wheel_angle is None:
+        if np.linalg.matrix_rank(gram) < dims + 1:
+            return None
+        theta = np.linalg.solve(gram + 1e-9 * np.trace(gram) * np.eye(dims + 1), cross)  # (dims + 1, dims)
+        return theta[:dims].T, theta[dims]
+    kept = np.array([i for i in range(dims + 1) if i != wheel_angle])
+    reduced = gram[np.ix_(kept, kept)]
+    if np.linalg.matrix_rank(reduced) < dims:
         return None
-    theta = np.linalg.solve(gram + 1e-9 * np.trace(gram) * np.eye(dims + 1), cross)  # (dims + 1, dims)
+    targets = cross[kept].copy()
+    targets[:, wheel_angle] -= gram[kept, wheel_angle]  # the angle's row fits its change, beta+ - beta
+    theta = np.zeros((dims + 1, dims))
+    theta[kept] = np.linalg.solve(reduced + 1e-9 * np.trace(reduced) * np.eye(dims), targets)
+    theta[wheel_angle, wheel_angle] = 1.0
     return theta[:dims].T, theta[dims]
+
+
+def kinematic_wheel_angle(plant: PlantRecord, kinematic: bool) -> int | None:
+    """beta's place among the observed variables where `identified_model` is to take it as kinematic (the
+    learner's `identified_wheel_angle`); None where it fits it as any variable, or beta is not observed."""
+    places = np.where(plant.observed == STATE_NAMES.index("beta"))[0]
+    return int(places[0]) if kinematic and len(places) else None
 
 
 def finite_lqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float, delay: int) -> np.ndarray | None:
@@ -173,13 +200,13 @@ def finite_lqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float, delay: int
 
 
 def identified_wheel_integral(gram: np.ndarray, cross: np.ndarray, plant: PlantRecord, delay: int,
-                              wheel_weight: float) -> float:
+                              wheel_weight: float, wheel_angle: int | None = None) -> float:
     """g of the integral action on the wheel (rl/kernel/wheel_integral.py): the gain on s, the measured wheel
     rates summed (s+ = s + beta_dot), of the discrete LQR of the identified model (`identified_model`) with its
     state widened by s, the reward's Q and P, and `wheel_weight` on the wheel's angle (the sample time times s);
     with `delay` as `identified_lqr`. 0 (none) before the fit is determined or where the Riccati equation has
-    no solution. The plant's observed variables must hold beta_dot."""
-    fitted = identified_model(gram, cross)
+    no solution. The plant's observed variables must hold beta_dot. `wheel_angle`: as `identified_model`'s."""
+    fitted = identified_model(gram, cross, wheel_angle)
     if fitted is None:
         return 0.0
     a, b = fitted
