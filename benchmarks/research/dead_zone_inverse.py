@@ -2,6 +2,7 @@
 realistic plant.
 
     .venv/bin/python benchmarks/research/dead_zone_inverse.py     # about three minutes
+    .venv/bin/python benchmarks/research/dead_zone_inverse.py configs/mbac-full-realistic.toml   # the full state
 
 The observer LQR (`segctl evaluate`'s reference on an imperfect plant: a Kalman filter and the delayed design
 on the exact nominal model) on configs/mbac-link-wheel-realistic.toml's task and plant, 60 s from the thesis
@@ -11,7 +12,9 @@ its dead zone. The plant's 0.5 V dead zone is 0.1 in the input's units (0.5 V of
 u_max = 5). Then the same LQR designed with integral action on the wheel (its state widened by s, the
 measured wheel rates summed, weight q on the wheel's angle dt s: rl/kernel/wheel_integral.py's loop), with
 and without the inverse, and on the plant without its dead zone. Ratios are to the plain observer LQR's
-return on the same draws. Results: benchmarks/results/realistic/dead-zone-inverse.txt.
+return on the same draws. Results: benchmarks/results/realistic/dead-zone-inverse.txt. With another preset
+(its task and plant) as the argument, the same rows; on the full state (beta observed: the wheel's angle is
+fed back already) without the integral's.
 """
 
 from __future__ import annotations
@@ -97,7 +100,7 @@ def figures(config: TrainAcConfig, policy: Policy) -> str:
 
 
 def main() -> None:
-    config = load_config(TrainAcConfig, PRESET, [])
+    config = load_config(TrainAcConfig, Path(sys.argv[1]) if len(sys.argv) > 1 else PRESET, [])
     u_max = config.segway.max_input
     for band, width in INVERSES:
         policy = Inverted(ObserverLqrPolicy.design(config, config.plant), band, width, u_max)
@@ -106,7 +109,7 @@ def main() -> None:
     plain = config.model_copy(update={"plant": config.plant.model_copy(update={"dead_zone": 0.0})})
     print(f"observer LQR, the plant without its dead zone: {figures(plain, ObserverLqrPolicy.design(plain, plain.plant))}"
           " (ratio to the LQR on that plant)", flush=True)
-    for weight in WHEEL_WEIGHTS:
+    for weight in WHEEL_WEIGHTS if "beta" not in config.observed else []:
         print(f"observer LQR with integral action (q = {weight}), no inverse: {figures(config, IntegralLqr(config, weight))}",
               flush=True)
         print(f"observer LQR with integral action (q = {weight}), inverse band 0.1, width 0.01: "
