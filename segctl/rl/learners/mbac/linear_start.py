@@ -164,20 +164,17 @@ def identified_model(gram: np.ndarray, cross: np.ndarray,
     whose continuous A has a zero column there) and each row fits one parameter fewer from the few upright
     samples of a falling trial."""
     dims = cross.shape[1]
-    if wheel_angle is None:
-        if np.linalg.matrix_rank(gram) < dims + 1:
-            return None
-        theta = np.linalg.solve(gram + 1e-9 * np.trace(gram) * np.eye(dims + 1), cross)  # (dims + 1, dims)
-        return theta[:dims].T, theta[dims]
-    kept = np.array([i for i in range(dims + 1) if i != wheel_angle])
+    kept = np.array([i for i in range(dims + 1) if i != wheel_angle])  # every regressor but a kinematic angle
     reduced = gram[np.ix_(kept, kept)]
-    if np.linalg.matrix_rank(reduced) < dims:
+    if np.linalg.matrix_rank(reduced) < len(kept):
         return None
     targets = cross[kept].copy()
-    targets[:, wheel_angle] -= gram[kept, wheel_angle]  # the angle's row fits its change, beta+ - beta
+    if wheel_angle is not None:
+        targets[:, wheel_angle] -= gram[kept, wheel_angle]  # the angle's row fits its change, beta+ - beta
     theta = np.zeros((dims + 1, dims))
-    theta[kept] = np.linalg.solve(reduced + 1e-9 * np.trace(reduced) * np.eye(dims), targets)
-    theta[wheel_angle, wheel_angle] = 1.0
+    theta[kept] = np.linalg.solve(reduced + 1e-9 * np.trace(reduced) * np.eye(len(kept)), targets)
+    if wheel_angle is not None:
+        theta[wheel_angle, wheel_angle] = 1.0
     return theta[:dims].T, theta[dims]
 
 
