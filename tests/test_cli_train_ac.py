@@ -217,3 +217,43 @@ def test_several_seeds_in_one_command_are_the_single_seed_runs(segctl, runs_dir:
 def test_bad_seeds_exit_2_with_nothing_written(refusing, runs_dir: Path, arguments: list[str], message: str) -> None:
     assert_input_error(refusing("train-ac", *QUICK, *arguments), message)
     assert run_dirs(runs_dir, "train-ac") == []
+
+
+@pytest.mark.parametrize(("stop", "ended_by"), [("sigterm", "SIGTERM"), ("ctrl-c", "SIGINT"), ("sigkill", "SIGINT")])
+def test_a_stopped_seeds_command_leaves_no_run_or_worker_running(runs_dir: Path, stop: str, ended_by: str) -> None:
+    """--seeds 0-3 on two workers, stopped mid-run: SIGTERM to the command or Ctrl-C to its process group is
+    passed on to each worker once; after SIGKILL to the command alone, each worker finds itself orphaned and
+    interrupts itself. Either way the two runs in progress end `interrupted`, no further seed starts, and no
+    worker outlives the command by more than a few seconds."""
+    from segctl.runs import process_alive
+
+    arguments = ["--config", CONFIGS / "ac-link-wheel.toml", "--set", "trials=100000", "--seeds", "0-3", "--jobs", "2"]
+    env = {**os.environ, "SEGCTL_RUNS_DIR": str(runs_dir)}
+    command = subprocess.Popen([sys.executable, "-m", "segctl.cli", "train-ac", *map(str, arguments)], cwd=REPO,
+                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        runs = run_dirs(runs_dir, "train-ac")
+        if len(runs) == 2 and all((run / "metrics.jsonl").exists() for run in runs):
+            break
+        time.sleep(0.05)
+    workers = [json.loads((run / "run.json").read_text())["pid"] for run in runs]
+    assert len(set(workers)) == 2 and command.pid not in workers
+    if stop == "ctrl-c":
+        os.killpg(command.pid, signal.SIGINT)
+    else:
+        command.send_signal(signal.SIGTERM if stop == "sigterm" else signal.SIGKILL)
+    _, stderr = command.communicate(timeout=60)
+    deadline = time.time() + 30
+    while any(process_alive(pid) for pid in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(process_alive(pid) for pid in workers), "a worker outlived its command"
+    assert len(run_dirs(runs_dir, "train-ac")) == 2, "a further seed started"
+    for run in runs:
+        info = json.loads((run / "run.json").read_text())
+        assert info["status"] == "interrupted" and info["error"] == f"interrupted by {ended_by}"
+    if stop == "sigkill":
+        assert command.returncode == -signal.SIGKILL
+    else:
+        assert command.returncode == 1 and f"interrupted by {ended_by}: the seeds that were running end" in stderr

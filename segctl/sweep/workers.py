@@ -17,7 +17,6 @@ the worker when its parent, the sweep, is gone.
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import threading
 import time
@@ -29,6 +28,7 @@ import numpy as np
 
 from segctl.config import EvaluateConfig, SweepConfig, TrainAcConfig
 from segctl.errors import RunInterrupted, SegctlError, StoreError
+from segctl.parent_watch import interrupt_if_orphaned
 from segctl.sweep.sampler import (
     DUPLICATE_ATTR,
     MAX_REDRAWS,
@@ -184,7 +184,7 @@ class WorkerWatch(threading.Thread):
     """Heartbeats for the running trial (database storages) and an end when the parent is gone.
 
     The parent's end is noticed by polling: a worker whose sweep was killed interrupts itself
-    (SIGINT, so its run ends as interrupted), and exits at once if that does not end it.
+    (segctl/parent_watch.py: its run ends as interrupted, and the worker exits if that does not end it).
     """
 
     def __init__(self, study: Any, interval: float):
@@ -198,11 +198,8 @@ class WorkerWatch(threading.Thread):
     def run(self) -> None:
         last_beat = 0.0
         while not self.stopped.wait(0.5):
-            if os.getppid() != self.parent:
-                os.kill(os.getpid(), signal.SIGINT)
-                if self.stopped.wait(30.0):
-                    return
-                os._exit(1)
+            if interrupt_if_orphaned(self.parent, self.stopped):
+                return
             if self.trial_id is not None and time.monotonic() - last_beat >= self.interval:
                 self.beat()
                 last_beat = time.monotonic()
