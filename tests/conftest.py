@@ -53,13 +53,28 @@ def in_process(runs: Path, *args: object, extra_env: dict[str, str] | None = Non
     from segctl.errors import SegctlError
 
     env = {"SEGCTL_RUNS_DIR": str(runs), "COLUMNS": "200", **(extra_env or {})}
-    result = CliRunner().invoke(app, [str(a) for a in args], env=env)
+    argv = sys.argv
+    sys.argv = ["segctl", *map(str, args)]  # what a run records as its command line (run.json's argv)
+    try:
+        result = CliRunner().invoke(app, [str(a) for a in args], env=env)
+    finally:
+        sys.argv = argv
     stderr, code = result.stderr, result.exit_code
     if isinstance(result.exception, SegctlError):  # main() turns these into a message and an exit code
         stderr, code = stderr + f"error: {result.exception}\n", result.exception.exit_code
     elif result.exception is not None and not isinstance(result.exception, SystemExit):
         stderr += "Traceback (in process)\n" + "".join(traceback.format_exception(result.exception))
     return subprocess.CompletedProcess(list(args), code, result.stdout, stderr)
+
+
+def setup_run(runs: Path, *args: object) -> Path:
+    """A run a test starts from, made by `segctl <args>` in this interpreter: a setup step needs no process
+    of its own (each would spend one to three seconds importing numba, scipy or torch); it must succeed.
+    The newest run of its command."""
+    runs.mkdir(parents=True, exist_ok=True)
+    result = in_process(runs, *args)
+    assert result.returncode == 0, f"segctl {' '.join(map(str, args))} failed:\n{result.stdout}\n{result.stderr}"
+    return max(run_dirs(runs, str(args[0])), key=lambda path: path.name)
 
 
 @pytest.fixture

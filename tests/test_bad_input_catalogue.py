@@ -21,7 +21,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs, setup_run
 
 from segctl.runs import RunLock
 
@@ -177,7 +177,7 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
                  ["train-ac", "--set", "trials=2"],
                  ["train-sae", "--data", "latest", "--config", CONFIGS / "sae.toml", "--set", "finetune.iterations=1",
                   "--set", "pretrain.iterations=[1,1,1]"]):
-        assert cli(runs, *args).returncode == 0
+        setup_run(runs, *args)
     collect_a, collect_b = (p.name for p in run_dirs(runs, "collect"))
     learner = run_dirs(runs, "train-ac")[0]
     encoder = run_dirs(runs, "train-sae")[0]

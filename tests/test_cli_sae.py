@@ -9,16 +9,15 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import CONFIGS, assert_input_error, run_dirs
+from conftest import CONFIGS, assert_input_error, run_dirs, setup_run
 
 FAST = ["--config", CONFIGS / "sae.toml", "--set", "finetune.iterations=3", "--set", "pretrain.iterations=[1,1,1]"]
 
 
 @pytest.fixture
-def collected(segctl, runs_dir: Path) -> tuple[str, str]:
-    segctl("collect", "--config", CONFIGS / "collect.toml", "--set", "duration=4", check=True)
-    segctl("collect", "--config", CONFIGS / "collect-chirp.toml", "--set", "duration=4", check=True)
-    train, validation = run_dirs(runs_dir, "collect")
+def collected(runs_dir: Path) -> tuple[str, str]:
+    train = setup_run(runs_dir, "collect", "--config", CONFIGS / "collect.toml", "--set", "duration=4")
+    validation = setup_run(runs_dir, "collect", "--config", CONFIGS / "collect-chirp.toml", "--set", "duration=4")
     return train.name, validation.name
 
 
@@ -110,16 +109,14 @@ def test_bad_architecture_exits_2(refusing, runs_dir: Path, collected: tuple[str
 
 
 def test_data_from_the_wrong_command(segctl, runs_dir: Path) -> None:
-    segctl("train-ac", "--set", "trials=1", check=True)
-    (run,) = run_dirs(runs_dir, "train-ac")
+    run = setup_run(runs_dir, "train-ac", "--set", "trials=1")
     result = segctl("train-sae", "--data", run.name)
     assert_input_error(result, "is a train-ac run; expected collect")
     assert segctl("train-sae").returncode == 2
 
 
 def test_corrupt_model_file_gives_a_clear_error(segctl, runs_dir: Path, collected: tuple[str, str]) -> None:
-    segctl("train-sae", "--data", collected[0], *FAST, check=True)
-    (run,) = run_dirs(runs_dir, "train-sae")
+    run = setup_run(runs_dir, "train-sae", "--data", collected[0], *FAST)
     (run / "model.pt").write_bytes(b"PK\x03\x04 corrupt")
     result = segctl("evaluate", run.name, "--data", collected[1])
     assert_input_error(result, "corrupt or not a plain state_dict")

@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs, setup_run
 
 from segctl.errors import InputError
 from segctl.rl.policies.policy import load_policy
@@ -101,12 +101,10 @@ def test_bad_train_ac_config_exits_2(refusing, runs_dir: Path, arguments: list[s
 
 
 def test_resume_refusals(segctl, runs_dir: Path) -> None:
-    segctl("collect", "--set", "duration=1", check=True)
-    (collect_run,) = run_dirs(runs_dir, "collect")
+    collect_run = setup_run(runs_dir, "collect", "--set", "duration=1")
     result = in_process(runs_dir, "train-ac", "--resume", collect_run.name)  # refusals need no process
     assert_input_error(result, "is a collect run; expected train-ac")
-    segctl("train-ac", *QUICK, check=True)
-    (run,) = run_dirs(runs_dir, "train-ac")
+    run = setup_run(runs_dir, "train-ac", *QUICK)
     before = (run / "metrics.jsonl").read_text()
     result = in_process(runs_dir, "train-ac", "--resume", run.name, "--set", "trials=25", "--set",
                         "learning.actor_rate=0.5", "--config", CONFIGS / "ac-link.toml")
@@ -116,15 +114,13 @@ def test_resume_refusals(segctl, runs_dir: Path) -> None:
 
 
 def test_a_larger_trials_extends_a_completed_run_as_if_it_had_run_on(segctl, runs_dir: Path) -> None:
-    segctl("train-ac", *QUICK, check=True)
-    (run,) = run_dirs(runs_dir, "train-ac")
+    run = setup_run(runs_dir, "train-ac", *QUICK)
     kept = (run / "metrics.jsonl").read_text()
     segctl("train-ac", "--resume", run.name, *QUICK[:2], "--set", "trials=30", check=True)
     extended = (run / "metrics.jsonl").read_text()
     assert extended.startswith(kept) and len(extended.splitlines()) == 30  # appended, nothing rewritten
     assert json.loads((run / "config.json").read_text())["trials"] == 30
-    segctl("train-ac", *QUICK[:2], "--set", "trials=30", "--set", "eval_every=5", check=True)
-    straight = max(run_dirs(runs_dir, "train-ac"), key=lambda p: p.name)
+    straight = setup_run(runs_dir, "train-ac", *QUICK[:2], "--set", "trials=30", "--set", "eval_every=5")
     without_time = [{k: v for k, v in json.loads(line).items() if k != "seconds"} for line in extended.splitlines()]
     assert without_time == [{k: v for k, v in json.loads(line).items() if k != "seconds"}
                             for line in (straight / "metrics.jsonl").read_text().splitlines()]
@@ -152,10 +148,9 @@ def test_pickled_policy_is_refused(tmp_path: Path) -> None:
 
 
 def test_evaluate_refuses_wrong_runs(segctl, runs_dir: Path) -> None:
-    segctl("collect", "--set", "duration=1", check=True)
+    collect_run = setup_run(runs_dir, "collect", "--set", "duration=1")
     result = in_process(runs_dir, "evaluate", "latest")  # refusals need no process
     assert_input_error(result, "no completed train-ac run")
-    (collect_run,) = run_dirs(runs_dir, "collect")
     result = in_process(runs_dir, "evaluate", collect_run.name)
     assert_input_error(result, "expected train-ac")
     assert not run_dirs(runs_dir, "evaluate")
@@ -180,8 +175,7 @@ def test_every_algorithm_trains_extends_evaluates_and_reports(segctl, runs_dir: 
     np.testing.assert_array_equal(a["actor"], b["actor"])
     assert bool(a["taper"])
     segctl("evaluate", straight.name, "--set", "random_starts=2", check=True)
-    segctl("train-ac", "--config", CONFIGS / "ac-link.toml", "--set", "trials=6", check=True)
-    plain = max(run_dirs(runs_dir, "train-ac"), key=lambda p: p.name)
+    plain = setup_run(runs_dir, "train-ac", "--config", CONFIGS / "ac-link.toml", "--set", "trials=6")
     segctl("report", straight.name, plain.name, check=True)
     page = next(runs_dir.glob("report/*/index.html")).read_text()
     assert "compare-algorithms.png" in page and preset.removesuffix("-link.toml") in page

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import torch
-from conftest import CONFIGS, REPO, run_dirs
+from conftest import CONFIGS, REPO, run_dirs, setup_run
 
 SAE = ["--config", CONFIGS / "sae.toml", "--set", "layers=[4, 96, 96, 3]", "--set", "pretrain.iterations=[3, 3, 3]",
        "--set", "finetune.iterations=40", "--set", "checkpoint_every=2", "--set", "max_samples=6000"]
@@ -32,8 +32,7 @@ def every_json_parses(run: Path) -> list[dict]:
 
 
 def test_killed_train_sae_resumes_to_the_same_model(segctl, runs_dir: Path) -> None:
-    segctl("collect", "--set", "duration=8", check=True)
-    data = run_dirs(runs_dir, "collect")[0].name
+    data = setup_run(runs_dir, "collect", "--set", "duration=8").name
     env = {**os.environ, "SEGCTL_RUNS_DIR": str(runs_dir)}
     process = subprocess.Popen([sys.executable, "-m", "segctl.cli", "train-sae", "--data", data, *map(str, SAE)],
                                cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -63,7 +62,7 @@ def test_killed_train_sae_resumes_to_the_same_model(segctl, runs_dir: Path) -> N
 
 
 def test_sae_with_non_finite_loss_fails_and_keeps_its_checkpoint(segctl, runs_dir: Path) -> None:
-    segctl("collect", "--set", "duration=2", check=True)
+    setup_run(runs_dir, "collect", "--set", "duration=2")
     result = segctl("train-sae", "--data", "latest", "--config", CONFIGS / "sae.toml", "--set", "pretrain.iterations=[2, 0, 0]",
                     "--set", "finetune.iterations=20", "--set", "finetune.optimiser=\"sgd\"",
                     "--set", "finetune.learning_rate=1e6", "--set", "checkpoint_every=1")

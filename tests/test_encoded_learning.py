@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, assert_input_error, run_dirs
+from conftest import CONFIGS, assert_input_error, run_dirs, setup_run
 
 from segctl.collection import collect
 from segctl.config import CollectConfig, SaeConfig, TrainAcConfig, validate_config
@@ -101,12 +101,10 @@ def test_short_encoded_learning_run_improves(encoder) -> None:
 
 
 @pytest.fixture
-def sae_run(segctl, runs_dir: Path) -> Path:
-    segctl("collect", "--config", CONFIGS / "collect-wide.toml", "--set", "episodes=6", "--set", "duration=2", check=True)
-    segctl("train-sae", "--data", "latest", "--config", CONFIGS / "sae-wide.toml",
-           "--set", "finetune.iterations=2", "--set", "pretrain.iterations=[1,1,1]", check=True)
-    (run,) = run_dirs(runs_dir, "train-sae")
-    return run
+def sae_run(runs_dir: Path) -> Path:
+    setup_run(runs_dir, "collect", "--config", CONFIGS / "collect-wide.toml", "--set", "episodes=6", "--set", "duration=2")
+    return setup_run(runs_dir, "train-sae", "--data", "latest", "--config", CONFIGS / "sae-wide.toml",
+                     "--set", "finetune.iterations=2", "--set", "pretrain.iterations=[1,1,1]")
 
 
 @pytest.mark.learning

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import CONFIGS, REPO, assert_input_error, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, run_dirs, setup_run
 
 from segctl.runs import RunLock
 
@@ -29,15 +29,14 @@ def cli(runs_dir: Path, *args: object, check: bool = True) -> subprocess.Complet
 @pytest.fixture(scope="module")
 def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
     runs = tmp_path_factory.mktemp("report") / "runs"
-    cli(runs, "collect", "--set", "duration=2")
-    cli(runs, "collect", "--config", CONFIGS / "collect-chirp.toml", "--set", "duration=2")
-    train, chirp = (p.name for p in run_dirs(runs, "collect"))
-    cli(runs, "train-sae", "--data", train, "--validation", chirp, "--config", CONFIGS / "sae.toml",
-        "--set", "finetune.iterations=2", "--set", "pretrain.iterations=[1,1,1]")
+    train = setup_run(runs, "collect", "--set", "duration=2").name
+    chirp = setup_run(runs, "collect", "--config", CONFIGS / "collect-chirp.toml", "--set", "duration=2").name
+    encoder = setup_run(runs, "train-sae", "--data", train, "--validation", chirp, "--config", CONFIGS / "sae.toml",
+                        "--set", "finetune.iterations=2", "--set", "pretrain.iterations=[1,1,1]")
     for seed in (0, 1):
-        cli(runs, "train-ac", "--config", CONFIGS / "ac-link.toml", "--set", "trials=10", "--seed", seed)
-    cli(runs, "evaluate", "latest", "--set", "random_starts=2")
-    cli(runs, "evaluate", run_dirs(runs, "train-sae")[0].name, "--data", chirp)
+        setup_run(runs, "train-ac", "--config", CONFIGS / "ac-link.toml", "--set", "trials=10", "--seed", seed)
+    setup_run(runs, "evaluate", "latest", "--set", "random_starts=2")
+    setup_run(runs, "evaluate", encoder.name, "--data", chirp)
     return runs
 
 

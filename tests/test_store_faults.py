@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import CONFIGS, REPO, run_dirs
+from conftest import CONFIGS, REPO, run_dirs, setup_run
 from test_bad_input_catalogue import plant_damaged_runs
 
 QUICK_SAE = ["--config", CONFIGS / "sae.toml", "--set", "finetune.iterations=2", "--set", "pretrain.iterations=[1,1,1]"]
@@ -23,15 +23,9 @@ def cli(runs: Path, *args: object) -> subprocess.CompletedProcess:
                           env=env, cwd=REPO, timeout=300)
 
 
-def ok(runs: Path, *args: object) -> Path:
-    result = cli(runs, *args)
-    assert result.returncode == 0, result.stderr
-    return max(run_dirs(runs, str(args[0])), key=lambda p: p.name)
-
-
 def test_two_concurrent_resumes_one_runs_one_is_refused(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    run = ok(runs, "train-ac", "--set", "trials=10")
+    run = setup_run(runs, "train-ac", "--set", "trials=10")
     env = {**os.environ, "SEGCTL_RUNS_DIR": str(runs)}
     command = [sys.executable, "-m", "segctl.cli", "train-ac", "--resume", run.name, "--set", "trials=3000"]
     processes = [subprocess.Popen(command, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -46,9 +40,9 @@ def test_two_concurrent_resumes_one_runs_one_is_refused(tmp_path: Path) -> None:
 
 def test_runs_list_and_latest_survive_every_kind_of_damaged_run(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    collect = ok(runs, "collect", "--set", "duration=1")
-    learner = ok(runs, "train-ac", "--set", "trials=2")
-    encoder = ok(runs, "train-sae", "--data", collect.name, *QUICK_SAE)
+    collect = setup_run(runs, "collect", "--set", "duration=1")
+    learner = setup_run(runs, "train-ac", "--set", "trials=2")
+    encoder = setup_run(runs, "train-sae", "--data", collect.name, *QUICK_SAE)
     damaged = plant_damaged_runs(runs, learner, encoder, collect)  # each newer than every good run
     listing = cli(runs, "runs", "list", "--limit", "0")
     assert listing.returncode == 0 and "Traceback" not in listing.stderr, listing.stderr
@@ -107,9 +101,9 @@ def assert_disk_full_failure(result: subprocess.CompletedProcess, runs: Path, co
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
     runs = tmp_path_factory.mktemp("finished") / "runs"
-    collect = ok(runs, "collect", "--set", "duration=2")
-    ok(runs, "train-ac", "--set", "trials=2")
-    ok(runs, "train-sae", "--data", collect.name, *QUICK_SAE)
+    collect = setup_run(runs, "collect", "--set", "duration=2")
+    setup_run(runs, "train-ac", "--set", "trials=2")
+    setup_run(runs, "train-sae", "--data", collect.name, *QUICK_SAE)
     return runs
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import optuna
 import pytest
-from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs
+from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs, setup_run
 from test_bad_input_catalogue import snapshot
 
 from segctl.config import read_toml
@@ -276,8 +276,7 @@ def test_a_sweep_whose_every_configuration_fails_stops_with_the_error(tmp_path: 
 
 def test_a_train_sae_sweep_minimises_the_reconstruction_error(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    assert cli(runs, "collect", "--set", "duration=2").returncode == 0
-    (collect,) = run_dirs(runs, "collect")
+    collect = setup_run(runs, "collect", "--set", "duration=2")
     config = tmp_path / "sae.toml"
     config.write_text(f"""
 command = "train-sae"
