@@ -51,8 +51,7 @@ def test_killed_train_sae_resumes_to_the_same_model(segctl, runs_dir: Path) -> N
     torch.load(killed / "checkpoint.pt", weights_only=True)  # the old or the new one, never half
     assert "stale" in segctl("runs", "list").stdout
     segctl("train-sae", "--resume", killed.name, check=True)
-    segctl("train-sae", "--data", data, *SAE, check=True)
-    straight = next(p for p in run_dirs(runs_dir, "train-sae") if p != killed)
+    straight = setup_run(runs_dir, "train-sae", "--data", data, *SAE)  # the reference, in this interpreter
     strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]  # noqa: E731
     assert strip(every_json_parses(killed)) == strip(every_json_parses(straight))
     a = torch.load(killed / "model.pt", weights_only=True)

@@ -548,7 +548,8 @@ def test_refusals_write_nothing_to_a_storage(tmp_path: Path, postgres: Postgres)
     runs = tmp_path / "runs"
     assert_input_error(cli(runs, "sweep", "--join", "no-such-study", "--storage", empty), "holds no Optuna study")
     database = tmp_path / "study.db"
-    assert_input_error(cli(runs, "sweep", "--join", "no-such-study", "--storage", f"sqlite:///{database}"),
+    # the other refusals in this interpreter (no process of their own to start), as test_bad_sweep_input's
+    assert_input_error(in_process(runs, "sweep", "--join", "no-such-study", "--storage", f"sqlite:///{database}"),
                        "no study database at sqlite:///")
     assert not database.exists()
     engine = sqlalchemy.create_engine(empty)
@@ -561,7 +562,7 @@ def test_refusals_write_nothing_to_a_storage(tmp_path: Path, postgres: Postgres)
     info = json.loads((sweep / "run.json").read_text())
     info["status"] = "failed"
     (sweep / "run.json").write_text(json.dumps(info))
-    assert_input_error(cli(runs, "sweep", "--resume", sweep.name, "--storage", empty),
+    assert_input_error(in_process(runs, "sweep", "--resume", sweep.name, "--storage", empty),
                        f"sweep {sweep.name} lives in its own journal.log; resume it without --storage")
     engine = sqlalchemy.create_engine(empty)
     assert sqlalchemy.inspect(engine).get_table_names() == []
