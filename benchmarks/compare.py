@@ -10,7 +10,8 @@ Tasks are the thesis presets ac-link.toml, ac-link-wheel.toml and ac-full.toml: 
 variables, reward Q and P, start state, 8 s trials at 0.02 s. Each has a realistic variant
 (`link-realistic`, ...): the same task on configs/plant-realistic.toml's plant, every real trial on
 its own draw, the learner seeing what the sensors report; there segctl runs mbac's realistic presets
-(mbac-link-wheel-realistic, mbac-full-realistic, mbac-link-memory-realistic), and every
+(mbac-link-wheel-realistic, mbac-full-realistic, mbac-link-memory-realistic; segctl-mbac-linear: the
+linear-start presets), and every
 method's final policy is also evaluated as `segctl evaluate --horizon 60 --plant
 configs/plant-realistic.toml --plant-draws 20 --set random_starts=0` would: the held fraction, the
 60-s return against the LQR's (with its Kalman filter) on the same draws, the wheel's drift. segctl's learners run from their
@@ -70,6 +71,11 @@ SEGCTL_PRESETS = {  # method -> task -> preset; every preset of a task shares it
                     "full-realistic": "mbac-full-realistic.toml"},
     # link-only with a memory of its input (input_memory)
     "segctl-mbac-memory": {"link": "mbac-link-memory.toml", "link-realistic": "mbac-link-memory-realistic.toml"},
+    # mbac's linear start (issue 39): the identified LQR from the first trial; on the realistic plant with the
+    # profiled dead-zone inverse, the held policy and (link + wheel) integral action on the wheel
+    "segctl-mbac-linear": {"link-wheel": "mbac-link-wheel-linear.toml", "full": "mbac-full-linear.toml",
+                           "link-wheel-realistic": "mbac-link-wheel-realistic-integral.toml",
+                           "full-realistic": "mbac-full-realistic-linear.toml"},
 }
 EVALUATION = {"horizon": 60.0, "plant_draws": 20, "random_starts": 0}
 """The realistic tasks' evaluation of each final policy (EvaluateConfig; its plant is the task's)."""

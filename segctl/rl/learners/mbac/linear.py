@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from segctl.rl.learners import BetweenTrials
-    from segctl.rl.learners.mbac import MbacOptions
+    from segctl.rl.learners.mbac.mbac_options import MbacOptions
 
 
 def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, observations: Any, opts: MbacOptions) -> Any:
