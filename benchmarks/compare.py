@@ -37,6 +37,7 @@ import resource
 import statistics
 import sys
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -236,7 +237,7 @@ def lqr_return(task: str) -> float:
 
 def run_job(job: Job) -> tuple[str, str, int, dict[str, Any]]:
     result = run_sb3(job) if job.method in PEERS else run_learner(job)
-    return job.method, job.task, job.seed, result
+    return job.method, job.task, job.seed, {**result, "cpu": machine_info()["cpu"]}  # a table may span machines
 
 
 def load_partial(path: Path) -> dict[tuple[Any, ...], tuple[str, str, int, dict[str, Any]]]:
@@ -319,7 +320,8 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any], label: str, cp
         return f"{value:.4g}" if isinstance(value, float) else str(value)
 
     lines = [f"# segctl, system identification + LQR and deep-RL peers on segctl/Segway-v1 ({label})", "",
-             f"Machine: {machine['cpu']}, {machine['cores']} cores, Python {machine['python']}; "
+             f"Machine: {machine['cpu']}, {machine['cores']} cores, Python {machine['python']} (this report); the jobs' "
+             f"CPUs: {machine['job_cpus']}; "
              f"CPU time of the whole table: {cpu_hours:.2f} CPU-hours.", "",
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(cell(row.get(c)) for c in COLUMNS) + " |" for row in rows]
@@ -421,9 +423,10 @@ def readme_section(rows: list[dict[str, Any]], finished: int, jobs: int, cpu_hou
             ours = [r for r in balanced if r["method"].startswith("segctl")]
             best_ours = min(ours, key=lambda r: r["trials_to_balance"]) if ours else None
             count = fewest["trials_to_balance"]
-            verdict = (f"Fewest trials: <!-- {task}-fewest-trials --> `{fewest['method']}`, median "
+            tied = [r["method"] for r in balanced if r["trials_to_balance"] == count]
+            verdict = (f"Fewest trials: <!-- {task}-fewest-trials --> {' and '.join(f'`{m}`' for m in tied)}, median "
                        f"{count:g} trial{'' if count == 1 else 's'}")
-            if best_ours and best_ours is not fewest:
+            if best_ours and best_ours["method"] not in tied:
                 verdict += (f"; segctl's best, `{best_ours['method']}`, needs {best_ours['trials_to_balance']:g} "
                             f"({best_ours['trials_to_balance'] / max(fewest['trials_to_balance'], 1):.3g}x as many)")
             beating = [r for r in balanced if r["method"] in PEERS and best_ours
@@ -465,6 +468,8 @@ def write_outputs(args: argparse.Namespace, jobs: list[Job], finished: dict[tupl
     lqr = {task: lqr_return(task) for task in tasks}
     rows = summarise(results, lqr)
     machine = machine_info()
+    cpus = Counter(r[3].get("cpu", "not recorded (before the jobs recorded it)") for r in results)
+    machine["job_cpus"] = ", ".join(f"{cpu} ({count} jobs)" for cpu, count in cpus.most_common())
     figures = plot(results, args.out, tasks, lqr)
     cpu_hours = sum(r[3].get("cpu_seconds", r[3]["wall_seconds"]) for r in results) / 3600
     output = {**extra, "machine": machine, "budgets": {f"{j.method}/{j.task}": j.budget for j in jobs},

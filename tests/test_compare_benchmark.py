@@ -93,7 +93,7 @@ def committed_results() -> list[Path]:
 
 @pytest.mark.skipif(not committed_results(), reason="no committed comparison results yet")
 def test_the_peers_page_quotes_the_committed_results() -> None:
-    """docs/peers.md quotes, per task, the method with the fewest trials to balance and its figure, as committed."""
+    """docs/peers.md quotes, per task, the methods with the fewest trials to balance and their figure, as committed."""
     readme = (REPO / "docs" / "peers.md").read_text()
     for path in committed_results():
         results = json.loads(path.read_text())
@@ -103,9 +103,11 @@ def test_the_peers_page_quotes_the_committed_results() -> None:
             if not measured:
                 continue
             fewest = min(r["trials_to_balance"] for r in measured)
-            quoted = re.search(rf"<!-- {task}-fewest-trials -->\s*`([\w-]+)`, median ([\d.]+) trials?", readme)
+            quoted = re.search(rf"<!-- {task}-fewest-trials -->\s*((?:`[\w-]+`(?: and )?)+), median ([\d.]+) trials?",
+                               readme)
             assert quoted, f"docs/peers.md does not say which method balances {task} in the fewest trials"
-            assert quoted.group(1) in {r["method"] for r in measured if r["trials_to_balance"] == fewest}
+            named = set(re.findall(r"`([\w-]+)`", quoted.group(1)))  # every method tied for the fewest
+            assert named == {r["method"] for r in measured if r["trials_to_balance"] == fewest}
             assert float(quoted.group(2)) == pytest.approx(fewest)
 
 
