@@ -213,14 +213,10 @@ def test_bad_seeds_exit_2_with_nothing_written(refusing, runs_dir: Path, argumen
     assert run_dirs(runs_dir, "train-ac") == []
 
 
-@pytest.mark.parametrize(("stop", "ended_by"), [("sigterm", "SIGTERM"), ("ctrl-c", "SIGINT"), ("sigkill", "SIGINT")])
-def test_a_stopped_seeds_command_leaves_no_run_or_worker_running(runs_dir: Path, stop: str, ended_by: str) -> None:
-    """--seeds 0-3 on two workers, stopped mid-run: SIGTERM to the command or Ctrl-C to its process group is
-    passed on to each worker once; after SIGKILL to the command alone, each worker finds itself orphaned and
-    interrupts itself. Either way the two runs in progress end `interrupted`, no further seed starts, and no
-    worker outlives the command by more than a few seconds."""
-    from segctl.runs import process_alive
 
+def start_seeds_mid_run(runs_dir: Path) -> tuple[subprocess.Popen, list[Path], list[int]]:
+    """`train-ac --seeds 0-3 --jobs 2` (in a session of its own), once its two workers' runs are training: the
+    command, those runs and their workers' pids."""
     arguments = ["--config", CONFIGS / "ac-link-wheel.toml", "--set", "trials=100000", "--seeds", "0-3", "--jobs", "2"]
     env = {**os.environ, "SEGCTL_RUNS_DIR": str(runs_dir)}
     command = subprocess.Popen([sys.executable, "-m", "segctl.cli", "train-ac", *map(str, arguments)], cwd=REPO,
@@ -234,15 +230,31 @@ def test_a_stopped_seeds_command_leaves_no_run_or_worker_running(runs_dir: Path,
         time.sleep(0.05)
     workers = [json.loads((run / "run.json").read_text())["pid"] for run in runs]
     assert len(set(workers)) == 2 and command.pid not in workers
+    return command, runs, workers
+
+
+def wait_until_gone(pids: list[int], seconds: float = 30) -> None:
+    from segctl.runs import process_alive
+
+    deadline = time.time() + seconds
+    while any(process_alive(pid) for pid in pids) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(process_alive(pid) for pid in pids), "a worker outlived its command"
+
+
+@pytest.mark.parametrize(("stop", "ended_by"), [("sigterm", "SIGTERM"), ("ctrl-c", "SIGINT"), ("sigkill", "SIGINT")])
+def test_a_stopped_seeds_command_leaves_no_run_or_worker_running(runs_dir: Path, stop: str, ended_by: str) -> None:
+    """--seeds 0-3 on two workers, stopped mid-run: SIGTERM to the command or Ctrl-C to its process group is
+    passed on to each worker once; after SIGKILL to the command alone, each worker finds itself orphaned and
+    interrupts itself. Either way the two runs in progress end `interrupted`, no further seed starts, and no
+    worker outlives the command by more than a few seconds."""
+    command, runs, workers = start_seeds_mid_run(runs_dir)
     if stop == "ctrl-c":
         os.killpg(command.pid, signal.SIGINT)
     else:
         command.send_signal(signal.SIGTERM if stop == "sigterm" else signal.SIGKILL)
     _, stderr = command.communicate(timeout=60)
-    deadline = time.time() + 30
-    while any(process_alive(pid) for pid in workers) and time.time() < deadline:
-        time.sleep(0.1)
-    assert not any(process_alive(pid) for pid in workers), "a worker outlived its command"
+    wait_until_gone(workers)
     assert len(run_dirs(runs_dir, "train-ac")) == 2, "a further seed started"
     for run in runs:
         info = json.loads((run / "run.json").read_text())
@@ -251,3 +263,19 @@ def test_a_stopped_seeds_command_leaves_no_run_or_worker_running(runs_dir: Path,
         assert command.returncode == -signal.SIGKILL
     else:
         assert command.returncode == 1 and f"interrupted by {ended_by}: the seeds that were running end" in stderr
+
+
+def test_a_worker_killed_outright_fails_the_seeds_command_in_one_line(runs_dir: Path, segctl) -> None:
+    """One worker SIGKILLed mid-run (as the OOM killer does): the command fails with exit 1 and a message, no
+    traceback; the killed worker's run is left stale (resumable), the other's ends interrupted."""
+    command, runs, workers = start_seeds_mid_run(runs_dir)
+    os.kill(workers[0], signal.SIGKILL)
+    _, stderr = command.communicate(timeout=60)
+    wait_until_gone(workers)
+    assert command.returncode == 1, stderr
+    assert "a worker process died abruptly (killed, or out of memory)" in stderr and "Traceback" not in stderr
+    killed, other = (json.loads((run / "run.json").read_text()) for run in runs)
+    assert killed["status"] == "running" and other["status"] == "interrupted", (killed, other)
+    assert other["error"] == "interrupted by SIGTERM"  # the pool stops the others so
+    assert "stale" in segctl("runs", "list").stdout
+    assert len(run_dirs(runs_dir, "train-ac")) == 2, "a further seed started"

@@ -17,10 +17,11 @@ import os
 import signal
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from segctl.errors import InputError, RunInterrupted, SegctlError
+from segctl.errors import InputError, RunFailed, RunInterrupted, SegctlError
 from segctl.memory import check_memory
 from segctl.parent_watch import watch_pool_worker
 from segctl.runner import Context, Plan, interrupted_by
@@ -142,6 +143,11 @@ def run_seeds(
         pool.shutdown(wait=True, cancel_futures=True)  # each ends its run; a later signal is only remembered
         raise RunInterrupted(f"{interrupted_by(signum)}: the seeds that were running end `interrupted` "
                              "(resume each with --resume)") from None
+    except BrokenProcessPool:  # a worker killed outright (the OOM killer, SIGKILL): the pool stops the others
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise RunFailed("a worker process died abruptly (killed, or out of memory): its run is left stale and the "
+                        "others running end `interrupted`; `segctl runs list` shows them, resume each with "
+                        "--resume") from None
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
