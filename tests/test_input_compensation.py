@@ -23,7 +23,7 @@ from segctl.rl.learners.mbac.dead_zone import (
     profiled_dead_zone,
 )
 from segctl.rl.policies.policy import ObserverLqrPolicy, RbfPolicy, env_for, load_policy, save_policy
-from segctl.rl.training import check_extra_state, extra_state_shapes, learner_settings
+from segctl.rl.training import Trainer, check_extra_state, extra_state_shapes, learner_settings
 from segctl.segway.plant import dead_zone_input
 
 LINK_WHEEL = CONFIGS / "mbac-link-wheel.toml"
@@ -176,3 +176,20 @@ def test_the_profile_needs_no_breaks_but_the_upright_first() -> None:
         load_config(TrainAcConfig, LINK_WHEEL, [*profile, "observed=[\"alpha_dot\", \"alpha\", \"beta_dot\"]"])
     with pytest.raises(InputError, match="dead_zone_estimate is for compensate_dead_zone"):
         load_config(TrainAcConfig, LINK_WHEEL, ["learner.dead_zone_estimate=\"profile\""])
+
+
+def test_the_margin_scales_the_band_the_learner_reads() -> None:
+    """compensation_margin k: after a real trial the inverse's band is k times the band read (the reading, off
+    the commands the motor got in a trial that started without an inverse, is the same); a margin without
+    compensate_dead_zone is refused."""
+    bands = {}
+    for margin in (1.0, 1.5):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic-integral.toml",
+                             ["trials=1", "learner.imagined_trials=2", f"learner.compensation_margin={margin}"])
+        trainer = Trainer(config, learner_settings(config))
+        trainer.next_trial()
+        bands[margin] = float(trainer.learner.arrays["input_compensation"][0])
+    assert bands[1.0] > 0.05
+    assert bands[1.5] == pytest.approx(1.5 * bands[1.0], rel=1e-12)
+    with pytest.raises(InputError, match="compensation_margin scales compensate_dead_zone's band"):
+        load_config(TrainAcConfig, LINK_WHEEL, ["learner.compensation_margin=1.25"])

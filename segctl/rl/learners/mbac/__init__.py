@@ -157,6 +157,9 @@ def check(config: TrainAcConfig) -> None:
     if opts.compensate_dead_zone and opts.dead_zone_estimate == "breaks" and not opts.input_breaks:
         raise ValueError("learner.compensate_dead_zone reads the dead zone off the model's input breaks; set "
                          "learner.input_breaks (or learner.dead_zone_estimate = 'profile')")
+    if opts.compensation_margin != 1.0 and not opts.compensate_dead_zone:
+        raise ValueError("learner.compensation_margin scales compensate_dead_zone's band; set "
+                         "learner.compensate_dead_zone = true")
     if opts.dead_zone_estimate != "breaks" and not opts.compensate_dead_zone:
         raise ValueError("learner.dead_zone_estimate is for compensate_dead_zone; set learner.compensate_dead_zone = true")
     if profiled(config) and (config.observed[0] != "alpha" or config.features.ranges == "auto"):
@@ -321,7 +324,7 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
             band = profiled_dead_zone(store, u_max)
         else:
             band = implied_dead_zone(model, settings.plant())
-        store["input_compensation"][:] = (band, opts.compensation_width)
+        store["input_compensation"][:] = (band * opts.compensation_margin, opts.compensation_width)
         metrics["compensation_band"] = float(store["input_compensation"][0])
     if identifies(config):  # the identification recipe's data: the observed variables and the input that acted
         from segctl.rl.learners.mbac.linear_start import identified_wheel_integral, identify, kinematic_wheel_angle

@@ -48,6 +48,10 @@ class MbacOptions(StrictModel):
         "(rl/learners/mbac/dead_zone.py; needs alpha first)")
     compensation_width: float = Field(0.02, gt=0, le=100, description="the inverse's smoothing, in the input's "
                                       "units: command = sat(u + band tanh(u / width)) (rl/kernel/input_compensation.py)")
+    compensation_margin: float = Field(1.0, ge=0.5, le=4.0, description="the inverse's band is the estimate times "
+                                       "this: above 1, a band read a little short (each draw's own is unknown) "
+                                       "leaves no dead zone for the wheel to creep in, at the cost of a small "
+                                       "over-compensation (docs/realistic-plant.md)")
     wheel_integral: float = Field(0.0, ge=0, le=1e6, description="integral action on the wheel: the command is "
                                   "of u - g s, s the measured wheel rates summed, g from the LQR of the identified "
                                   "linear model widened by s with this weight on the wheel's angle, refitted after "
