@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 
 POLL_SECONDS = 0.5
 GRACE_SECONDS = 30.0
@@ -36,7 +37,7 @@ def watch_pool_worker(idle: threading.Event, poll_seconds: float = POLL_SECONDS)
 
     def watch() -> None:
         while not interrupt_if_orphaned(parent, idle):
-            threading.Event().wait(poll_seconds)
+            time.sleep(poll_seconds)
         os._exit(1)
 
     thread = threading.Thread(target=watch, daemon=True, name="segctl-parent-watch")
