@@ -20,9 +20,17 @@ class InputError(SegctlError):
 
 
 class RunInterrupted(SegctlError):
-    """The run was stopped by Ctrl-C or SIGTERM and ended `interrupted`. Exit code 1."""
+    """The run was stopped by Ctrl-C or SIGTERM and ended `interrupted`. Exit code 1. `reason`, where
+    known, is how it ended ("interrupted by SIGTERM"), what a run around it records as its own end."""
 
     exit_code = 1
+
+    def __init__(self, message: str, reason: str | None = None) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+    def __reduce__(self) -> tuple[type, tuple[str, str | None]]:  # pickled whole, from a worker process
+        return type(self), (str(self), self.reason)
 
 
 class RunFailed(SegctlError):

@@ -217,10 +217,13 @@ def _run(plan: Plan, run: Run) -> tuple[Run, dict[str, Any]]:
             summary = function(config, run)
             check_interrupt()  # a signal swallowed on the way is still an interruption
     except BaseException as error:
-        if received or isinstance(error, (KeyboardInterrupt, Interrupted)):
+        if received or isinstance(error, (KeyboardInterrupt, Interrupted, RunInterrupted)):
             reason = interrupted_by(received[0]) if received else "interrupted by the user"
+            told = reason
+            if isinstance(error, RunInterrupted):  # from the work (a pool that took the signal): it says how
+                reason, told = error.reason or reason, str(error)
             run.finish("interrupted", error=reason)
-            raise RunInterrupted(f"run {run.id} {reason}; its files so far are in {run.path}") from None
+            raise RunInterrupted(f"run {run.id} {told}; its files so far are in {run.path}", reason) from None
         if isinstance(error, SegctlError):
             run.finish("failed", error=str(error))
             raise

@@ -258,6 +258,34 @@ def test_sigint_stops_the_workers_and_the_sweep_ends_interrupted(tmp_path: Path)
     assert running == []  # their configurations were failed and queued again for a resume
 
 
+def test_sigterm_during_the_hold_out_interrupts_its_runs_at_once(tmp_path: Path) -> None:
+    """The hold-out's pool stops with the sweep: its runs in progress end interrupted (they used to run to
+    their end, and every other hold-out seed after them), no worker is left, and the sweep ends interrupted."""
+    runs = tmp_path / "runs"
+    config = tiny_config(tmp_path, trials=1000, configurations=1)
+    sweep = start_sweep(runs, "--config", config, "--set", "seeds=[0]", "--set", "holdout_seeds=[1000, 1001, 1002]",
+                        "--workers", "2")
+
+    def holdout_runs() -> list[Path]:
+        return [run for run in run_dirs(runs, "train-ac") if (run / "metrics.jsonl").exists()
+                and json.loads((run / "run.json").read_text())["seed"] >= 1000]
+
+    deadline = time.time() + 120
+    while time.time() < deadline and len(holdout_runs()) < 2:
+        time.sleep(0.05)
+    workers = children(sweep.pid)
+    sweep.send_signal(signal.SIGTERM)
+    _, stderr = sweep.communicate(timeout=60)
+    assert sweep.returncode == 1 and "interrupted by SIGTERM: the hold-out runs in progress end" in stderr, stderr
+    assert len(workers) == 2 and not any(Path(f"/proc/{pid}").exists() for pid in workers)
+    statuses = {json.loads((run / "run.json").read_text())["seed"]: json.loads((run / "run.json").read_text())["status"]
+                for run in run_dirs(runs, "train-ac")}
+    assert statuses == {0: "completed", 1000: "interrupted", 1001: "interrupted"}  # 1002 never started
+    (sweep_run,) = run_dirs(runs, "sweep")
+    info = json.loads((sweep_run / "run.json").read_text())
+    assert info["status"] == "interrupted" and info["error"] == "interrupted by SIGTERM"
+
+
 def test_a_sweep_whose_every_configuration_fails_stops_with_the_error(tmp_path: Path) -> None:
     """Every critic rate here diverges: the sweep ends failed after a few, naming the learner's error."""
     runs = tmp_path / "runs"

@@ -17,7 +17,6 @@ interrupted. Storage outages are waited out for `storage_patience_seconds`.
 
 from __future__ import annotations
 
-import multiprocessing
 import time
 from functools import partial
 from pathlib import Path
@@ -66,7 +65,7 @@ from segctl.sweep.workers import (
     WorkerSpec,
     run_seed,
 )
-from segctl.threads import limited_threads
+from segctl.worker_pool import PoolStops, run_on_workers
 
 STUDY_ATTR = "segctl_sweep"
 MAX_WORKERS = 64
@@ -256,32 +255,26 @@ def run_sweep(config: SweepConfig, run: Run, base: dict[str, Any], encoder_run: 
     return summary
 
 
+HOLDOUT_STOPS = PoolStops(
+    interrupted="the hold-out runs in progress end `interrupted`; the same command runs the hold-out again",
+    worker_killed="its hold-out run is left stale and the others end `interrupted`; the same command runs the "
+                  "hold-out again")
+
+
 def holdout_all(study: Any, config: SweepConfig, spec: WorkerSpec, workers: int) -> None:
     """Rerun each front configuration on the hold-out seeds (stored in the study, so a resume skips them)."""
-    from concurrent.futures import ProcessPoolExecutor
-
     from segctl.progress import progress_bar
 
     todo = [t for t in front(study, config)[: config.front_size] if holdout_attr(t.number) not in study.user_attrs]
     if not todo or not config.holdout_seeds:
         return
-    jobs = [(t, seed) for t in todo for seed in config.holdout_seeds]
-    with limited_threads(spec.threads), ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_quiet) as pool, \
-            progress_bar("hold-out", len(jobs)) as advance:
-        futures = [pool.submit(run_seed, spec, t.user_attrs["overrides"], seed) for t, seed in jobs]
-        results: dict[int, list[dict[str, Any]]] = {}
-        for (trial, _), future in zip(jobs, futures):
-            results.setdefault(trial.number, []).append(future.result())
-            advance(status=f"configuration {trial.number}")
-    for number, seeds in results.items():
-        study.set_user_attr(holdout_attr(number), seeds)
-
-
-def _quiet() -> None:
-    from segctl.progress import show_progress
-
-    show_progress(False)
+    seeds = len(config.holdout_seeds)
+    jobs = [(spec, t.user_attrs["overrides"], seed) for t in todo for seed in config.holdout_seeds]
+    with progress_bar("hold-out", len(jobs)) as advance:
+        results = run_on_workers(run_seed, jobs, workers, spec.threads, HOLDOUT_STOPS,
+                                 lambda index, result: advance(status=f"configuration {todo[index // seeds].number}"))
+    for index, trial in enumerate(todo):
+        study.set_user_attr(holdout_attr(trial.number), results[index * seeds:(index + 1) * seeds])
 
 
 def run_join(config: SweepConfig, run: Run, study: str, storage: str, workers: int, base: dict[str, Any],

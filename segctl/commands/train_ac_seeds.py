@@ -4,31 +4,28 @@ Every seed is prepared once, here, by the single-seed command's `train_ac.prepar
 config or encoder is one error, exit 2, before anything runs); each Plan then goes to a pool of
 worker processes, which run it through the same `runner.execute`: each seed is an ordinary
 train-ac run, bit for bit the run `segctl train-ac --seed N` makes. Workers share numba's on-disk cache,
-so only the first compiles. Ctrl-C or SIGTERM to the command is passed on to each worker once
-(the workers have process groups of their own, so a terminal's Ctrl-C does not reach them twice):
-the runs in progress end `interrupted` and can be resumed one by one, and no further seed starts.
-A worker whose command was killed outright interrupts its run itself (segctl/parent_watch.py).
+so only the first compiles. The pool stops with the command (segctl/worker_pool.py): after Ctrl-C or
+SIGTERM the runs in progress end `interrupted` and can be resumed one by one, and no further seed starts.
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import os
-import signal
-import threading
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from segctl.errors import InputError, RunFailed, RunInterrupted, SegctlError
+from segctl.errors import InputError, RunInterrupted, SegctlError
 from segctl.memory import check_memory
-from segctl.parent_watch import watch_pool_worker
-from segctl.runner import Context, Plan, interrupted_by
+from segctl.runner import Context, Plan
 from segctl.runs import Run
-from segctl.threads import cores_per_process, limited_threads
+from segctl.threads import cores_per_process
+from segctl.worker_pool import PoolStops, run_on_workers, stop_taking_work
 
 MAX_SEEDS = 10_000
+SEED_STOPS = PoolStops(
+    interrupted="the seeds that were running end `interrupted` (resume each with --resume)",
+    worker_killed="its run is left stale and the others running end `interrupted`; `segctl runs list` shows them, "
+                  "resume each with --resume")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -59,42 +56,17 @@ class SeedResult(NamedTuple):
     error: str | None
 
 
-_stopping = threading.Event()
-"""Set in a worker once a signal has reached it: it starts no further seed."""
-_idle = threading.Event()
-"""Set in a worker while no run is in progress (what the parent watch waits for)."""
-NOT_STARTED = "not started: the command was interrupted"
-
-
-def _worker_started() -> None:
-    """Each worker, once: a process group of its own (the command passes each signal on exactly once: a
-    second one inside a run's clean-up would garble it), a signal between runs stops it taking more, and
-    a watch on its parent."""
-    os.setpgrp()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: _stopping.set())
-    _idle.set()
-    watch_pool_worker(_idle)
-
-
 def _run_plan(seed: int, plan: Plan, context: Context) -> SeedResult:
     """One seed's prepared plan, in a worker, through the runner like any command."""
-    from segctl.progress import show_progress
     from segctl.runner import execute
 
-    if _stopping.is_set():
-        return SeedResult(seed, None, None, NOT_STARTED)
-    show_progress(False)
-    _idle.clear()
     try:
         run, summary = execute(plan, context)
         return SeedResult(seed, run, summary, None)
     except (SegctlError, KeyboardInterrupt) as error:
         if isinstance(error, (RunInterrupted, KeyboardInterrupt)):
-            _stopping.set()
+            stop_taking_work()
         return SeedResult(seed, None, None, str(error) or type(error).__name__)
-    finally:
-        _idle.set()
 
 
 def prepare_seeds(
@@ -117,39 +89,6 @@ def run_seeds(
     context: Context, seeds: list[int], plans: list[Plan], workers: int, on_done: Any = None
 ) -> list[SeedResult]:
     """Run each seed's plan on `workers` processes; one result per seed, in seed order."""
-    results = {}
-    with limited_threads(cores_per_process(workers)):  # the spawned interpreters read it before torch loads
-        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_worker_started)
-    received: list[int] = []
-
-    def stop(signum: int, frame: object) -> None:
-        received.append(signum)
-        if len(received) == 1:
-            raise KeyboardInterrupt
-
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        futures = [pool.submit(_run_plan, seed, plan, context) for seed, plan in zip(seeds, plans)]
-        for future in as_completed(futures):
-            result = future.result()
-            results[result.seed] = result
-            if on_done is not None:
-                on_done(result)
-    except KeyboardInterrupt:
-        signum = received[0] if received else signal.SIGINT
-        for worker in multiprocessing.active_children():  # only this pool's workers: the command has no other
-            os.kill(worker.pid, signum)
-        pool.shutdown(wait=True, cancel_futures=True)  # each ends its run; a later signal is only remembered
-        raise RunInterrupted(f"{interrupted_by(signum)}: the seeds that were running end `interrupted` "
-                             "(resume each with --resume)") from None
-    except BrokenProcessPool:  # a worker killed outright (the OOM killer, SIGKILL): the pool stops the others
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise RunFailed("a worker process died abruptly (killed, or out of memory): its run is left stale and the "
-                        "others running end `interrupted`; `segctl runs list` shows them, resume each with "
-                        "--resume") from None
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
-    pool.shutdown(wait=True)
-    return [results[seed] for seed in seeds]
+    return run_on_workers(_run_plan, [(seed, plan, context) for seed, plan in zip(seeds, plans)], workers,
+                          cores_per_process(workers), SEED_STOPS,
+                          None if on_done is None else lambda index, result: on_done(result))
