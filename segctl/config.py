@@ -413,6 +413,10 @@ class TrainAcConfig(StrictModel):
         "a trial's start), which the learner observes after `observed`: features.counts, ranges and widths have an "
         "entry for each (h stays within [-u_max, u_max]); the reward does not see them",
     )
+    link_angle_filter: Annotated[float, Field(ge=0, lt=1)] = Field(
+        0.0, description="c of a complementary filter the policy reads the measured link angle through, "
+        "a = c (a + dt alpha_dot) + (1 - c) alpha (rl/kernel/link_filter.py): in every trial on the plant and "
+        "the policy file; 0: none. Needs alpha and alpha_dot observed")
     features: FeatureConfig = Field(default_factory=FeatureConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
     learning: LearningConfig = Field(default_factory=LearningConfig)
@@ -461,6 +465,8 @@ class TrainAcConfig(StrictModel):
             raise ValueError(f"observed variable(s) {unknown} do not exist; choose from {list(STATE_NAMES)}")
         if len(set(self.observed)) != len(self.observed):
             raise ValueError(f"observed variables repeat: {self.observed}")
+        if self.link_angle_filter > 0 and "alpha" not in self.observed:
+            raise ValueError("link_angle_filter filters the link angle the policy reads: alpha must be observed")
         q = self.reward.state_weights
         n = len(self.observed)
         size_ok = len(q) == n and (all(isinstance(v, (int, float)) for v in q) or all(len(row) == n for row in q))

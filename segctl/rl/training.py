@@ -117,6 +117,7 @@ def learner_settings(
         arrays=extra_state_shapes(config),
         input_memory=np.array(config.input_memory, dtype=np.float64),
         actor_lag=learning.actor_lag,
+        link_filter=config.link_angle_filter,
         step_kind=learner_for(learning.algorithm).online_actor,  # resolved here, once: the kernel never reads the table
     )
 
@@ -203,7 +204,7 @@ class Trainer:
         return RbfPolicy(self.settings.grid, self.learner.policy_actor, self.learner.critic,
                          tuple(self.config.observed), self.config.segway.max_input, self.settings.encoder, metadata,
                          np.array(self.config.input_memory, dtype=np.float64), self.learner.compensation.copy(),
-                         self.learner.wheel_integral)
+                         self.learner.wheel_integral, self.learner.link_filter, self.config.trial.sample_time)
 
     def exploration(self) -> np.ndarray:
         """The next real trial's exploration (Eq. 2.1.15's noise), scaled as the learner asks; draws from the generator."""

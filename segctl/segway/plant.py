@@ -129,6 +129,19 @@ def draw_plant(base: SegwayParameters, plant: PlantConfig, sample_time: float, s
                      plant.dead_zone * u_max / gain, sensing)
 
 
+def sensor_variances(plant: PlantConfig, sample_time: float) -> np.ndarray:
+    """Each measured state variable's error variance by the plant's specification (a datasheet's, not a draw's):
+    the noise, an encoder's rounding (a rate by difference: two roundings over the sample time) and the gyros'
+    bias, uniform in +-gyro_bias, on the link's rate. What a Kalman filter of the measurements is told."""
+    quantum = np.array([2 * np.pi / counts if counts else 0.0 for counts in plant.encoder_counts])
+    variances = np.asarray(plant.noise_std, dtype=np.float64) ** 2 + np.concatenate([quantum ** 2 / 12, np.zeros(2)])
+    for axis, source in enumerate(plant.rates):
+        if source == "difference":
+            variances[2 + axis] += quantum[axis] ** 2 / 6 / sample_time ** 2
+    variances[2] += plant.gyro_bias ** 2 / 3
+    return variances
+
+
 def ideal_draw(segway: np.ndarray) -> PlantDraw:
     """The ideal plant of the parameter array `segway` as a draw: the kernels then take exactly the ideal path."""
     return PlantDraw(np.asarray(segway, dtype=np.float64), np.zeros((0, 4)), np.zeros(4), np.zeros(2), np.zeros(2, dtype=np.bool_), 0,

@@ -34,6 +34,7 @@ from segctl.rl.kernel.features import (
     window_sizes,
 )
 from segctl.rl.kernel.input_compensation import NO_COMPENSATION, compensated_input
+from segctl.rl.kernel.link_filter import filtered_link_angle
 from segctl.rl.kernel.wheel_integral import integral_input
 from segctl.rl.kernel.learned_model import (
     LearnedModel,
@@ -132,6 +133,7 @@ class LearnerSettings:
     input_memory: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the memory's poles rho_i
     actor_lag: int = 0  # learning.actor_lag: samples from an input to its first effect
     step_kind: str = "exploration"  # the learner's actor step in real trials (one of records.STEP_KINDS)
+    link_filter: float = 0.0  # c of the link angle's complementary filter (rl/kernel/link_filter.py); 0: none
 
     def plant(self) -> PlantRecord:
         if self.encoder.enabled:  # a code has no angles
@@ -313,8 +315,17 @@ def run_trial(
     sensed = seen if sensing else x  # what the sensors report of x (x itself on an exact plant)
     for i in range(4):
         measured[0, i] = sensed[i]
+    # the link angle through a complementary filter (rl/kernel/link_filter.py): what the policy and critic read;
+    # the data, the reward and the integral stay on what the sensors report
+    link_filter = start.link_filter
+    filtering = link_filter > 0.0 and not imagined
+    acting = np.empty(4)
+    for i in range(4):
+        acting[i] = sensed[i]
+    link_angle = sensed[0]
+    policy_view = acting if filtering else sensed
     memory = np.zeros(memory_poles.shape[0])
-    learner_observation(sensed, observed, encoder, previous_observation, encoding)
+    learner_observation(policy_view, observed, encoder, previous_observation, encoding)
     append_memory(memory, previous_observation)
     coded = encoder.shapes.shape[0] > 0
     coded_model = imagined and model.decoder.shape[0] > 0  # the model carries the code itself
@@ -353,15 +364,20 @@ def run_trial(
                 measure_into(x, k, noise, bias, quantum, difference, previous_angles, plant.sample_time, seen)
         for i in range(4):
             measured[k, i] = sensed[i]
+        if filtering:
+            link_angle = filtered_link_angle(link_angle, sensed[0], sensed[2], link_filter, plant.sample_time)
+            for i in range(4):
+                acting[i] = sensed[i]
+            acting[0] = link_angle
         reward = quadratic_reward_into(sensed, command, observed, state_weights, plant.input_weight, reward_scratch)
         rewards[k - 1] = reward
         if coded_model:
             observation[:] = step_work.observation
         else:
             if coded:
-                learner_observation(sensed, observed, encoder, observation, encoding)
+                learner_observation(policy_view, observed, encoder, observation, encoding)
             else:  # observe() directly: the encoder's records, passed every step, cost reference counts
-                observe(sensed, observed, observation)
+                observe(policy_view, observed, observation)
             append_memory(memory, observation)
         n = separable_features(observation, grid, indices, values, factors, starts)
         value = linear_value(critic, indices, values, n)  # V(x_k) = theta_k' phi(x_k) (Eq. 2.1.18)
@@ -458,7 +474,8 @@ class ActorCritic:
         if steps != s.steps:
             plant = plant._replace(steps=steps)
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0 if first_input is None else float(first_input),
-                           exploration, learn, first_input is not None, draw, self.compensation, self.wheel_integral)
+                           exploration, learn, first_input is not None, draw, self.compensation, self.wheel_integral,
+                           self.link_filter)
         weights = self._weights()
         if actor is not None:
             if learn:
@@ -489,7 +506,7 @@ class ActorCritic:
         out = TrialArrays.empty(steps)
         draw = self._ideal_draw if delay == 0 else self._ideal_draw._replace(delay=delay)  # the model's input delay
         start = TrialStart(np.asarray(start_state, dtype=np.float64), 0.0, exploration, learn, False, draw,
-                           self.compensation, self.wheel_integral)
+                           self.compensation, self.wheel_integral, self.link_filter)
         weights = self._weights()
         if actor is not None:
             if learn:
@@ -534,6 +551,11 @@ class ActorCritic:
         learner's `wheel_integral` array where it keeps one (mbac's `learner.wheel_integral`), else 0 (none)."""
         kept = self.arrays.get("wheel_integral")
         return float(kept[0]) if kept is not None else 0.0
+
+    @property
+    def link_filter(self) -> float:
+        """c of the complementary filter the policy reads the link angle through (rl/kernel/link_filter.py)."""
+        return self.settings.link_filter
 
     def greedy_trial(self, start_state: np.ndarray, plant_draw: PlantDraw | None = None, steps: int | None = None
                      ) -> TrialResult:

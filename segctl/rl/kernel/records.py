@@ -88,3 +88,4 @@ class TrialStart(NamedTuple):
     plant: PlantDraw  # this trial's segway, sensors and input path (segway/plant.py); ideal_draw for the ideal plant
     compensation: np.ndarray  # (band, width) of the controller's dead-zone inverse (rl/kernel/input_compensation.py)
     wheel_integral: float  # g of the actor's input minus g * (the measured wheel rates summed so far); 0: none
+    link_filter: float  # c of the complementary filter the policy reads the link angle through; 0: none

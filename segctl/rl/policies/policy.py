@@ -20,6 +20,7 @@ from segctl.errors import InputError
 from segctl.files import load_npz, write_npz_atomic
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.input_compensation import NO_COMPENSATION, check_compensation, compensated_input
+from segctl.rl.kernel.link_filter import check_link_filter, filtered_link_angle
 from segctl.rl.kernel.wheel_integral import check_wheel_integral, integral_input
 from segctl.rl.kernel.learned_model import filter_input
 from segctl.sae.encoder_kernel import EncoderArrays
@@ -27,7 +28,7 @@ from segctl.segway.angles import with_wrapped_link_angle
 from segctl.segway.control import delayed_lqr, discrete_lqr, discretise, kalman_gain, linearise
 from segctl.segway.env import SegwayEnv
 from segctl.segway.parameters import STATE_NAMES, SegwayParameters
-from segctl.segway.plant import PlantConfig
+from segctl.segway.plant import PlantConfig, sensor_variances
 from segctl.segway.reward import observe, observed_indices, weight_matrix
 
 POLICY_FORMAT = 1
@@ -45,8 +46,9 @@ class RbfPolicy:
     learner's input memory h when it has one (config's `input_memory`; rl/kernel/actor_critic.py). With an
     `input_compensation` (mbac's `compensate_dead_zone`) the motor gets the dead-zone inverse's command of
     pi(x) (rl/kernel/input_compensation.py), and with a `wheel_integral` g (mbac's `wheel_integral`) of
-    pi(x) - g s, s the measured wheel rates summed so far (rl/kernel/wheel_integral.py), as in the
-    learner's own trials."""
+    pi(x) - g s, s the measured wheel rates summed so far (rl/kernel/wheel_integral.py), and with a
+    `link_filter` c (mbac's `link_angle_filter`) pi reads the link angle through a complementary filter
+    (rl/kernel/link_filter.py), as in the learner's own trials."""
 
     grid: RbfGrid
     actor: np.ndarray
@@ -58,8 +60,11 @@ class RbfPolicy:
     input_memory: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the memory's poles rho_i
     input_compensation: np.ndarray = field(default_factory=lambda: NO_COMPENSATION.copy())  # (band, width)
     wheel_integral: float = 0.0  # g, the integral's gain per sample; 0: none
+    link_filter: float = 0.0  # c of the link angle's complementary filter; 0: none
+    sample_time: float = 0.02  # dt of the filter's integration (the training trial's)
     memory: np.ndarray = field(init=False)  # h, zero at an episode's start
     wheel_sum: float = field(init=False)  # s, zero at an episode's start
+    link_angle: float | None = field(init=False)  # a, the filtered link angle; None before the first measurement
 
     def __post_init__(self) -> None:
         self.reset()
@@ -68,6 +73,7 @@ class RbfPolicy:
         """The start of an episode: the input memory at rest and the wheel's sum at zero, as in a learning trial."""
         self.memory = np.zeros(len(self.input_memory))
         self.wheel_sum = 0.0
+        self.link_angle = None
 
     def observation(self, state: np.ndarray) -> np.ndarray:
         """What the learner observes: the observed variables (or the code), then the input memory."""
@@ -91,7 +97,13 @@ class RbfPolicy:
 
     def input(self, state: np.ndarray) -> float:
         """The command for the next step of an episode; the memory then remembers the policy's input."""
-        u = self.input_for(self.observation(state))
+        seen = state
+        if self.link_filter:
+            seen = np.array(state, dtype=np.float64)
+            self.link_angle = seen[0] if self.link_angle is None else filtered_link_angle(
+                self.link_angle, seen[0], seen[2], self.link_filter, self.sample_time)
+            seen[0] = self.link_angle
+        u = self.input_for(self.observation(seen))
         filter_input(self.memory, self.input_memory, u)
         shaped = integral_input(u, self.wheel_integral, self.wheel_sum, self.u_max) if self.wheel_integral else u
         self.wheel_sum += float(state[3])
@@ -187,13 +199,7 @@ class ObserverLqrPolicy:
         measured = np.array([int(np.where(kept == i)[0][0]) for i in observed if i in kept], dtype=np.int64)
         c = np.zeros((len(measured), n))
         c[np.arange(len(measured)), measured] = 1.0
-        quantum = np.array([2 * np.pi / counts if counts else 0.0 for counts in plant.encoder_counts])
-        sensor_variance = np.asarray(plant.noise_std) ** 2 + np.concatenate([quantum ** 2 / 12, np.zeros(2)])
-        for axis, source in enumerate(plant.rates):
-            if source == "difference":
-                sensor_variance[2 + axis] += quantum[axis] ** 2 / 6 / trained.trial.sample_time ** 2
-        sensor_variance[2] += plant.gyro_bias ** 2 / 3
-        variances = sensor_variance[kept[measured]] + 1e-8
+        variances = sensor_variances(plant, trained.trial.sample_time)[kept[measured]] + 1e-8
         process = 1e-6 * np.eye(n) + 1e-3 * np.outer(bd, bd)  # the input's path is where the plant is least known
         filter_gain = kalman_gain(ad, c, process, np.diag(variances))
         return cls(gain, kept, measured, ad, bd, filter_gain, trained.segway.max_input, delay)
@@ -301,6 +307,7 @@ def save_policy(path: Path, policy: RbfPolicy) -> None:
         input_memory=np.asarray(policy.input_memory, dtype=np.float64),
         input_compensation=np.asarray(policy.input_compensation, dtype=np.float64),
         wheel_integral=np.array([policy.wheel_integral], dtype=np.float64),
+        link_filter=np.array([policy.link_filter, policy.sample_time], dtype=np.float64),
         encoder_weights=encoder.weights, encoder_biases=encoder.biases, encoder_shapes=encoder.shapes,
         encoder_activation=np.array(encoder.activation),
         encoder_mean=encoder.input_mean, encoder_scale=encoder.input_scale, encoder_skip=encoder.skip,
@@ -378,6 +385,11 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray]) -> RbfPolicy:
     if integral.shape != (1,):
         raise ValueError(f"the wheel integral's gain has shape {integral.shape}, not (1,)")
     check_wheel_integral(float(integral[0]))
+    link_filter = arrays["link_filter"] if "link_filter" in arrays else np.array([0.0, 0.02])  # nor this
+    if link_filter.shape != (2,) or not (np.isfinite(link_filter[1]) and link_filter[1] > 0):
+        raise ValueError(f"a link-angle filter is (weight, sample time > 0), not {link_filter.tolist()[:4]}")
+    check_link_filter(float(link_filter[0]))
     metadata = json.loads(str(arrays["metadata"])) if "metadata" in arrays else {}
     return RbfPolicy(grid, arrays["actor"], arrays["critic"], observed, float(arrays["u_max"]), encoder, metadata,
-                     memory, compensation.astype(np.float64), float(integral[0]))
+                     memory, compensation.astype(np.float64), float(integral[0]), float(link_filter[0]),
+                     float(link_filter[1]))
