@@ -242,27 +242,20 @@ def wait_until_gone(pids: list[int], seconds: float = 30) -> None:
     assert not any(process_alive(pid) for pid in pids), "a worker outlived its command"
 
 
-@pytest.mark.parametrize(("stop", "ended_by"), [("sigterm", "SIGTERM"), ("ctrl-c", "SIGINT"), ("sigkill", "SIGINT")])
-def test_a_stopped_seeds_command_leaves_no_run_or_worker_running(runs_dir: Path, stop: str, ended_by: str) -> None:
-    """--seeds 0-3 on two workers, stopped mid-run: SIGTERM to the command or Ctrl-C to its process group is
-    passed on to each worker once; after SIGKILL to the command alone, each worker finds itself orphaned and
-    interrupts itself. Either way the two runs in progress end `interrupted`, no further seed starts, and no
-    worker outlives the command by more than a few seconds."""
+def test_a_stopped_seeds_command_leaves_no_run_or_worker_running(runs_dir: Path) -> None:
+    """--seeds 0-3 on two workers, SIGTERM to the command mid-run: it is passed on to each worker once, the two
+    runs in progress end `interrupted`, no further seed starts, and no worker outlives the command by more than
+    a few seconds. (Ctrl-C to the process group and SIGKILL to the command: tests/test_worker_pool.py, on the
+    same pool with toy work.)"""
     command, runs, workers = start_seeds_mid_run(runs_dir)
-    if stop == "ctrl-c":
-        os.killpg(command.pid, signal.SIGINT)
-    else:
-        command.send_signal(signal.SIGTERM if stop == "sigterm" else signal.SIGKILL)
+    command.send_signal(signal.SIGTERM)
     _, stderr = command.communicate(timeout=60)
     wait_until_gone(workers)
     assert len(run_dirs(runs_dir, "train-ac")) == 2, "a further seed started"
     for run in runs:
         info = json.loads((run / "run.json").read_text())
-        assert info["status"] == "interrupted" and info["error"] == f"interrupted by {ended_by}"
-    if stop == "sigkill":
-        assert command.returncode == -signal.SIGKILL
-    else:
-        assert command.returncode == 1 and f"interrupted by {ended_by}: the seeds that were running end" in stderr
+        assert info["status"] == "interrupted" and info["error"] == "interrupted by SIGTERM"
+    assert command.returncode == 1 and "interrupted by SIGTERM: the seeds that were running end" in stderr
 
 
 def test_a_worker_killed_outright_fails_the_seeds_command_in_one_line(runs_dir: Path, segctl) -> None:

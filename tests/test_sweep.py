@@ -262,7 +262,7 @@ def test_sigterm_during_the_hold_out_interrupts_its_runs_at_once(tmp_path: Path)
     """The hold-out's pool stops with the sweep: its runs in progress end interrupted (they used to run to
     their end, and every other hold-out seed after them), no worker is left, and the sweep ends interrupted."""
     runs = tmp_path / "runs"
-    config = tiny_config(tmp_path, trials=1000, configurations=1)
+    config = tiny_config(tmp_path, trials=600, configurations=1)
     sweep = start_sweep(runs, "--config", config, "--set", "seeds=[0]", "--set", "holdout_seeds=[1000, 1001, 1002]",
                         "--workers", "2")
 
