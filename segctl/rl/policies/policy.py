@@ -47,7 +47,7 @@ class RbfPolicy:
     `input_compensation` (mbac's `compensate_dead_zone`) the motor gets the dead-zone inverse's command of
     pi(x) (rl/kernel/input_compensation.py), and with a `wheel_integral` g (mbac's `wheel_integral`) of
     pi(x) - g s, s the measured wheel rates summed so far (rl/kernel/wheel_integral.py), and with a
-    `link_filter` c (mbac's `link_angle_filter`) pi reads the link angle through a complementary filter
+    `link_filter` c (the config's `link_angle_filter`) pi reads the link angle through a complementary filter
     (rl/kernel/link_filter.py), as in the learner's own trials."""
 
     grid: RbfGrid
