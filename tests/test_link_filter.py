@@ -71,17 +71,36 @@ def test_the_policy_reads_the_filtered_angle_as_the_kernel_does(tmp_path) -> Non
     assert np.abs(plain.greedy_trial(start, plant_draw=env.draw).inputs - trial.inputs).max() > 0.01
 
 
+class AngleRecorder:
+    """The policy file's policy, recording the filtered link angle it reads at each step."""
+
+    def __init__(self, policy: RbfPolicy):
+        self.policy, self.angles = policy, []
+
+    def reset(self) -> None:
+        self.policy.reset()
+        self.angles = []
+
+    def input(self, state: np.ndarray) -> float:
+        u = self.policy.input(state)
+        self.angles.append(self.policy.link_angle)
+        return u
+
+
 def test_the_filter_takes_most_of_the_sensors_noise_off_the_angle() -> None:
-    """Balancing on realistic draws: the filtered angle's error from the true one is well under the sensor's."""
+    """Balancing on realistic draws through `segctl evaluate`'s rollout: the angle the policy reads is within
+    half the sensor's error of the true one, where the sensor's own is its 0.01 rad."""
     learner, config = balancing_learner(0.9)
+    recorder = AngleRecorder(exported(learner, config))
     env = env_for(config, config.plant, horizon=8.0)
     raw, filtered = [], []
     for seed in range(3):
-        env.reset(seed=seed)
-        trial = learner.greedy_trial(np.array(config.trial.start_state), plant_draw=env.draw)
-        assert np.abs(trial.states[-100:, 0]).max() < 0.1  # it balanced
-        raw.append(trial.measured[:, 0] - trial.states[:, 0])
-        filtered.append(filtered_angles(trial.measured, 0.9, 0.02) - trial.states[:, 0])
+        trajectory = rollout(recorder, env, np.array(config.trial.start_state), seed=seed)  # type: ignore[arg-type]
+        assert np.abs(trajectory.states[-100:, 0]).max() < 0.1  # it balanced
+        true_angles = trajectory.states[:-1, 0]  # the state each command was read from
+        filtered.append(np.array(recorder.angles) - true_angles)
+        draw = learner.greedy_trial(np.array(config.trial.start_state), plant_draw=env.draw)
+        raw.append(draw.measured[:, 0] - draw.states[:, 0])
     raw_error, filtered_error = np.sqrt(np.mean(np.square(raw))), np.sqrt(np.mean(np.square(filtered)))
     assert raw_error > 0.008  # the sensor's 0.01 rad, as the plant draws it
     assert filtered_error < 0.5 * raw_error
@@ -98,4 +117,8 @@ def test_bad_filters_are_refused(tmp_path) -> None:
     arrays["link_filter"] = np.array([1.5, 0.02])
     np.savez(tmp_path / "bad.npz", **arrays)
     with pytest.raises(InputError, match=r"a link-angle filter's weight is in \[0, 1\), not 1.5"):
+        load_policy(tmp_path / "bad.npz")
+    arrays["link_filter"] = np.array(["0.9", "0.02"])
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(InputError, match=r"a link-angle filter is two numbers \(weight, sample time > 0\)"):
         load_policy(tmp_path / "bad.npz")

@@ -386,8 +386,9 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray]) -> RbfPolicy:
         raise ValueError(f"the wheel integral's gain has shape {integral.shape}, not (1,)")
     check_wheel_integral(float(integral[0]))
     link_filter = arrays["link_filter"] if "link_filter" in arrays else np.array([0.0, 0.02])  # nor this
-    if link_filter.shape != (2,) or not (np.isfinite(link_filter[1]) and link_filter[1] > 0):
-        raise ValueError(f"a link-angle filter is (weight, sample time > 0), not {link_filter.tolist()[:4]}")
+    if (link_filter.shape != (2,) or not np.issubdtype(link_filter.dtype, np.floating)
+            or not (np.isfinite(link_filter[1]) and link_filter[1] > 0)):
+        raise ValueError(f"a link-angle filter is two numbers (weight, sample time > 0), not {link_filter.tolist()[:4]}")
     check_link_filter(float(link_filter[0]))
     metadata = json.loads(str(arrays["metadata"])) if "metadata" in arrays else {}
     return RbfPolicy(grid, arrays["actor"], arrays["critic"], observed, float(arrays["u_max"]), encoder, metadata,
