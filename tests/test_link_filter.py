@@ -16,7 +16,7 @@ from segctl.rl.policies.policy import RbfPolicy, env_for, load_policy, rollout, 
 from segctl.rl.training import learner_settings
 from segctl.segway.control import delayed_lqr, discretise, linearise
 
-FULL_REALISTIC = CONFIGS / "mbac-full-realistic-linear.toml"
+REALISTIC = CONFIGS / "mbac-link-wheel-realistic.toml"  # its kernels are warmed (segctl.warm) for CI
 
 
 def filtered_angles(measured: np.ndarray, weight: float, sample_time: float) -> np.ndarray:
@@ -29,12 +29,12 @@ def filtered_angles(measured: np.ndarray, weight: float, sample_time: float) -> 
 
 
 def balancing_learner(weight: float, more: tuple[str, ...] = ()) -> tuple[ActorCritic, TrainAcConfig]:
-    """The realistic full-state preset's learner with the filter, its actor the exact model's LQR as centre values."""
-    config = load_config(TrainAcConfig, FULL_REALISTIC, [f"link_angle_filter={weight}", *more])
+    """The realistic link + wheel preset's learner with the filter, its actor the exact model's LQR as centre values."""
+    config = load_config(TrainAcConfig, REALISTIC, [f"link_angle_filter={weight}", *more])
     settings = learner_settings(config)
     learner = ActorCritic(settings)
     a, b = linearise(config.segway)
-    order = np.array([0, 2, 1, 3])  # the preset observes (alpha, alpha_dot, beta, beta_dot)
+    order = np.array([0, 2, 3])  # the preset observes (alpha, alpha_dot, beta_dot)
     ad, bd = discretise(a[np.ix_(order, order)], b[order], config.trial.sample_time)
     gains = delayed_lqr(ad, bd, np.diag(config.reward.state_weights), config.reward.input_weight, 0)
     learner.actor[:] = centre_values(settings.grid, gains, config.segway.max_input, saturated=False)
@@ -65,7 +65,7 @@ def test_the_policy_reads_the_filtered_angle_as_the_kernel_does(tmp_path) -> Non
     trial = learner.greedy_trial(start, plant_draw=env.draw)
     np.testing.assert_allclose(evaluated.inputs, trial.inputs, atol=1e-9)
     assert policy.link_angle == pytest.approx(filtered_angles(trial.measured[:-1], 0.9, 0.02)[-1], abs=1e-12)
-    unfiltered = learner_settings(load_config(TrainAcConfig, FULL_REALISTIC, list(exact_encoders)))
+    unfiltered = learner_settings(load_config(TrainAcConfig, REALISTIC, list(exact_encoders)))
     plain = ActorCritic(unfiltered, critic=learner.critic.copy(), actor=learner.actor.copy())
     plain.arrays["policy_actor"][:] = learner.actor
     assert np.abs(plain.greedy_trial(start, plant_draw=env.draw).inputs - trial.inputs).max() > 0.01
@@ -110,7 +110,7 @@ def test_bad_filters_are_refused(tmp_path) -> None:
     with pytest.raises(InputError, match="link_angle_filter filters the link angle the policy reads: alpha must be"):
         load_config(TrainAcConfig, CONFIGS / "ac-link.toml", ["link_angle_filter=0.9", 'observed=["alpha_dot"]'])
     with pytest.raises(InputError, match="link_angle_filter"):
-        load_config(TrainAcConfig, FULL_REALISTIC, ["link_angle_filter=1.0"])
+        load_config(TrainAcConfig, REALISTIC, ["link_angle_filter=1.0"])
     learner, config = balancing_learner(0.9)
     save_policy(tmp_path / "policy.npz", exported(learner, config))
     arrays = dict(np.load(tmp_path / "policy.npz"))
