@@ -17,10 +17,14 @@ from segctl.rl.kernel.input_compensation import NO_COMPENSATION, check_compensat
 from segctl.rl.kernel.learned_model import LearnedModel, accumulate, design_rows, least_squares_weights
 from segctl.rl.learners.mbac.dead_zone import (
     add_to_profile,
+    add_trial_to_profile,
+    dead_zone_output,
     implied_dead_zone,
     profile_bands,
     profile_statistics_shapes,
     profiled_dead_zone,
+    trial_profile_shapes,
+    trial_profiled_dead_zone,
 )
 from segctl.rl.policies.policy import ObserverLqrPolicy, RbfPolicy, env_for, load_policy, save_policy
 from segctl.rl.training import Trainer, check_extra_state, extra_state_shapes, learner_settings
@@ -132,13 +136,15 @@ def test_a_checkpoints_compensation_is_checked_before_a_trial_reads_it() -> None
         check_extra_state(state, config)
 
 
-def profiled_band(dead_zone_volts: float, parameter_spread: float, trials: int = 4) -> float:
-    """The band `dead_zone_estimate = "profile"` reads off `trials` trials of the observer LQR (with a little
-    exploration) on the realistic plant, its dead zone and parameter spread set as given."""
+def profiled_band(dead_zone_volts: float, parameter_spread: float, trials: int = 4) -> tuple[float, float]:
+    """The bands `dead_zone_estimate = "profile"` and `"trial-profile"` read off `trials` trials of the
+    observer LQR (with a little exploration) on the realistic plant, its dead zone and parameter spread set
+    as given."""
     config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic.toml",
                          [f"plant.dead_zone={dead_zone_volts}", f"plant.parameter_spread={parameter_spread}"])
     env, rng = env_for(config, config.plant), np.random.default_rng(0)
     store = {name: np.zeros(shape) for name, shape in profile_statistics_shapes(3).items()}
+    own = {name: np.zeros(shape) for name, shape in trial_profile_shapes(3).items()}
     policy = ObserverLqrPolicy.design(config, config.plant)
     for trial in range(trials):
         policy.reset()
@@ -150,8 +156,10 @@ def profiled_band(dead_zone_volts: float, parameter_spread: float, trials: int =
             observations.append(env.measured[[0, 2, 3]].copy())
         seen = np.array(observations)
         seen[:, 0] = np.arctan2(np.sin(seen[:, 0]), np.cos(seen[:, 0]))
-        add_to_profile(store, seen, np.concatenate([[0.0], commands[:-1]]), 5.0)  # the 20 ms delay: one sample
-    return profiled_dead_zone(store, 5.0)
+        acted = np.concatenate([[0.0], commands[:-1]])  # the 20 ms delay: one sample
+        add_to_profile(store, seen, acted, 5.0)
+        add_trial_to_profile(own, seen, acted, 5.0)
+    return profiled_dead_zone(store, 5.0), trial_profiled_dead_zone(own, 5.0)
 
 
 @pytest.mark.parametrize("volts, spread", [(0.0, 0.0), (0.5, 0.0), (1.5, 0.0), (0.5, 0.1), (1.5, 0.1)])
@@ -160,22 +168,60 @@ def test_the_profile_finds_the_realistic_plants_dead_zone(volts: float, spread: 
     motor's dead zone (volts / 25 V of u_max = 5), to one candidate's step (0.01); with +-10 % parameters (the
     motor's gain among them, so the band in the input's units moves per trial) within 10 %."""
     tolerance = {"rel": 0.1, "abs": 0.011} if spread else {"abs": 0.011}
-    assert profiled_band(volts, spread) == pytest.approx(volts / 5.0, **tolerance)
+    pooled, own = profiled_band(volts, spread)
+    assert pooled == pytest.approx(volts / 5.0, **tolerance)
+    assert own == pytest.approx(volts / 5.0, **tolerance)
+
+
+def linear_trial(rng: np.random.Generator, input_gain: float, input_mean: float, input_std: float,
+                 band: float) -> tuple[np.ndarray, np.ndarray]:
+    """400 transitions of a stable 3-variable linear plant (alpha first, near the upright) behind a dead zone
+    of `band`, its input gain as given, driven by Gaussian commands: (observations, commands)."""
+    dynamics = np.array([[0.9, 0.02, 0.0], [0.0, 0.95, 0.0], [0.0, 0.01, 0.97]])
+    input_column = input_gain * np.array([0.002, -0.05, 0.03])
+    commands = input_mean + input_std * rng.standard_normal(400)
+    observations = np.zeros((401, 3))
+    for k, moved in enumerate(dead_zone_output(commands, band)):
+        observations[k + 1] = dynamics @ observations[k] + input_column * moved + 1e-4 * rng.standard_normal(3)
+    return observations, commands
+
+
+def test_each_trials_own_model_reads_the_band_where_one_pooled_model_cannot() -> None:
+    """Two trials of one dead zone on draws whose input gains differ by 30 %, one near rest and one holding a
+    steady input (as a learner's trial does when its wheel rolls away): one linear model of both misfits the
+    gain, and the misfit leaks into the band; each trial's own model reads it to the candidate."""
+    rng = np.random.default_rng(0)
+    pooled = {name: np.zeros(shape) for name, shape in profile_statistics_shapes(3).items()}
+    own = {name: np.zeros(shape) for name, shape in trial_profile_shapes(3).items()}
+    for input_gain, input_mean, input_std in ((1.0, 0.0, 0.7), (1.3, -2.0, 1.0)):
+        observations, commands = linear_trial(rng, input_gain, input_mean, input_std, band=0.1)
+        add_to_profile(pooled, observations, commands, 5.0)
+        add_trial_to_profile(own, observations, commands, 5.0)
+    assert trial_profiled_dead_zone(own, 5.0) == pytest.approx(0.1, abs=1e-12)
+    assert abs(profiled_dead_zone(pooled, 5.0) - 0.1) > 0.05
 
 
 def test_the_profile_waits_for_data() -> None:
     store = {name: np.zeros(shape) for name, shape in profile_statistics_shapes(3).items()}
     assert profiled_dead_zone(store, 5.0) == 0.0
+    own = {name: np.zeros(shape) for name, shape in trial_profile_shapes(3).items()}
+    observations, commands = linear_trial(np.random.default_rng(0), 1.0, 0.0, 0.7, band=0.1)
+    add_trial_to_profile(own, observations[:21], commands[:20], 5.0)  # 20 transitions, 9 regressors: too few
+    assert trial_profiled_dead_zone(own, 5.0) == 0.0
+    add_trial_to_profile(own, observations, commands, 5.0)
+    assert trial_profiled_dead_zone(own, 5.0) == pytest.approx(0.1, abs=1e-12)
     assert len(profile_bands(5.0)) == 51 and profile_bands(5.0)[-1] == pytest.approx(0.5)
 
 
-def test_the_profile_needs_no_breaks_but_the_upright_first() -> None:
-    profile = ["learner.compensate_dead_zone=true", "learner.dead_zone_estimate=\"profile\""]
+@pytest.mark.parametrize("estimate", ["profile", "trial-profile"])
+def test_the_profile_needs_no_breaks_but_the_upright_first(estimate: str) -> None:
+    profile = ["learner.compensate_dead_zone=true", f"learner.dead_zone_estimate=\"{estimate}\""]
     load_config(TrainAcConfig, LINK_WHEEL, profile)  # no input breaks: accepted
-    with pytest.raises(InputError, match="alpha must be the first observed variable"):
+    with pytest.raises(InputError, match=f"'{estimate}' fits the observed transitions near the upright: alpha must "
+                                         "be the first observed variable"):
         load_config(TrainAcConfig, LINK_WHEEL, [*profile, "observed=[\"alpha_dot\", \"alpha\", \"beta_dot\"]"])
     with pytest.raises(InputError, match="dead_zone_estimate is for compensate_dead_zone"):
-        load_config(TrainAcConfig, LINK_WHEEL, ["learner.dead_zone_estimate=\"profile\""])
+        load_config(TrainAcConfig, LINK_WHEEL, [f"learner.dead_zone_estimate=\"{estimate}\""])
 
 
 def test_the_margin_scales_the_band_the_learner_reads() -> None:

@@ -102,13 +102,14 @@ def identifies(config: TrainAcConfig) -> bool:
 
 
 def profiled(config: TrainAcConfig) -> bool:
-    """Whether the dead zone's band is profiled over candidates (`dead_zone_estimate = "profile"`)."""
+    """Whether the dead zone's band is profiled over candidates (`dead_zone_estimate = "profile"` or
+    `"trial-profile"`)."""
     opts = options(config)
-    return opts.compensate_dead_zone and opts.dead_zone_estimate == "profile"
+    return opts.compensate_dead_zone and opts.dead_zone_estimate != "breaks"
 
 
 def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
-    from segctl.rl.learners.mbac.dead_zone import profile_statistics_shapes
+    from segctl.rl.learners.mbac.dead_zone import profile_statistics_shapes, trial_profile_shapes
 
     rows, dims = model_size(config)
     observed = len(config.observed)
@@ -118,8 +119,10 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
             "mbac_low": (dims,), "mbac_high": (dims,), "mbac_transitions": (1,),
             # with compensate_dead_zone only: (band, width) of the inverse in front of the motor
             **({"input_compensation": (2,)} if options(config).compensate_dead_zone else {}),
-            # with dead_zone_estimate = "profile": every candidate band's least-squares statistics
-            **(profile_statistics_shapes(dims) if profiled(config) else {}),
+            # with dead_zone_estimate = "profile": every candidate band's least-squares statistics;
+            # "trial-profile": every candidate band's residuals over the trials' own fits
+            **(({"profile": profile_statistics_shapes, "trial-profile": trial_profile_shapes}
+                [options(config).dead_zone_estimate](dims)) if profiled(config) else {}),
             # on a code only: the decoder of the reward's variables (zeros and unused otherwise)
             "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed),
             # with actor_average only: the averaged actor and how many imagined trials it has seen
@@ -163,8 +166,8 @@ def check(config: TrainAcConfig) -> None:
     if opts.dead_zone_estimate != "breaks" and not opts.compensate_dead_zone:
         raise ValueError("learner.dead_zone_estimate is for compensate_dead_zone; set learner.compensate_dead_zone = true")
     if profiled(config) and (config.observed[0] != "alpha" or config.features.ranges == "auto"):
-        raise ValueError("learner.dead_zone_estimate = 'profile' fits the observed transitions near the upright: "
-                         "alpha must be the first observed variable, and it does not run on a code")
+        raise ValueError(f"learner.dead_zone_estimate = '{opts.dead_zone_estimate}' fits the observed transitions "
+                         "near the upright: alpha must be the first observed variable, and it does not run on a code")
     if opts.compensate_dead_zone and opts.imagined_actor == "lookahead":
         raise ValueError("learner.compensate_dead_zone is not in the lookahead actor's gradient "
                          "(learner.imagined_actor); use the exploration actor with it")
@@ -214,8 +217,8 @@ def check_on_code(config: TrainAcConfig) -> None:
     if opts.wheel_integral:
         raise ValueError("learner.wheel_integral sums the measured wheel rate; it does not run on a code")
     if profiled(config):
-        raise ValueError("learner.dead_zone_estimate = 'profile' fits the observed transitions near the upright; "
-                         "it does not run on a code")
+        raise ValueError(f"learner.dead_zone_estimate = '{opts.dead_zone_estimate}' fits the observed transitions "
+                         "near the upright; it does not run on a code")
     if opts.imagined_actor == "lookahead":
         raise ValueError("learner.imagined_actor = 'lookahead' needs the observed variables: its gradient does not "
                          "pass through an encoder")
@@ -316,14 +319,17 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
                          breaks)
 
     if opts.compensate_dead_zone:  # the imagined trials, designs and the next real trial command through it
-        from segctl.rl.learners.mbac.dead_zone import add_to_profile, implied_dead_zone, profiled_dead_zone
+        from segctl.rl.learners.mbac import dead_zone
 
         u_max = settings.plant().u_max
         if opts.dead_zone_estimate == "profile":
-            add_to_profile(store, observations, acted, u_max)
-            band = profiled_dead_zone(store, u_max)
+            dead_zone.add_to_profile(store, observations, acted, u_max)
+            band = dead_zone.profiled_dead_zone(store, u_max)
+        elif opts.dead_zone_estimate == "trial-profile":
+            dead_zone.add_trial_to_profile(store, observations, acted, u_max)
+            band = dead_zone.trial_profiled_dead_zone(store, u_max)
         else:
-            band = implied_dead_zone(model, settings.plant())
+            band = dead_zone.implied_dead_zone(model, settings.plant())
         store["input_compensation"][:] = (band * opts.compensation_margin, opts.compensation_width)
         metrics["compensation_band"] = float(store["input_compensation"][0])
     if identifies(config):  # the identification recipe's data: the observed variables and the input that acted

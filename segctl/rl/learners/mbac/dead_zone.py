@@ -1,6 +1,7 @@
 """The dead zone mbac reads off its real trials (`learner.compensate_dead_zone`), for the inverse in front of
 the motor: from the model's input breaks (`dead_zone_estimate = "breaks"`) or by a profile of a linear model
-near the upright over candidate bands (`"profile"`, below `implied_dead_zone`).
+near the upright over candidate bands (`"profile"`, below `implied_dead_zone`), or the same profile with each
+real trial its own linear model (`"trial-profile"`): each real trial is its own draw of the plant.
 
 The model's input breaks fit an odd piecewise-linear map of the command (rl/kernel/learned_model.py):
 above every break d_j its change is affine in u, g(u) = g(0) + b u + sum_j d_j c_j, and a dead zone of
@@ -111,9 +112,41 @@ def profiled_dead_zone(store: dict[str, np.ndarray], u_max: float, ridge: float 
     columns = grams.shape[1]
     if grams[0, -1, -1] < 3 * columns:  # the constant's own entry counts the transitions
         return 0.0
-    scores = np.empty(grams.shape[0])
+    residuals = np.empty((grams.shape[0], squares.shape[0]))
     for i, (gram, cross) in enumerate(zip(grams, crosses)):
         weights = np.linalg.solve(gram + ridge * np.eye(columns), cross)
-        residual = squares - 2 * np.sum(weights * cross, axis=0) + np.sum(weights * (gram @ weights), axis=0)
-        scores[i] = np.sum(np.log(np.maximum(residual, 1e-300)))
+        residuals[i] = squares - 2 * np.sum(weights * cross, axis=0) + np.sum(weights * (gram @ weights), axis=0)
+    return best_band(residuals, u_max)
+
+
+def best_band(residuals: np.ndarray, u_max: float) -> float:
+    """The candidate band of the least sum_j log SSE_j(D), residuals (candidates, predicted variables): the
+    profile likelihood's maximum, both profiles'."""
+    scores = np.sum(np.log(np.maximum(residuals, 1e-300)), axis=1)
     return float(profile_bands(u_max)[int(np.argmin(scores))])
+
+
+def trial_profile_shapes(dims: int) -> dict[str, tuple[int, ...]]:
+    """`"trial-profile"`'s statistics: every candidate band's residual sums of squares over the trials so far."""
+    return {"mbac_dead_zone_residuals": (PROFILE_CANDIDATES, dims)}
+
+
+def add_trial_to_profile(store: dict[str, np.ndarray], observations: np.ndarray, acted: np.ndarray,
+                         u_max: float) -> None:
+    """Fit a real trial's transitions near the upright by their own linear model at every candidate band and
+    add its residuals, in place: each real trial is its own draw of the plant (its parameters, its gyro
+    bias), and one model pooled over draws reads the band short where the trials' policies differ, as mbac's
+    do. A trial of under three transitions per regressor near the upright adds nothing."""
+    for i, band in enumerate(profile_bands(u_max)):
+        regressors, targets = profile_regressors(observations, acted, float(band))
+        if regressors.shape[0] < 3 * regressors.shape[1]:
+            return
+        weights = np.linalg.lstsq(regressors, targets, rcond=None)[0]
+        store["mbac_dead_zone_residuals"][i] += np.sum((targets - regressors @ weights) ** 2, axis=0)
+
+
+def trial_profiled_dead_zone(store: dict[str, np.ndarray], u_max: float) -> float:
+    """The band of `"trial-profile"`: the profile likelihood's maximum over the trials' own models (their
+    noise one variance per predicted variable); 0 until a trial has added its residuals."""
+    residuals = store["mbac_dead_zone_residuals"]
+    return best_band(residuals, u_max) if np.any(residuals > 0.0) else 0.0

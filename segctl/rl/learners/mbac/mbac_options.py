@@ -42,10 +42,11 @@ class MbacOptions(StrictModel):
     compensate_dead_zone: bool = Field(False, description="a dead-zone inverse in front of the motor, its band read "
                                        "off the real trials as dead_zone_estimate says, after every real trial "
                                        "(rl/learners/mbac/dead_zone.py)")
-    dead_zone_estimate: Literal["breaks", "profile"] = Field(
+    dead_zone_estimate: Literal["breaks", "profile", "trial-profile"] = Field(
         "breaks", description="how compensate_dead_zone reads the band: off the model's input breaks, or as the "
-        "band whose linear model of the real transitions near the upright fits best, of 51 from 0 to u_max / 10 "
-        "(rl/learners/mbac/dead_zone.py; needs alpha first)")
+        "band whose linear model of the real transitions near the upright fits best, of 51 from 0 to u_max / 10, "
+        "one model of every trial ('profile') or each real trial its own, for a plant drawn per trial "
+        "('trial-profile') (rl/learners/mbac/dead_zone.py; needs alpha first)")
     compensation_width: float = Field(0.02, gt=0, le=100, description="the inverse's smoothing, in the input's "
                                       "units: command = sat(u + band tanh(u / width)) (rl/kernel/input_compensation.py)")
     compensation_margin: float = Field(1.0, ge=0.5, le=4.0, description="the inverse's band is the estimate times "
