@@ -21,9 +21,8 @@ from segctl.rl.learners.mbac.dead_zone import (
     dead_zone_output,
     implied_dead_zone,
     profile_bands,
-    profile_statistics_shapes,
     profiled_dead_zone,
-    trial_profile_shapes,
+    statistics_shapes,
     trial_profiled_dead_zone,
 )
 from segctl.rl.policies.policy import ObserverLqrPolicy, RbfPolicy, env_for, load_policy, save_policy
@@ -136,6 +135,11 @@ def test_a_checkpoints_compensation_is_checked_before_a_trial_reads_it() -> None
         check_extra_state(state, config)
 
 
+def empty_statistics(estimate: str) -> dict[str, np.ndarray]:
+    """A profiled estimate's statistics before any trial, for three observed variables."""
+    return {name: np.zeros(shape) for name, shape in statistics_shapes(estimate, 3).items()}
+
+
 def profiled_band(dead_zone_volts: float, parameter_spread: float, trials: int = 4) -> tuple[float, float]:
     """The bands `dead_zone_estimate = "profile"` and `"trial-profile"` read off `trials` trials of the
     observer LQR (with a little exploration) on the realistic plant, its dead zone and parameter spread set
@@ -143,8 +147,8 @@ def profiled_band(dead_zone_volts: float, parameter_spread: float, trials: int =
     config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-realistic.toml",
                          [f"plant.dead_zone={dead_zone_volts}", f"plant.parameter_spread={parameter_spread}"])
     env, rng = env_for(config, config.plant), np.random.default_rng(0)
-    store = {name: np.zeros(shape) for name, shape in profile_statistics_shapes(3).items()}
-    own = {name: np.zeros(shape) for name, shape in trial_profile_shapes(3).items()}
+    store = empty_statistics("profile")
+    own = empty_statistics("trial-profile")
     policy = ObserverLqrPolicy.design(config, config.plant)
     for trial in range(trials):
         policy.reset()
@@ -191,8 +195,8 @@ def test_each_trials_own_model_reads_the_band_where_one_pooled_model_cannot() ->
     steady input (as a learner's trial does when its wheel rolls away): one linear model of both misfits the
     gain, and the misfit leaks into the band; each trial's own model reads it to the candidate."""
     rng = np.random.default_rng(0)
-    pooled = {name: np.zeros(shape) for name, shape in profile_statistics_shapes(3).items()}
-    own = {name: np.zeros(shape) for name, shape in trial_profile_shapes(3).items()}
+    pooled = empty_statistics("profile")
+    own = empty_statistics("trial-profile")
     for input_gain, input_mean, input_std in ((1.0, 0.0, 0.7), (1.3, -2.0, 1.0)):
         observations, commands = linear_trial(rng, input_gain, input_mean, input_std, band=0.1)
         add_to_profile(pooled, observations, commands, 5.0)
@@ -202,9 +206,9 @@ def test_each_trials_own_model_reads_the_band_where_one_pooled_model_cannot() ->
 
 
 def test_the_profile_waits_for_data() -> None:
-    store = {name: np.zeros(shape) for name, shape in profile_statistics_shapes(3).items()}
+    store = empty_statistics("profile")
     assert profiled_dead_zone(store, 5.0) == 0.0
-    own = {name: np.zeros(shape) for name, shape in trial_profile_shapes(3).items()}
+    own = empty_statistics("trial-profile")
     observations, commands = linear_trial(np.random.default_rng(0), 1.0, 0.0, 0.7, band=0.1)
     add_trial_to_profile(own, observations[:21], commands[:20], 5.0)  # 20 transitions, 9 regressors: too few
     assert trial_profiled_dead_zone(own, 5.0) == 0.0

@@ -26,18 +26,26 @@ from segctl.rl.training import Trainer, learner_settings
 POOLED, OWN = dead_zone.add_to_profile, dead_zone.add_trial_to_profile  # before main() wraps one of them
 
 
-def readings(trials: list[tuple[np.ndarray, np.ndarray]], u_max: float) -> tuple[float, float, float]:
-    """(pooled, own models, the last trial alone) after the trials given, each (observations, acted)."""
-    dims = trials[0][0].shape[1]
-    pooled = {name: np.zeros(shape) for name, shape in dead_zone.profile_statistics_shapes(dims).items()}
-    own = {name: np.zeros(shape) for name, shape in dead_zone.trial_profile_shapes(dims).items()}
-    alone = {name: np.zeros(shape) for name, shape in dead_zone.trial_profile_shapes(dims).items()}
-    for observations, acted in trials:
-        POOLED(pooled, observations, acted, u_max)
-        OWN(own, observations, acted, u_max)
-    OWN(alone, *trials[-1], u_max)
-    return (dead_zone.profiled_dead_zone(pooled, u_max), dead_zone.trial_profiled_dead_zone(own, u_max),
-            dead_zone.trial_profiled_dead_zone(alone, u_max))
+class Readings:
+    """Every estimate's statistics over the real trials so far, each trial added once as the learner sees it."""
+
+    def __init__(self, dims: int, u_max: float):
+        self.u_max = u_max
+        self.pooled = {name: np.zeros(shape) for name, shape in dead_zone.statistics_shapes("profile", dims).items()}
+        self.own = {name: np.zeros(shape) for name, shape in dead_zone.statistics_shapes("trial-profile", dims).items()}
+        self.alone = 0.0
+
+    def add(self, observations: np.ndarray, acted: np.ndarray) -> None:
+        POOLED(self.pooled, observations, acted, self.u_max)
+        OWN(self.own, observations, acted, self.u_max)
+        alone = {name: np.zeros_like(values) for name, values in self.own.items()}
+        OWN(alone, observations, acted, self.u_max)
+        self.alone = dead_zone.trial_profiled_dead_zone(alone, self.u_max)
+
+    def bands(self) -> tuple[float, float, float]:
+        """(pooled, own models, the last trial alone)."""
+        return (dead_zone.profiled_dead_zone(self.pooled, self.u_max),
+                dead_zone.trial_profiled_dead_zone(self.own, self.u_max), self.alone)
 
 
 def main() -> None:
@@ -49,22 +57,22 @@ def main() -> None:
     config = load_config(TrainAcConfig, args.config, [*args.overrides, f"seed={args.seed}"])
     if not config.learner.get("compensate_dead_zone") or config.learner.get("dead_zone_estimate") == "breaks":
         raise SystemExit("the preset must profile the dead zone (learner.dead_zone_estimate = 'profile' or 'trial-profile')")
-    kept: list[tuple[np.ndarray, np.ndarray]] = []
+    u_max = config.segway.max_input
+    readings = Readings(len(config.observed), u_max)
     estimate = OWN if config.learner["dead_zone_estimate"] == "trial-profile" else POOLED
 
-    def keeping(store: dict[str, np.ndarray], observations: np.ndarray, acted: np.ndarray, u_max: float) -> None:
-        kept.append((observations.copy(), acted.copy()))
-        estimate(store, observations, acted, u_max)
+    def keeping(store: dict[str, np.ndarray], observations: np.ndarray, acted: np.ndarray, limit: float) -> None:
+        readings.add(observations, acted)
+        estimate(store, observations, acted, limit)
 
     setattr(dead_zone, estimate.__name__, keeping)  # the learner calls it through the module
     trainer = Trainer(config, learner_settings(config))
-    u_max = config.segway.max_input
     print(f"# {args.config} seed {args.seed} {' '.join(args.overrides)}: the band read after each real trial "
           "(input units; the plant's about 0.1)")
     print("trial  balanced  pooled ('profile')  own models ('trial-profile')  the trial alone")
     for trial in range(1, config.trials + 1):
         record = trainer.next_trial()
-        pooled, own, alone = readings(kept, u_max) if kept else (0.0, 0.0, 0.0)
+        pooled, own, alone = readings.bands()
         print(f"{trial:5d}  {int(record['balanced']):8d}  {pooled:18.2f}  {own:28.2f}  {alone:15.2f}", flush=True)
 
 

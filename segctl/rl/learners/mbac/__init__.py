@@ -109,7 +109,7 @@ def profiled(config: TrainAcConfig) -> bool:
 
 
 def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
-    from segctl.rl.learners.mbac.dead_zone import profile_statistics_shapes, trial_profile_shapes
+    from segctl.rl.learners.mbac.dead_zone import statistics_shapes
 
     rows, dims = model_size(config)
     observed = len(config.observed)
@@ -121,8 +121,7 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
             **({"input_compensation": (2,)} if options(config).compensate_dead_zone else {}),
             # with dead_zone_estimate = "profile": every candidate band's least-squares statistics;
             # "trial-profile": every candidate band's residuals over the trials' own fits
-            **(({"profile": profile_statistics_shapes, "trial-profile": trial_profile_shapes}
-                [options(config).dead_zone_estimate](dims)) if profiled(config) else {}),
+            **(statistics_shapes(options(config).dead_zone_estimate, dims) if profiled(config) else {}),
             # on a code only: the decoder of the reward's variables (zeros and unused otherwise)
             "mbac_decoder_cross": (rows, observed), "mbac_decoder": (rows, observed),
             # with actor_average only: the averaged actor and how many imagined trials it has seen

@@ -102,6 +102,14 @@ def add_to_profile(store: dict[str, np.ndarray], observations: np.ndarray, acted
             store["mbac_dead_zone_squares"] += np.sum(targets ** 2, axis=0)
 
 
+def statistics_shapes(estimate: str, dims: int) -> dict[str, tuple[int, ...]]:
+    """The statistics a profiled estimate keeps between trials ("profile" or "trial-profile"); none for
+    "breaks", which reads the band off the model itself."""
+    if estimate == "profile":
+        return profile_statistics_shapes(dims)
+    return trial_profile_shapes(dims) if estimate == "trial-profile" else {}
+
+
 def profiled_dead_zone(store: dict[str, np.ndarray], u_max: float, ridge: float = 1e-6) -> float:
     """The band whose linear model fits the real transitions near the upright best: the maximum of the
     profile likelihood sum_j log SSE_j(D) (independent Gaussian errors, one variance per predicted
