@@ -257,13 +257,13 @@ def plant_file_overrides(path: Path | None) -> list[str]:
 
 def load_config(
     model: type[ConfigT],
-    path: Path | None,
+    path: Path | str | None,
     overrides: list[str] | None = None,
     seed: int | None = None,
     preset: dict[str, Any] | None = None,
 ) -> ConfigT:
     """Preset file (or the `preset` dict, or the model's defaults) -> overrides -> `--seed` -> validated config."""
-    data = read_toml(path) if path is not None else (preset or {})
+    data = read_toml(Path(path)) if path is not None else (preset or {})
     data = apply_overrides(data, overrides or [])
     if seed is not None:
         data["seed"] = seed

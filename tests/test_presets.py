@@ -13,6 +13,7 @@ from segctl.config import (
     SaeConfig,
     SweepConfig,
     TrainAcConfig,
+    load_config,
     read_toml,
     validate_config,
 )
@@ -38,3 +39,9 @@ def test_preset_is_valid(preset: Path, monkeypatch: pytest.MonkeyPatch, tmp_path
                 checked_base(config, context)
 
 
+
+
+def test_a_preset_loads_the_same_from_a_path_or_its_name() -> None:
+    """`load_config` takes the preset as a Path or as a str (the way a script or a notebook names it)."""
+    path = CONFIGS / "mbac-full-realistic-filtered.toml"
+    assert load_config(TrainAcConfig, str(path)) == load_config(TrainAcConfig, path)
