@@ -14,7 +14,7 @@ from segctl.config import TrainAcConfig, load_config
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.learned_model import LearnedModel
 from segctl.rl.learners.mbac import options
-from segctl.rl.learners.mbac.linear import upright_model
+from segctl.rl.learners.mbac.linear import design_plant, upright_model
 from segctl.rl.learners.mbac.linear_start import (
     centre_values,
     design_cost,
@@ -278,8 +278,8 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_test="greedy"')
     assert_input_error(result, "learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
-                               "learner.linear_policy, learner.linear_lqr and learner.linear_confirm_cost are for "
-                               "linear_start")
+                               "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost and "
+                               "learner.linear_design_weights are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel-linear.toml", "--set",
                         'learner.identified_wheel_angle="kinematic"', "--set", "learner.linear_lqr=true")
     assert_input_error(result, "learner.identified_wheel_angle = 'kinematic' is the identified model's column for "
@@ -288,9 +288,12 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
                         'learner.identified_wheel_angle="kinematic"', "--set", "learner.linear_lqr=false")
     assert_input_error(result, "with learner.linear_lqr or learner.wheel_integral")
     for override in ('learner.linear_centres="linear"', 'learner.linear_policy="untested"', "learner.linear_lqr=true",
-                     "learner.linear_confirm_cost=2"):
+                     "learner.linear_confirm_cost=2", "learner.linear_design_weights=[1,1,1]"):
         result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set", override)
-        assert_input_error(result, "learner.linear_confirm_cost are for linear_start")
+        assert_input_error(result, "learner.linear_design_weights are for linear_start")
+    result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", "learner.linear_design_weights=[3,0.1,0.1]")
+    assert_input_error(result, "learner.linear_design_weights is one weight per observed variable (4: alpha, "
+                               "alpha_dot, beta, beta_dot), got 3")
 
 
 def test_a_policy_is_scored_in_the_model_without_learning() -> None:
@@ -433,3 +436,28 @@ def test_a_design_that_costs_far_more_than_the_last_confirmed_one_is_not_confirm
         cost = -record["return"]
         assert store["mbac_linear_confirmed_cost"][0] == (cost if expected else reference)
         assert np.array_equal(store["mbac_linear_confirmed"], gains) == expected
+
+
+def test_design_weights_are_what_the_identified_lqr_is_designed_on() -> None:
+    """`linear_design_weights`: mbac-full-linear.toml's first design (the identified LQR, seed 1) is the LQR of
+    the same identified model on those weights in place of the reward's; ten times the reward's weight on the
+    wheel's angle stiffens its loop (a larger gain on beta), which the reward alone, in a model without the
+    sensors' noise, does not ask for."""
+    gains, weights = {}, [3.0, 0.1, 0.1, 0.1]
+    for design_weights in (None, weights):
+        overrides = ["seed=1", "trials=1", "learner.imagined_trials=5"]
+        if design_weights is not None:
+            overrides.append(f"learner.linear_design_weights={design_weights}")
+        config = load_config(TrainAcConfig, FULL_LINEAR, overrides)
+        trainer = Trainer(config, learner_settings(config))
+        record = trainer.next_trial()
+        assert record["linear_lqr"] and record["linear_taken"]
+        store, opts = trainer.learner.arrays, options(config)
+        reward_plant = trainer.settings.plant()
+        expected = identified_lqr(store["mbac_identified_gram"], store["mbac_identified_cross"],
+                                  design_plant(reward_plant, opts), opts.model_delay,
+                                  kinematic_wheel_angle(reward_plant, True))
+        np.testing.assert_allclose(store["mbac_linear_gains"], expected, rtol=1e-9)
+        gains[design_weights is None] = store["mbac_linear_gains"].copy()
+    beta = list(config.observed).index("beta")
+    assert abs(gains[False][beta]) > 2.0 * abs(gains[True][beta])

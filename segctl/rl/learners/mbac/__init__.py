@@ -187,10 +187,14 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
     if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold
                                   or opts.linear_centres != "saturated" or opts.linear_policy != "tested"
-                                  or opts.linear_lqr or opts.linear_confirm_cost):
+                                  or opts.linear_lqr or opts.linear_confirm_cost
+                                  or opts.linear_design_weights is not None):
         raise ValueError("learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
-                         "learner.linear_policy, learner.linear_lqr and learner.linear_confirm_cost are for linear_start; "
-                         "set learner.linear_start = true")
+                         "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost and "
+                         "learner.linear_design_weights are for linear_start; set learner.linear_start = true")
+    if opts.linear_design_weights is not None and len(opts.linear_design_weights) != len(config.observed):
+        raise ValueError(f"learner.linear_design_weights is one weight per observed variable ({len(config.observed)}: "
+                         f"{', '.join(config.observed)}), got {len(opts.linear_design_weights)}")
     if opts.linear_start and opts.actor_average:
         raise ValueError("learner.linear_start and learner.actor_average both choose the policy; set one of them")
     if opts.imagined_actor == "lookahead" and opts.input_breaks:

@@ -78,6 +78,15 @@ def design_steps(opts: MbacOptions, sample_time: float, trial_steps: int) -> int
     return max(1, int(round(opts.linear_horizon / sample_time))) if opts.linear_horizon > 0 else trial_steps
 
 
+def design_plant(plant: Any, opts: MbacOptions) -> Any:
+    """The plant record a design is searched on: the reward's, or with `linear_design_weights` as its Q."""
+    import numpy as np
+
+    if opts.linear_design_weights is None:
+        return plant
+    return plant._replace(state_weights=np.diag(np.asarray(opts.linear_design_weights, dtype=np.float64)))
+
+
 def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: MbacOptions) -> dict[str, Any]:
     """`linear_start`, after the imagined trials: once ready (`confirm_linear`), a linear feedback designed in
     the model replaces the learning actor where it does better there; the next real (learning) trial
@@ -101,7 +110,8 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
     if not store["mbac_linear_ready"][0]:
         return {"linear_taken": False}
     steps = design_steps(opts, settings.sample_time, settings.steps)
-    plant = settings.plant()._replace(steps=steps)
+    plant = settings.plant()._replace(steps=steps)  # the reward's: what a design is judged on
+    searched = design_plant(plant, opts)  # the design weights': what a design is searched on
     kept = store["mbac_linear_gains"]
     explorations = np.array([np.zeros(steps + 1)] + [
         exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)
@@ -109,17 +119,20 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
     actor_return = -actor_model_cost(learner, learner.actor, model, start_state, explorations, opts.model_delay)
     # linear_lqr: until a design has held, the identification recipe's LQR, whatever a model of a few falling
     # trials rates it (there every candidate may leave its trust box at once and score alike)
-    lqr = (identified_lqr(store["mbac_identified_gram"], store["mbac_identified_cross"], plant, opts.model_delay,
+    lqr = (identified_lqr(store["mbac_identified_gram"], store["mbac_identified_cross"], searched, opts.model_delay,
                           kinematic_wheel_angle(plant, opts.identified_wheel_angle == "kinematic"))
            if opts.linear_lqr and not np.any(store["mbac_linear_confirmed"]) else None)
     if lqr is not None:
-        design = LinearDesign(lqr, -design_cost(lqr, start_state, plant, model, explorations, opts.model_delay,
-                                                learner.compensation, learner.wheel_integral))
+        design = LinearDesign(lqr, 0.0)
     else:
         start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
-        design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, plant,
+        design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, searched,
                                model, opts.linear_restarts, explorations, interval.rng, opts.model_delay,
                                learner.compensation, learner.wheel_integral)
+    if lqr is not None or searched is not plant:
+        design = design._replace(model_return=-design_cost(design.gains, start_state, plant, model, explorations,
+                                                           opts.model_delay, learner.compensation,
+                                                           learner.wheel_integral))
     taken = lqr is not None or design.model_return > actor_return
     if taken:
         kept[:] = design.gains

@@ -98,6 +98,13 @@ class MbacOptions(StrictModel):
                                        "multiple of the trial's that confirmed the last design; 0: the link alone "
                                        "decides (a link held while the wheel runs away passes that test)")
 
+    linear_design_weights: list[Annotated[float, Field(ge=0, le=1e6)]] | None = Field(
+        None, max_length=4, description="Q (a diagonal, one per observed variable) that linear_start's designs are "
+        "searched on and linear_lqr's LQR is designed with; default the reward's. Which design the actor and the "
+        "policy take is still judged on the reward. Why: the model has no sensors, and in it a wheel angle the "
+        "reward barely weighs may get a small gain; on a plant the link angle's offsets, times the link's gain "
+        "over that one, park the wheel off zero")
+
     linear_lqr: bool = Field(False, description="until a linear_start design has held in a real trial, the design is "
                              "the LQR of a linear model identified by least squares on the real transitions near the "
                              "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
