@@ -11,7 +11,7 @@ variables, reward Q and P, start state, 8 s trials at 0.02 s. Each has a realist
 (`link-realistic`, ...): the same task on configs/plant-realistic.toml's plant, every real trial on
 its own draw, the learner seeing what the sensors report; there segctl runs mbac's realistic presets
 (mbac-link-wheel-realistic, mbac-full-realistic, mbac-link-memory-realistic; segctl-mbac-linear: the
-linear-start presets), and every
+linear-start presets; segctl-mbac-filtered: the filtered ones), and every
 method's final policy is also evaluated as `segctl evaluate --horizon 60 --plant
 configs/plant-realistic.toml --plant-draws 20 --set random_starts=0` would: the held fraction, the
 60-s return against the LQR's (with its Kalman filter) on the same draws, the wheel's drift. segctl's learners run from their
@@ -77,6 +77,10 @@ SEGCTL_PRESETS = {  # method -> task -> preset; every preset of a task shares it
     "segctl-mbac-linear": {"link-wheel": "mbac-link-wheel-linear.toml", "full": "mbac-full-linear.toml",
                            "link-wheel-realistic": "mbac-link-wheel-realistic-integral.toml",
                            "full-realistic": "mbac-full-realistic-linear.toml"},
+    # and the policy reading the link angle through a complementary filter, the inverse's band x1.5, profiled
+    # with each real trial its own model (the realistic plant's regulation presets, issue 39's ninth round)
+    "segctl-mbac-filtered": {"link-wheel-realistic": "mbac-link-wheel-realistic-filtered.toml",
+                             "full-realistic": "mbac-full-realistic-filtered.toml"},
 }
 EVALUATION = {"horizon": 60.0, "plant_draws": 20, "random_starts": 0}
 """The realistic tasks' evaluation of each final policy (EvaluateConfig; its plant is the task's)."""
