@@ -123,16 +123,14 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
                           kinematic_wheel_angle(plant, opts.identified_wheel_angle == "kinematic"))
            if opts.linear_lqr and not np.any(store["mbac_linear_confirmed"]) else None)
     if lqr is not None:
-        design = LinearDesign(lqr, 0.0)
+        gains = lqr
     else:
         start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
-        design = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, searched,
-                               model, opts.linear_restarts, explorations, interval.rng, opts.model_delay,
-                               learner.compensation, learner.wheel_integral)
-    if lqr is not None or searched is not plant:
-        design = design._replace(model_return=-design_cost(design.gains, start_state, plant, model, explorations,
-                                                           opts.model_delay, learner.compensation,
-                                                           learner.wheel_integral))
+        gains = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, searched,
+                              model, opts.linear_restarts, explorations, interval.rng, opts.model_delay,
+                              learner.compensation, learner.wheel_integral).gains
+    design = LinearDesign(gains, -design_cost(gains, start_state, plant, model, explorations, opts.model_delay,
+                                              learner.compensation, learner.wheel_integral))
     taken = lqr is not None or design.model_return > actor_return
     if taken:
         kept[:] = design.gains
