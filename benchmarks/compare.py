@@ -312,7 +312,9 @@ COLUMNS = ["task", "method", "seeds", "balanced_seeds", "trials_to_balance", "tr
            "best_return_ratio",
            "budget_trials", "wall_seconds", "cpu_seconds", "ms_per_trial", "us_per_step", "peak_mb",
            "held_60s", "fell_60s", "return_ratio_60s", "drift_60s"]
-COLOURS = {"segctl": "tab:blue", "segctl-er-ac": "tab:purple", "segctl-mlac": "tab:red", "segctl-mbac": "tab:pink", SYSID: "black",
+COLOURS = {"segctl": "tab:blue", "segctl-er-ac": "tab:purple", "segctl-mlac": "tab:red", "segctl-mbac": "tab:pink",
+           "segctl-mbac-memory": "tab:cyan", "segctl-mbac-linear": "darkblue", "segctl-mbac-filtered": "darkcyan",
+           SYSID: "black",
            "sb3-sac": "tab:orange", "sb3-sac-hr": "tab:brown", "sb3-crossq": "tab:green", "sb3-tqc": "tab:olive",
            "sb3-ppo": "tab:gray"}
 
@@ -366,7 +368,8 @@ def plot(results: list[tuple[str, str, int, dict[str, Any]]], out: Path, tasks: 
             ax.set_yscale("log")
             ax.axhline(1.0, color="black", lw=0.8, ls=":")
             ax.set_xscale("log")
-        axes[0].legend(fontsize=8, ncol=2)
+        if axes[0].get_legend_handles_labels()[0]:  # a task with no finished run yet has no curves to name
+            axes[0].legend(fontsize=8, ncol=2)
         fig.suptitle(f"{task}: greedy return during learning (1 = the saturated LQR; lower is better)")
         fig.tight_layout()
         name = f"curves-{task}.png"
