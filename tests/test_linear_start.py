@@ -291,6 +291,10 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
                      "learner.linear_confirm_cost=2", "learner.linear_design_weights=[1,1,1]"):
         result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set", override)
         assert_input_error(result, "learner.linear_design_weights are for linear_start")
+    result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", "learner.linear_lqr=false",
+                        "--set", 'learner.identified_wheel_angle="fitted"', "--set", "learner.linear_lqr_search=true")
+    assert_input_error(result, "learner.linear_lqr_search weighs a searched design against the identified LQR: set "
+                               "learner.linear_lqr = true")
     result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", "learner.linear_design_weights=[3,0.1,0.1]")
     assert_input_error(result, "learner.linear_design_weights is one weight per observed variable (4: alpha, "
                                "alpha_dot, beta, beta_dot), got 3")
@@ -461,3 +465,33 @@ def test_design_weights_are_what_the_identified_lqr_is_designed_on() -> None:
         gains[design_weights is None] = store["mbac_linear_gains"].copy()
     beta = list(config.observed).index("beta")
     assert abs(gains[False][beta]) > 2.0 * abs(gains[True][beta])
+
+
+def test_with_linear_lqr_search_a_design_the_model_rates_above_the_identified_lqr_replaces_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """`linear_lqr_search`: until a design has held, the search runs beside the identified LQR and its design is
+    taken where the model rates it higher. Here the identified LQR is replaced by its negative, which throws
+    the link over, as a wrong identified model's LQR would. After the first trial the model rates every design
+    alike (each leaves its trust box at once), and the LQR goes first, with or without the search. After the
+    second, without the search the bad LQR is still the design (linear_lqr takes it whatever the model says);
+    with the search the searched design replaces it, and the model rates it higher."""
+    from segctl.rl.learners.mbac import linear_start
+
+    identified = linear_start.identified_lqr
+
+    def negated(*args: object, **kwargs: object) -> np.ndarray | None:
+        gains = identified(*args, **kwargs)
+        return None if gains is None else -gains
+
+    monkeypatch.setattr(linear_start, "identified_lqr", negated)
+    records = {}
+    for search in (False, True):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-linear.toml",
+                             ["seed=1", "trials=2", "learner.imagined_trials=20",
+                              f"learner.linear_lqr_search={str(search).lower()}"])
+        trainer = Trainer(config, learner_settings(config))
+        records[search] = [trainer.next_trial(), trainer.next_trial()]
+    assert records[False][0]["linear_lqr"] and records[True][0]["linear_lqr"]
+    assert records[False][1]["linear_lqr"] and not records[True][1]["linear_lqr"]
+    assert records[True][1]["linear_taken"]
+    assert records[True][1]["linear_model_return"] > records[False][1]["linear_model_return"]

@@ -175,6 +175,9 @@ def check(config: TrainAcConfig) -> None:
     if opts.identified_wheel_angle != "fitted" and ("beta" not in config.observed or not identifies(config)):
         raise ValueError("learner.identified_wheel_angle = 'kinematic' is the identified model's column for the "
                          "wheel's angle: beta must be observed, with learner.linear_lqr or learner.wheel_integral")
+    if opts.linear_lqr_search and not opts.linear_lqr:
+        raise ValueError("learner.linear_lqr_search weighs a searched design against the identified LQR: set "
+                         "learner.linear_lqr = true")
     if opts.linear_lqr and config.observed[0] != "alpha":
         raise ValueError("learner.linear_lqr fits the transitions near the upright: alpha must be the first observed variable")
     if opts.wheel_integral and ("beta_dot" not in config.observed or config.observed[0] != "alpha"

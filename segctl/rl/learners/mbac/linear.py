@@ -122,15 +122,23 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
     lqr = (identified_lqr(store["mbac_identified_gram"], store["mbac_identified_cross"], searched, opts.model_delay,
                           kinematic_wheel_angle(plant, opts.identified_wheel_angle == "kinematic"))
            if opts.linear_lqr and not np.any(store["mbac_linear_confirmed"]) else None)
-    if lqr is not None:
-        gains = lqr
-    else:
+    def judged(gains: np.ndarray) -> LinearDesign:  # a design's return in the model, on the reward
+        return LinearDesign(gains, -design_cost(gains, start_state, plant, model, explorations, opts.model_delay,
+                                                learner.compensation, learner.wheel_integral))
+
+    def search() -> LinearDesign:
         start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
-        gains = linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state, searched,
-                              model, opts.linear_restarts, explorations, interval.rng, opts.model_delay,
-                              learner.compensation, learner.wheel_integral).gains
-    design = LinearDesign(gains, -design_cost(gains, start_state, plant, model, explorations, opts.model_delay,
-                                              learner.compensation, learner.wheel_integral))
+        return judged(linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state,
+                                    searched, model, opts.linear_restarts, explorations, interval.rng,
+                                    opts.model_delay, learner.compensation, learner.wheel_integral).gains)
+
+    design = judged(lqr) if lqr is not None else search()
+    if lqr is not None and opts.linear_lqr_search:
+        # and the search's, where the model rates it above the LQR: an identified model can be wrong in a way the
+        # learned one already knows (a hold-out seed's LQR left the trust box at once, trial after trial)
+        rival = search()
+        if rival.model_return > design.model_return:
+            design, lqr = rival, None
     taken = lqr is not None or design.model_return > actor_return
     if taken:
         kept[:] = design.gains

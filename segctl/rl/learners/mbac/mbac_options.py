@@ -109,6 +109,10 @@ class MbacOptions(StrictModel):
                              "the LQR of a linear model identified by least squares on the real transitions near the "
                              "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
                              "search's: a model of one falling trial rates every candidate alike")
+    linear_lqr_search: bool = Field(False, description="with linear_lqr: until a design has held, search a design "
+                                    "as well and take it where the model rates it above the identified LQR (a "
+                                    "model of a few falling trials rates both alike, and the LQR goes first; an "
+                                    "identified model can be wrong where the learned one already knows better)")
     identified_wheel_angle: Literal["fitted", "kinematic"] = Field(
         "fitted", description="the identified linear model's (linear_lqr, wheel_integral) column for the wheel's "
         "angle, beta: fitted as any variable's, or 'kinematic', what a wheel on flat ground is (no change depends "
