@@ -122,6 +122,7 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
     lqr = (identified_lqr(store["mbac_identified_gram"], store["mbac_identified_cross"], searched, opts.model_delay,
                           kinematic_wheel_angle(plant, opts.identified_wheel_angle == "kinematic"))
            if opts.linear_lqr and not np.any(store["mbac_linear_confirmed"]) else None)
+
     def judged(gains: np.ndarray) -> LinearDesign:  # a design's return in the model, on the reward
         return LinearDesign(gains, -design_cost(gains, start_state, plant, model, explorations, opts.model_delay,
                                                 learner.compensation, learner.wheel_integral))

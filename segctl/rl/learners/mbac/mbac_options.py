@@ -112,7 +112,9 @@ class MbacOptions(StrictModel):
     linear_lqr_search: bool = Field(False, description="with linear_lqr: until a design has held, search a design "
                                     "as well and take it where the model rates it above the identified LQR (a "
                                     "model of a few falling trials rates both alike, and the LQR goes first; an "
-                                    "identified model can be wrong where the learned one already knows better)")
+                                    "identified model can be wrong where the learned one already knows better). Measured, not used by "
+                                    "any preset: a model of one or two trials can also rate the search's designs "
+                                    "above a good LQR (docs/realistic-plant.md)")
     identified_wheel_angle: Literal["fitted", "kinematic"] = Field(
         "fitted", description="the identified linear model's (linear_lqr, wheel_integral) column for the wheel's "
         "angle, beta: fitted as any variable's, or 'kinematic', what a wheel on flat ground is (no change depends "
