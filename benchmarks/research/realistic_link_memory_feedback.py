@@ -1,0 +1,81 @@
+"""What a link-only linear feedback with an input memory holds on the realistic plant, and the best of that class.
+
+    .venv/bin/python benchmarks/research/realistic_link_memory_feedback.py                  # gains of interest
+    .venv/bin/python benchmarks/research/realistic_link_memory_feedback.py --search 150     # and Nelder-Mead
+
+The class is mbac-link-memory-realistic.toml's linear designs: u = sat(-k'(alpha, alpha_dot, h)), h the input
+memory (link_memory_feedback.py's MemoryFeedback, its poles the preset's `input_memory`). Each gain is rolled out
+as `segctl evaluate --horizon 60 --plant configs/plant-realistic.toml --plant-draws 20 --set random_starts=0`
+would (the same draws, through segctl's evaluation): the held and fallen fractions, the median 60-s return
+against the observer LQR's, the draws not held. Why: the preset's designs lost the same two draws on most
+hold-out seeds, so the question is whether the class or the designs' place in it is what loses them.
+`--search N` runs Nelder-Mead from the first gain, N evaluations, scored by the median ratio plus 10 per draw
+not held, and checks the best on a second set of 20 draws (seed 1). `--memory 0.9 0.98` widens the class to
+more memories (the gains above, and the start, get a zero for each added one). Results:
+benchmarks/results/realistic/link-memory-class-probe.txt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
+import numpy as np
+from scipy.optimize import minimize
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))  # the repository root: benchmarks.* from a script
+from benchmarks.research.link_memory_feedback import MemoryFeedback  # noqa: E402
+from segctl.config import EvaluateConfig, TrainAcConfig, load_config  # noqa: E402
+from segctl.evaluation import evaluate_policy  # noqa: E402
+GAINS = ([-7.09, -0.38, -0.97], [-7.56, -0.26, -0.95], [-11.34, -0.71, -1.31],
+         [-9.0, -0.4, -0.97], [-9.0, -0.4, -1.05], [-7.0, -0.4, -1.05])
+"""Hold-out seeds 9102's, 9103's and 9100's designs (benchmarks/results/realistic/link-memory-holdout-9100.txt),
+then a stiffer link gain with each memory gain, and the softer one with the stiffer memory gain."""
+
+
+def minute(config: TrainAcConfig, gain: np.ndarray, draws_seed: int) -> dict[str, float | list[int]]:
+    """The 60-s figures of one gain on 20 draws from the thesis start."""
+    evaluation = EvaluateConfig(plant=config.plant, horizon=60.0, plant_draws=20, random_starts=0, seed=draws_seed)
+    policy = MemoryFeedback(np.asarray(gain, dtype=np.float64), np.asarray(config.input_memory), config.segway.max_input)
+    rows = evaluate_policy(evaluation, config, policy).rows
+    ratios = [r["return_ratio"] for r in rows]
+    return {"held": float(np.mean([r["policy_held"] for r in rows])),
+            "fell": float(np.mean([r["policy_fell"] for r in rows])),
+            "ratio": float(np.median(ratios)),
+            "wheel_rate": float(np.median([r["policy_drift_wheel_rate"] for r in rows])),
+            "not_held": [r["draw"] for r in rows if not r["policy_held"]]}
+
+
+def show(label: str, figures: dict[str, float | list[int]]) -> None:
+    print(f"{label}: held {figures['held']:.2f}, fell {figures['fell']:.2f}, median ratio {figures['ratio']:.3f}, "
+          f"wheel {figures['wheel_rate']:.2f} rad/s, draws not held {figures['not_held']}", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--search", type=int, default=0, help="Nelder-Mead evaluations from the first gain (0: none)")
+    parser.add_argument("--start", type=float, nargs=3, default=[-9.0, -0.4, -1.0])
+    parser.add_argument("--memory", type=float, nargs="+", help="the memories' poles (default the preset's)")
+    args = parser.parse_args()
+    config = load_config(TrainAcConfig, REPO / "configs" / "mbac-link-memory-realistic.toml")
+    if args.memory:
+        config = config.model_copy(update={"input_memory": args.memory})
+    added = len(config.input_memory) - 1
+    for gain in GAINS:
+        show(f"gains {gain}", minute(config, np.array(gain + [0.0] * added), 0))
+    if args.search:
+        def score(gain: np.ndarray) -> float:
+            figures = minute(config, gain, 0)
+            return figures["ratio"] + 10.0 * len(figures["not_held"])
+
+        best = minimize(score, np.array(args.start + [0.0] * added), method="Nelder-Mead",
+                        options={"maxfev": args.search, "xatol": 1e-3, "fatol": 1e-3})
+        show(f"searched {np.round(best.x, 3).tolist()}, the draws searched on", minute(config, best.x, 0))
+        show("  the same on 20 other draws (seed 1)", minute(config, best.x, 1))
+
+
+if __name__ == "__main__":
+    main()
