@@ -295,6 +295,10 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
                         "--set", 'learner.identified_wheel_angle="fitted"', "--set", "learner.linear_lqr_search=true")
     assert_input_error(result, "learner.linear_lqr_search weighs a searched design against the identified LQR: set "
                                "learner.linear_lqr = true")
+    result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", "learner.linear_lqr=false",
+                        "--set", 'learner.identified_wheel_angle="fitted"', "--set", "learner.linear_lqr_patience=3")
+    assert_input_error(result, "learner.linear_lqr_patience counts the identified LQR's failed tests: set "
+                               "learner.linear_lqr = true")
     result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", "learner.linear_design_weights=[3,0.1,0.1]")
     assert_input_error(result, "learner.linear_design_weights is one weight per observed variable (4: alpha, "
                                "alpha_dot, beta, beta_dot), got 3")
@@ -467,14 +471,10 @@ def test_design_weights_are_what_the_identified_lqr_is_designed_on() -> None:
     assert abs(gains[False][beta]) > 2.0 * abs(gains[True][beta])
 
 
-def test_with_linear_lqr_search_a_design_the_model_rates_above_the_identified_lqr_replaces_it(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """`linear_lqr_search`: until a design has held, the search runs beside the identified LQR and its design is
-    taken where the model rates it higher. Here the identified LQR is replaced by its negative, which throws
-    the link over, as a wrong identified model's LQR would. After the first trial the model rates every design
-    alike (each leaves its trust box at once), and the LQR goes first, with or without the search. After the
-    second, without the search the bad LQR is still the design (linear_lqr takes it whatever the model says);
-    with the search the searched design replaces it, and the model rates it higher."""
+@pytest.fixture
+def negated_lqr(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The identified LQR replaced by its negative, which throws the link over, as a wrong identified model's
+    LQR would: every test of it fails."""
     from segctl.rl.learners.mbac import linear_start
 
     identified = linear_start.identified_lqr
@@ -484,6 +484,15 @@ def test_with_linear_lqr_search_a_design_the_model_rates_above_the_identified_lq
         return None if gains is None else -gains
 
     monkeypatch.setattr(linear_start, "identified_lqr", negated)
+
+
+@pytest.mark.usefixtures("negated_lqr")
+def test_with_linear_lqr_search_a_design_the_model_rates_above_the_identified_lqr_replaces_it() -> None:
+    """`linear_lqr_search`: until a design has held, the search runs beside the identified LQR and its design is
+    taken where the model rates it higher. After the first trial the model rates every design alike (each
+    leaves its trust box at once), and the (negated) LQR goes first, with or without the search. After the
+    second, without the search the bad LQR is still the design (linear_lqr takes it whatever the model says);
+    with the search the searched design replaces it, and the model rates it higher."""
     records = {}
     for search in (False, True):
         config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-linear.toml",
@@ -495,3 +504,21 @@ def test_with_linear_lqr_search_a_design_the_model_rates_above_the_identified_lq
     assert records[False][1]["linear_lqr"] and not records[True][1]["linear_lqr"]
     assert records[True][1]["linear_taken"]
     assert records[True][1]["linear_model_return"] > records[False][1]["linear_model_return"]
+
+
+@pytest.mark.usefixtures("negated_lqr")
+def test_with_linear_lqr_patience_the_search_designs_once_the_lqr_has_failed_that_many_tests() -> None:
+    """`linear_lqr_patience = 2`: the (negated) LQR is the design after trials 1 and 2, its tests in trials 2
+    and 3 fail, and after trial 3 the search designs; without the option the LQR stays the design."""
+    designed_by_lqr = {}
+    for patience in (0, 2):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel-linear.toml",
+                             ["seed=1", "trials=3", "learner.imagined_trials=20",
+                              f"learner.linear_lqr_patience={patience}"])
+        trainer = Trainer(config, learner_settings(config))
+        records = [trainer.next_trial() for _ in range(3)]
+        assert not any(record.get("linear_confirmed", False) for record in records)
+        designed_by_lqr[patience] = [record["linear_lqr"] for record in records]
+        if patience:
+            assert trainer.learner.arrays["mbac_linear_lqr_tests"][0] == 2
+    assert designed_by_lqr == {0: [True, True, True], 2: [True, True, False]}

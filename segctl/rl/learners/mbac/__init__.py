@@ -136,6 +136,8 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
                 "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,),
                 # with linear_confirm_cost: the cost of the trial that confirmed the last design
                 **({"mbac_linear_confirmed_cost": (1,)} if options(config).linear_confirm_cost else {}),
+                # with linear_lqr_patience: how many times the identified LQR has been taken for a test
+                **({"mbac_linear_lqr_tests": (1,)} if options(config).linear_lqr_patience else {}),
                 **({"mbac_upright_gram": (columns, columns), "mbac_upright_cross": (columns, dims)}
                    if options(config).linear_upright else {}),
                 }
@@ -177,6 +179,9 @@ def check(config: TrainAcConfig) -> None:
                          "wheel's angle: beta must be observed, with learner.linear_lqr or learner.wheel_integral")
     if opts.linear_lqr_search and not opts.linear_lqr:
         raise ValueError("learner.linear_lqr_search weighs a searched design against the identified LQR: set "
+                         "learner.linear_lqr = true")
+    if opts.linear_lqr_patience and not opts.linear_lqr:
+        raise ValueError("learner.linear_lqr_patience counts the identified LQR's failed tests: set "
                          "learner.linear_lqr = true")
     if opts.linear_lqr and config.observed[0] != "alpha":
         raise ValueError("learner.linear_lqr fits the transitions near the upright: alpha must be the first observed variable")

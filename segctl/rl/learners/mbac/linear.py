@@ -118,10 +118,12 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
         for _ in range(opts.linear_noisy_trials)])
     actor_return = -actor_model_cost(learner, learner.actor, model, start_state, explorations, opts.model_delay)
     # linear_lqr: until a design has held, the identification recipe's LQR, whatever a model of a few falling
-    # trials rates it (there every candidate may leave its trust box at once and score alike)
+    # trials rates it (there every candidate may leave its trust box at once and score alike); with
+    # linear_lqr_patience only for that many tests (all failed, since none confirmed), then the search
+    patient = not opts.linear_lqr_patience or store["mbac_linear_lqr_tests"][0] < opts.linear_lqr_patience
     lqr = (identified_lqr(store["mbac_identified_gram"], store["mbac_identified_cross"], searched, opts.model_delay,
                           kinematic_wheel_angle(plant, opts.identified_wheel_angle == "kinematic"))
-           if opts.linear_lqr and not np.any(store["mbac_linear_confirmed"]) else None)
+           if opts.linear_lqr and patient and not np.any(store["mbac_linear_confirmed"]) else None)
 
     def judged(gains: np.ndarray) -> LinearDesign:  # a design's return in the model, on the reward
         return LinearDesign(gains, -design_cost(gains, start_state, plant, model, explorations, opts.model_delay,
@@ -142,6 +144,8 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
             design, lqr = rival, None
     taken = lqr is not None or design.model_return > actor_return
     if taken:
+        if lqr is not None and opts.linear_lqr_patience:
+            store["mbac_linear_lqr_tests"][0] += 1
         kept[:] = design.gains
         store["mbac_linear_fallback"][:] = learner.actor
         store["mbac_linear_pending"][0] = 1.0

@@ -115,6 +115,10 @@ class MbacOptions(StrictModel):
                                     "identified model can be wrong where the learned one already knows better). Measured, not used by "
                                     "any preset: a model of one or two trials can also rate the search's designs "
                                     "above a good LQR (docs/realistic-plant.md)")
+    linear_lqr_patience: int = Field(0, ge=0, le=1000, description="with linear_lqr: after this many tests of the "
+                                     "identified LQR have failed and no design has held, the search designs "
+                                     "instead; 0: the LQR until a design holds (a wrong identified model's LQR can "
+                                     "fail every test of a run)")
     identified_wheel_angle: Literal["fitted", "kinematic"] = Field(
         "fitted", description="the identified linear model's (linear_lqr, wheel_integral) column for the wheel's "
         "angle, beta: fitted as any variable's, or 'kinematic', what a wheel on flat ground is (no change depends "
