@@ -11,7 +11,8 @@ against the observer LQR's, the draws not held. Why: the preset's designs lost t
 hold-out seeds, so the question is whether the class or the designs' place in it is what loses them.
 `--search N` runs Nelder-Mead from the first gain, N evaluations, scored by the median ratio plus 10 per draw
 not held, and checks the best on a second set of 20 draws (seed 1). `--memory 0.9 0.98` widens the class to
-more memories (the gains above, and the start, get a zero for each added one). Results:
+more memories (the gains above, and a start given fewer gains, get a zero for each added one; Nelder-Mead's
+first simplex barely moves a zero, so give the search a start with every gain). Results:
 benchmarks/results/realistic/link-memory-class-probe.txt.
 """
 
@@ -57,7 +58,8 @@ def show(label: str, figures: dict[str, float | list[int]]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--search", type=int, default=0, help="Nelder-Mead evaluations from the first gain (0: none)")
-    parser.add_argument("--start", type=float, nargs=3, default=[-9.0, -0.4, -1.0])
+    parser.add_argument("--start", type=float, nargs="+", default=[-9.0, -0.4, -1.0],
+                        help="the search's first gains (zeros added for memories it leaves out)")
     parser.add_argument("--memory", type=float, nargs="+", help="the memories' poles (default the preset's)")
     args = parser.parse_args()
     config = load_config(TrainAcConfig, REPO / "configs" / "mbac-link-memory-realistic.toml")
@@ -71,7 +73,8 @@ def main() -> None:
             figures = minute(config, gain, 0)
             return figures["ratio"] + 10.0 * len(figures["not_held"])
 
-        best = minimize(score, np.array(args.start + [0.0] * added), method="Nelder-Mead",
+        start = args.start + [0.0] * (2 + len(config.input_memory) - len(args.start))
+        best = minimize(score, np.array(start), method="Nelder-Mead",
                         options={"maxfev": args.search, "xatol": 1e-3, "fatol": 1e-3})
         show(f"searched {np.round(best.x, 3).tolist()}, the draws searched on", minute(config, best.x, 0))
         show("  the same on 20 other draws (seed 1)", minute(config, best.x, 1))
