@@ -30,24 +30,41 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))  # the repository root: benchmarks.* from a script
 from benchmarks.research.link_memory_feedback import MemoryFeedback  # noqa: E402
 from segctl.config import EvaluateConfig, TrainAcConfig, load_config  # noqa: E402
-from segctl.evaluation import evaluate_policy  # noqa: E402
+from segctl.evaluation import draw_seed, evaluate_policy, judge  # noqa: E402
+from segctl.rl.policies.policy import ObserverLqrPolicy, env_for, rollout  # noqa: E402
 GAINS = ([-7.09, -0.38, -0.97], [-7.56, -0.26, -0.95], [-11.34, -0.71, -1.31],
          [-9.0, -0.4, -0.97], [-9.0, -0.4, -1.05], [-7.0, -0.4, -1.05])
 """Hold-out seeds 9102's, 9103's and 9100's designs (benchmarks/results/realistic/link-memory-holdout-9100.txt),
 then a stiffer link gain with each memory gain, and the softer one with the stiffer memory gain."""
 
 
-def minute(config: TrainAcConfig, gain: np.ndarray, draws_seed: int) -> dict[str, float | list[int]]:
-    """The 60-s figures of one gain on 20 draws from the thesis start."""
-    evaluation = EvaluateConfig(plant=config.plant, horizon=60.0, plant_draws=20, random_starts=0, seed=draws_seed)
+def draws(config: TrainAcConfig, draws_seed: int) -> EvaluateConfig:
+    """`segctl evaluate --horizon 60 --plant-draws 20 --set random_starts=0`'s evaluation, on draws `draws_seed`."""
+    return EvaluateConfig(plant=config.plant, horizon=60.0, plant_draws=20, random_starts=0, seed=draws_seed)
+
+
+def lqr_returns(config: TrainAcConfig, draws_seed: int) -> np.ndarray:
+    """The observer LQR's 60-s return on each draw: the same for every gain, so rolled out once per set of draws."""
+    rows = evaluate_policy(draws(config, draws_seed), config, ObserverLqrPolicy.design(config, config.plant)).rows
+    return np.array([r["lqr_return"] for r in rows])
+
+
+def minute(config: TrainAcConfig, gain: np.ndarray, draws_seed: int, reference: np.ndarray
+           ) -> dict[str, float | list[int]]:
+    """The 60-s figures of one gain on 20 draws from the thesis start, judged as `segctl evaluate` judges;
+    `reference` the LQR's returns on the same draws."""
+    evaluation = draws(config, draws_seed)
     policy = MemoryFeedback(np.asarray(gain, dtype=np.float64), np.asarray(config.input_memory), config.segway.max_input)
-    rows = evaluate_policy(evaluation, config, policy).rows
-    ratios = [r["return_ratio"] for r in rows]
-    return {"held": float(np.mean([r["policy_held"] for r in rows])),
-            "fell": float(np.mean([r["policy_fell"] for r in rows])),
+    env, start = env_for(config, config.plant, evaluation.horizon), np.array(config.trial.start_state)
+    trial_steps = int(round(config.trial.duration / config.trial.sample_time))
+    rows = [judge(rollout(policy, env, start, draw_seed(evaluation, draw)), config.trial.sample_time,
+                  config.balance.threshold, evaluation.hold_after, trial_steps) for draw in range(evaluation.plant_draws)]
+    ratios = np.array([r["return"] for r in rows]) / reference
+    return {"held": float(np.mean([r["held"] for r in rows])),
+            "fell": float(np.mean([r["fell"] for r in rows])),
             "ratio": float(np.median(ratios)),
-            "wheel_rate": float(np.median([r["policy_drift_wheel_rate"] for r in rows])),
-            "not_held": [r["draw"] for r in rows if not r["policy_held"]]}
+            "wheel_rate": float(np.median([r["drift_wheel_rate"] for r in rows])),
+            "not_held": [draw for draw, r in enumerate(rows) if not r["held"]]}
 
 
 def show(label: str, figures: dict[str, float | list[int]]) -> None:
@@ -66,18 +83,19 @@ def main() -> None:
     if args.memory:
         config = config.model_copy(update={"input_memory": args.memory})
     added = len(config.input_memory) - 1
+    searched_on = lqr_returns(config, 0)
     for gain in GAINS:
-        show(f"gains {gain}", minute(config, np.array(gain + [0.0] * added), 0))
+        show(f"gains {gain}", minute(config, np.array(gain + [0.0] * added), 0, searched_on))
     if args.search:
         def score(gain: np.ndarray) -> float:
-            figures = minute(config, gain, 0)
+            figures = minute(config, gain, 0, searched_on)
             return figures["ratio"] + 10.0 * len(figures["not_held"])
 
         start = args.start + [0.0] * (2 + len(config.input_memory) - len(args.start))
         best = minimize(score, np.array(start), method="Nelder-Mead",
                         options={"maxfev": args.search, "xatol": 1e-3, "fatol": 1e-3})
-        show(f"searched {np.round(best.x, 3).tolist()}, the draws searched on", minute(config, best.x, 0))
-        show("  the same on 20 other draws (seed 1)", minute(config, best.x, 1))
+        show(f"searched {np.round(best.x, 3).tolist()}, the draws searched on", minute(config, best.x, 0, searched_on))
+        show("  the same on 20 other draws (seed 1)", minute(config, best.x, 1, lqr_returns(config, 1)))
 
 
 if __name__ == "__main__":
