@@ -12,13 +12,16 @@ hold-out seeds, so the question is whether the class or the designs' place in it
 `--search N` runs Nelder-Mead from the first gain, N evaluations, scored by the median ratio plus 10 per draw
 not held, and checks the best on a second set of 20 draws (seed 1). `--memory 0.9 0.98` widens the class to
 more memories (the gains above, and a start given fewer gains, get a zero for each added one; Nelder-Mead's
-first simplex barely moves a zero, so give the search a start with every gain). Results:
+first simplex barely moves a zero, so give the search a start with every gain). `--plant 'noise_std=[0, 0, 0, 0]'`
+takes one imperfection away (the LQR's returns too), to see which one the class pays for; `--link-filter c`
+has the feedback read the link angle through the complementary filter of `link_angle_filter`. Results:
 benchmarks/results/realistic/link-memory-class-probe.txt.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -31,11 +34,33 @@ sys.path.insert(0, str(REPO))  # the repository root: benchmarks.* from a script
 from benchmarks.research.link_memory_feedback import MemoryFeedback  # noqa: E402
 from segctl.config import EvaluateConfig, TrainAcConfig, load_config  # noqa: E402
 from segctl.evaluation import draw_seed, evaluate_policy, judge  # noqa: E402
+from segctl.rl.kernel.link_filter import filtered_link_angle  # noqa: E402
 from segctl.rl.policies.policy import ObserverLqrPolicy, env_for, rollout  # noqa: E402
+from segctl.segway.angles import wrap_angle  # noqa: E402
 GAINS = ([-7.09, -0.38, -0.97], [-7.56, -0.26, -0.95], [-11.34, -0.71, -1.31],
          [-9.0, -0.4, -0.97], [-9.0, -0.4, -1.05], [-7.0, -0.4, -1.05])
 """Hold-out seeds 9102's, 9103's and 9100's designs (benchmarks/results/realistic/link-memory-holdout-9100.txt),
 then a stiffer link gain with each memory gain, and the softer one with the stiffer memory gain."""
+
+
+class FilteredMemoryFeedback(MemoryFeedback):
+    """MemoryFeedback reading the link angle through the complementary filter of `link_angle_filter`
+    (rl/kernel/link_filter.py, a_0 = alpha_0), as an RbfPolicy with that setting does."""
+
+    def __init__(self, gains: np.ndarray, poles: np.ndarray, u_max: float, weight: float, sample_time: float
+                 ) -> None:
+        self.weight, self.sample_time, self.link_angle = weight, sample_time, None
+        super().__init__(gains, poles, u_max)
+
+    def reset(self) -> None:
+        super().reset()
+        self.link_angle = None
+
+    def input(self, state: np.ndarray) -> float:
+        measured = wrap_angle(state[0])
+        self.link_angle = measured if self.link_angle is None else filtered_link_angle(
+            self.link_angle, measured, state[2], self.weight, self.sample_time)
+        return super().input(np.array([self.link_angle, state[1], state[2], state[3]]))
 
 
 def draws(config: TrainAcConfig, draws_seed: int) -> EvaluateConfig:
@@ -54,7 +79,10 @@ def minute(config: TrainAcConfig, gain: np.ndarray, draws_seed: int, reference: 
     """The 60-s figures of one gain on 20 draws from the thesis start, judged as `segctl evaluate` judges;
     `reference` the LQR's returns on the same draws."""
     evaluation = draws(config, draws_seed)
-    policy = MemoryFeedback(np.asarray(gain, dtype=np.float64), np.asarray(config.input_memory), config.segway.max_input)
+    policy = (FilteredMemoryFeedback(np.asarray(gain, dtype=np.float64), np.asarray(config.input_memory),
+                                     config.segway.max_input, config.link_angle_filter, config.trial.sample_time)
+              if config.link_angle_filter else
+              MemoryFeedback(np.asarray(gain, dtype=np.float64), np.asarray(config.input_memory), config.segway.max_input))
     env, start = env_for(config, config.plant, evaluation.horizon), np.array(config.trial.start_state)
     trial_steps = int(round(config.trial.duration / config.trial.sample_time))
     rows = [judge(rollout(policy, env, start, draw_seed(evaluation, draw)), config.trial.sample_time,
@@ -78,10 +106,19 @@ def main() -> None:
     parser.add_argument("--start", type=float, nargs="+", default=[-9.0, -0.4, -1.0],
                         help="the search's first gains (zeros added for memories it leaves out)")
     parser.add_argument("--memory", type=float, nargs="+", help="the memories' poles (default the preset's)")
+    parser.add_argument("--plant", action="append", default=[], metavar="KEY=JSON",
+                        help="one of the plant's imperfections changed, e.g. 'noise_std=[0, 0, 0, 0]' (repeatable)")
+    parser.add_argument("--link-filter", type=float, default=0.0,
+                        help="c of the complementary filter the feedback reads the link angle through (0: none)")
     args = parser.parse_args()
     config = load_config(TrainAcConfig, REPO / "configs" / "mbac-link-memory-realistic.toml")
     if args.memory:
         config = config.model_copy(update={"input_memory": args.memory})
+    for setting in args.plant:
+        key, _, value = setting.partition("=")
+        config = config.model_copy(update={"plant": config.plant.model_copy(update={key: json.loads(value)})})
+    if args.link_filter:
+        config = config.model_copy(update={"link_angle_filter": args.link_filter})
     added = len(config.input_memory) - 1
     searched_on = lqr_returns(config, 0)
     for gain in GAINS:
