@@ -78,9 +78,11 @@ SEGCTL_PRESETS = {  # method -> task -> preset; every preset of a task shares it
                            "link-wheel-realistic": "mbac-link-wheel-realistic-integral.toml",
                            "full-realistic": "mbac-full-realistic-linear.toml"},
     # and the policy reading the link angle through a complementary filter, the inverse's band x1.5, profiled
-    # with each real trial its own model (the realistic plant's regulation presets, issue 39's ninth round)
+    # with each real trial its own model (the realistic plant's regulation presets, issue 39's ninth round; on
+    # link-only the filter alone, the twelfth round's)
     "segctl-mbac-filtered": {"link-wheel-realistic": "mbac-link-wheel-realistic-filtered.toml",
-                             "full-realistic": "mbac-full-realistic-filtered.toml"},
+                             "full-realistic": "mbac-full-realistic-filtered.toml",
+                             "link-realistic": "mbac-link-memory-realistic-filtered.toml"},
 }
 EVALUATION = {"horizon": 60.0, "plant_draws": 20, "random_starts": 0}
 """The realistic tasks' evaluation of each final policy (EvaluateConfig; its plant is the task's)."""
