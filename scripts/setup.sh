@@ -12,38 +12,26 @@ pip_install() {
 # uv installs what pip would, several times faster (it unpacks and compiles bytecode in parallel); it
 # reads no pip configuration, so the wheel folders pip is told of (where torch's CPU build lies on this
 # project's machines) are passed on. Where uv cannot be had or fails, pip does the work.
-install_with_uv() {
-  local links=() folder
-  for folder in ${PIP_FIND_LINKS:-} $(.venv/bin/python -m pip config get global.find-links 2>/dev/null || true); do
-    links+=(--find-links "$folder")
-  done
-  .venv/bin/uv pip install --quiet --python .venv/bin/python --compile-bytecode "${links[@]}" "$@"
-}
 install() {
   if [ -x .venv/bin/uv ]; then
-    install_with_uv "$@" && return
+    local links=() folder
+    for folder in ${PIP_FIND_LINKS:-} $(.venv/bin/python -m pip config get global.find-links 2>/dev/null || true); do
+      links+=(--find-links "$folder")
+    done
+    .venv/bin/uv pip install --quiet --python .venv/bin/python --compile-bytecode "${links[@]}" "$@" && return
   fi
   pip_install "$@"
 }
 [ -x .venv/bin/uv ] || pip_install uv
-# The kernels (segctl/warm.py) need all of segctl but torch, the largest install: with uv, everything but torch
-# first, so that they compile while torch and the test tools install; with pip (or where uv cannot leave torch
-# out) torch too, as before.
-excluded=$(mktemp)
-trap 'rm -f "$excluded"' EXIT
-echo torch > "$excluded"
-if ! { [ -x .venv/bin/uv ] && install_with_uv --excludes "$excluded" -e .; }; then
-  install "torch==2.13.0" -e .
-fi
-.venv/bin/python -c "import segctl, numba, h5py" || { echo "setup failed" >&2; exit 1; }
+# torch 2.13.0 named exactly: on this project's machines it is a local CPU build (no download)
+install "torch==2.13.0" -e .
+.venv/bin/python -c "import segctl, torch, numba, h5py" || { echo "setup failed" >&2; exit 1; }
 # segctl's own bytecode once: where PYTHONDONTWRITEBYTECODE is set, every process (the tests start
 # hundreds) would otherwise compile its sources again
 .venv/bin/python -m compileall -q segctl
 # compile the kernels once, into numba's cache: the first command (and every parallel test worker)
-# then loads them instead of compiling (segctl/warm.py); on one core, while torch and the test tools install
+# then loads them instead of compiling (segctl/warm.py); on one core, while the test tools install
 .venv/bin/python -m segctl.warm &
 warm=$!
-# torch 2.13.0 named exactly: on this project's machines it is a local CPU build (no download)
-install "torch==2.13.0" -e ".[dev]"
-.venv/bin/python -c "import torch" || { echo "setup failed: torch did not install" >&2; exit 1; }
+install -e ".[dev]"
 wait "$warm" || { echo "setup failed: the kernels did not compile (python -m segctl.warm)" >&2; exit 1; }
