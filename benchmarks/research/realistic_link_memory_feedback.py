@@ -116,7 +116,8 @@ def main() -> None:
         config = config.model_copy(update={"input_memory": args.memory})
     for setting in args.plant:
         key, _, value = setting.partition("=")
-        config = config.model_copy(update={"plant": config.plant.model_copy(update={key: json.loads(value)})})
+        plant = type(config.plant).model_validate({**config.plant.model_dump(), key: json.loads(value)})  # checked
+        config = config.model_copy(update={"plant": plant})
     if args.link_filter:
         config = config.model_copy(update={"link_angle_filter": args.link_filter})
     added = len(config.input_memory) - 1
