@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import segctl  # noqa: F401  (first: its CPU profile is set before numpy loads; segctl/cpu_profile.py)
@@ -43,14 +44,14 @@ GAINS = ([-7.09, -0.38, -0.97], [-7.56, -0.26, -0.95], [-11.34, -0.71, -1.31],
 then a stiffer link gain with each memory gain, and the softer one with the stiffer memory gain."""
 
 
+@dataclass
 class FilteredMemoryFeedback(MemoryFeedback):
     """MemoryFeedback reading the link angle through the complementary filter of `link_angle_filter`
     (rl/kernel/link_filter.py, a_0 = alpha_0), as an RbfPolicy with that setting does."""
 
-    def __init__(self, gains: np.ndarray, poles: np.ndarray, u_max: float, weight: float, sample_time: float
-                 ) -> None:
-        self.weight, self.sample_time, self.link_angle = weight, sample_time, None
-        super().__init__(gains, poles, u_max)
+    weight: float = 0.9  # c
+    sample_time: float = 0.02
+    link_angle: float | None = field(init=False, default=None)  # a, None before the first measurement
 
     def reset(self) -> None:
         super().reset()
@@ -80,7 +81,8 @@ def minute(config: TrainAcConfig, gain: np.ndarray, draws_seed: int, reference: 
     `reference` the LQR's returns on the same draws."""
     evaluation = draws(config, draws_seed)
     policy = (FilteredMemoryFeedback(np.asarray(gain, dtype=np.float64), np.asarray(config.input_memory),
-                                     config.segway.max_input, config.link_angle_filter, config.trial.sample_time)
+                                     config.segway.max_input, weight=config.link_angle_filter,
+                                     sample_time=config.trial.sample_time)
               if config.link_angle_filter else
               MemoryFeedback(np.asarray(gain, dtype=np.float64), np.asarray(config.input_memory), config.segway.max_input))
     env, start = env_for(config, config.plant, evaluation.horizon), np.array(config.trial.start_state)
