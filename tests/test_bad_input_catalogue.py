@@ -26,16 +26,23 @@ from conftest import CONFIGS, REPO, assert_input_error, in_process, run_dirs, se
 from segctl.runs import RunLock
 
 
+# root (as in CI) writes into read-only folders through these capabilities: a command run without them
+# meets the folder's permissions as any user does
+WITHOUT_ROOT_OVERRIDES = ["setpriv", "--inh-caps=-dac_override,-dac_read_search",
+                          "--bounding-set=-dac_override,-dac_read_search", "--"]
+
+
 def cli(runs: Path, *args: object, limit_file_size: int | None = None,
-        extra_env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+        extra_env: dict[str, str] | None = None, obey_permissions: bool = False) -> subprocess.CompletedProcess:
     env = {**os.environ, "SEGCTL_RUNS_DIR": str(runs), "COLUMNS": "200", **(extra_env or {})}
+    prefix = WITHOUT_ROOT_OVERRIDES if obey_permissions and os.geteuid() == 0 else []
 
     def limit() -> None:  # a full disk, as root can still write to read-only folders
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit_file_size, limit_file_size))
 
-    return subprocess.run([sys.executable, "-m", "segctl.cli", *map(str, args)], capture_output=True, text=True,
-                          env=env, cwd=REPO, timeout=300, preexec_fn=limit if limit_file_size else None)
+    return subprocess.run([*prefix, sys.executable, "-m", "segctl.cli", *map(str, args)], capture_output=True,
+                          text=True, env=env, cwd=REPO, timeout=300, preexec_fn=limit if limit_file_size else None)
 
 
 REAL_CLI_EVERY = 8
@@ -571,13 +578,12 @@ def test_full_disk_during_a_run_marks_it_failed(store: dict[str, str], tmp_path:
     assert json.loads((run / "run.json").read_text())["status"] == "failed"
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders; the full-disk tests cover this")
 def test_read_only_runs_directory(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     (runs / "collect").mkdir(parents=True)
     os.chmod(runs / "collect", 0o555)
     try:
-        result = cli(runs, "collect", "--set", "duration=1")
+        result = cli(runs, "collect", "--set", "duration=1", obey_permissions=True)
         assert_input_error(result, "cannot create a run")
     finally:
         os.chmod(runs / "collect", 0o755)
