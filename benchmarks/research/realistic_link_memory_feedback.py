@@ -14,7 +14,8 @@ not held, and checks the best on a second set of 20 draws (seed 1). `--memory 0.
 more memories (the gains above, and a start given fewer gains, get a zero for each added one; Nelder-Mead's
 first simplex barely moves a zero, so give the search a start with every gain). `--plant 'noise_std=[0, 0, 0, 0]'`
 takes one imperfection away (the LQR's returns too), to see which one the class pays for; `--link-filter c`
-has the feedback read the link angle through the complementary filter of `link_angle_filter`. Results:
+has the feedback read the link angle through the complementary filter of `link_angle_filter`; `--gains JSON`
+rolls out those gains in place of the built-in ones. Results:
 benchmarks/results/realistic/link-memory-class-probe.txt.
 """
 
@@ -110,6 +111,8 @@ def main() -> None:
     parser.add_argument("--memory", type=float, nargs="+", help="the memories' poles (default the preset's)")
     parser.add_argument("--plant", action="append", default=[], metavar="KEY=JSON",
                         help="one of the plant's imperfections changed, e.g. 'noise_std=[0, 0, 0, 0]' (repeatable)")
+    parser.add_argument("--gains", type=json.loads, action="append", metavar="JSON",
+                        help="a gain to roll out in place of the built-in ones, e.g. '[-16.8, -0.75, -1.89]' (repeatable)")
     parser.add_argument("--link-filter", type=float, default=0.0,
                         help="c of the complementary filter the feedback reads the link angle through (0: none)")
     args = parser.parse_args()
@@ -124,7 +127,7 @@ def main() -> None:
         config = config.model_copy(update={"link_angle_filter": args.link_filter})
     added = len(config.input_memory) - 1
     searched_on = lqr_returns(config, 0)
-    for gain in GAINS:
+    for gain in args.gains or GAINS:
         show(f"gains {gain}", minute(config, np.array(gain + [0.0] * added), 0, searched_on))
     if args.search:
         def score(gain: np.ndarray) -> float:
