@@ -11,16 +11,13 @@ import pytest
 from conftest import CONFIGS, assert_input_error, in_process
 
 from segctl.config import TrainAcConfig, load_config
-from segctl.errors import InputError
 from segctl.rl.kernel.features import RbfGrid
-from segctl.rl.kernel.input_compensation import NO_COMPENSATION
 from segctl.rl.kernel.learned_model import LearnedModel
 from segctl.rl.learners.mbac import options
 from segctl.rl.learners.mbac.linear import design_plant, upright_model
 from segctl.rl.learners.mbac.linear_start import (
     centre_values,
     design_cost,
-    design_sensors,
     held_upright,
     identified_lqr,
     identified_model,
@@ -55,22 +52,14 @@ def plant():
     return learner_settings(load_config(TrainAcConfig, LINK_MEMORY, [])).plant()
 
 
-def direct_cost(gains: np.ndarray, start: np.ndarray, record, noise: np.ndarray | None = None,
-                link_filter: float = 0.0) -> float:
-    """The same rollout in plain numpy: y, the memory h (rho = 0.9), the saturated linear feedback, reading y
-    plus `noise[k]` (alpha's and alpha_dot's columns of the state's four), alpha through the filter."""
+def direct_cost(gains: np.ndarray, start: np.ndarray, record) -> float:
+    """The same rollout in plain numpy: y, the memory h (rho = 0.9), the saturated linear feedback."""
     y = np.array([wrap_angle(start[0]), start[2]])
     h = 0.0
     q = record.state_weights
     cost = 0.0
-    filtered = 0.0
-    for k in range(record.steps):
-        read = y.copy() if noise is None else y + noise[k, [0, 2]]
-        if link_filter:
-            filtered = read[0] if k == 0 else (link_filter * (filtered + record.sample_time * read[1])
-                                               + (1 - link_filter) * read[0])
-            read[0] = filtered
-        u = float(np.clip(-(gains[0] * read[0] + gains[1] * read[1] + gains[2] * h), -record.u_max, record.u_max))
+    for _ in range(record.steps):
+        u = float(np.clip(-(gains[0] * y[0] + gains[1] * y[1] + gains[2] * h), -record.u_max, record.u_max))
         h = 0.9 * h + 0.1 * u
         change = [u * B[o] + y[0] * (A - np.eye(2))[o, 0] + y[1] * (A - np.eye(2))[o, 1] for o in range(2)]
         y = np.array([wrap_angle(y[0] + change[0]), y[1] + change[1]])  # the model's sum, term by term
@@ -101,44 +90,6 @@ def test_a_model_delay_reaches_the_model_a_sample_late() -> None:
     assert delayed == pytest.approx(linear_feedback_cost(np.zeros(3), start, record, linear_model(), later, 0),
                                     rel=1e-12)
     assert delayed != pytest.approx(linear_feedback_cost(np.zeros(3), start, record, linear_model(), pushes, 0))
-
-
-def test_a_feedback_through_noisy_sensors_reads_the_model_state_plus_the_noise_and_the_filter() -> None:
-    record = plant()
-    start = np.array([-0.3, 0.0, 0.1, 0.0])
-    noise = np.random.default_rng(5).normal(0.0, 1.0, (record.steps, 4)) * [0.01, 0.01, 0.01, 0.01]
-    gains = np.array([-12.0, -3.0, -1.0])
-    for link_filter in (0.0, 0.9):
-        expected = direct_cost(gains, start, record, noise, link_filter)
-        assert linear_feedback_cost(gains, start, record, linear_model(), np.zeros(401), 0, NO_COMPENSATION, 0.0,
-                                    noise, link_filter) == pytest.approx(expected, rel=1e-12)
-    assert direct_cost(gains, start, record, noise) > direct_cost(gains, start, record)  # the noise costs
-    sensors = design_sensors(np.array([0.01, 0.0, 0.01, 0.0]), 0.9, 3, record.steps, np.random.default_rng(0))
-    assert sensors.noise.shape == (3, record.steps, 4) and not np.any(sensors.noise[:, :, [1, 3]])
-    explorations = np.zeros((3, 401))
-    assert design_cost(gains, start, record, linear_model(), explorations, sensors=sensors) == pytest.approx(np.mean([
-        direct_cost(gains, start, record, row, 0.9) for row in sensors.noise]), rel=1e-12)
-    with pytest.raises(ValueError, match="one row of 400 steps or more per exploration"):
-        design_cost(gains, start, record, linear_model(), explorations[:2], sensors=sensors)
-    with pytest.raises(ValueError, match="four finite standard deviations"):
-        design_sensors(np.array([0.01, -1.0, 0.0, 0.0]), 0.0, 1, 10, np.random.default_rng(0))
-    with pytest.raises(InputError, match="learner.linear_design_noise is for linear_start"):
-        load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml", ["learner.linear_design_noise=[0.01, 0, 0.01, 0]"])
-
-
-@pytest.mark.learning
-def test_a_design_searched_through_noisy_sensors_is_softer_on_the_link() -> None:
-    """The model has no sensors: there a stiff link gain costs nothing. Through the link sensor's noise it
-    passes the noise, times the gain, to the input: the design searched so takes a smaller link gain."""
-    record = plant()
-    start = np.array([-0.3, 0.0, 0.0, 0.0])
-    model = linear_model(-2.0, 2.0)
-    explorations = np.zeros((1, 401))
-    searched = [linear_design([np.array([-6.0, -1.0, 0.0])], start, record, model, 2, explorations,
-                              np.random.default_rng(0), sensors=sensors)
-                for sensors in (None, design_sensors(np.array([0.05, 0.0, 0.05, 0.0]), 0.0, 1, record.steps,
-                                                     np.random.default_rng(1)))]
-    assert abs(searched[1].gains[0]) < 0.8 * abs(searched[0].gains[0]), [d.gains for d in searched]
 
 
 @pytest.mark.learning

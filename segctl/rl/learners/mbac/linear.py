@@ -98,7 +98,6 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
         actor_model_cost,
         centre_values,
         design_cost,
-        design_sensors,
         identified_lqr,
         kinematic_wheel_angle,
         linear_design,
@@ -130,13 +129,11 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
         return LinearDesign(gains, -design_cost(gains, start_state, plant, model, explorations, opts.model_delay,
                                                 learner.compensation, learner.wheel_integral))
 
-    def search() -> LinearDesign:  # on the design weights and, with linear_design_noise, through noisy sensors
+    def search() -> LinearDesign:
         start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
-        sensors = (None if opts.linear_design_noise is None else design_sensors(
-            np.asarray(opts.linear_design_noise), config.link_angle_filter, len(explorations), steps, interval.rng))
         return judged(linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state,
                                     searched, model, opts.linear_restarts, explorations, interval.rng,
-                                    opts.model_delay, learner.compensation, learner.wheel_integral, sensors).gains)
+                                    opts.model_delay, learner.compensation, learner.wheel_integral).gains)
 
     design = judged(lqr) if lqr is not None else search()
     if lqr is not None and opts.linear_lqr_search:

@@ -36,7 +36,6 @@ from scipy.optimize import minimize
 from segctl.compiled import kernel
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.input_compensation import NO_COMPENSATION, compensated_input
-from segctl.rl.kernel.link_filter import filtered_link_angle
 from segctl.rl.kernel.wheel_integral import integral_input
 from segctl.rl.kernel.learned_model import LearnedModel, filter_input, model_step, model_step_work
 from segctl.rl.kernel.records import PlantRecord
@@ -49,9 +48,6 @@ from segctl.segway.reward import observe, quadratic_reward_into
 if TYPE_CHECKING:
     from segctl.rl.kernel.actor_critic import ActorCritic
 
-NO_SENSOR_NOISE = np.zeros((0, 4))
-"""`linear_feedback_cost`'s sensor noise where the feedback reads the model's state itself."""
-
 _CUT_COST = 1e3
 """What each step an imagined rollout did not run (it left the model's trust box) adds to the cost:
 more than any step's reward, so a rollout that stays in the box always beats one that does not."""
@@ -61,22 +57,15 @@ more than any step's reward, so a rollout that stays in the box always beats one
 def linear_feedback_cost(
     gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel, exploration: np.ndarray,
     delay: int = 0, compensation: np.ndarray = NO_COMPENSATION, wheel_integral: float = 0.0,
-    sensor_noise: np.ndarray = NO_SENSOR_NOISE, link_filter: float = 0.0,
 ) -> float:
     """-(return) of u_k = sat(sat(-k'(y_k, h_k)) + Delta u_k) over plant.steps in the learned model from
     `start` (Eq. 2.1.15's exploration, `exploration[k]`), plus _CUT_COST for each step not run where the
     rollout leaves the model's trust box. With `delay`, each input reaches the model that many samples
     late (mbac's `learner.model_delay`; at rest before the first); with a `compensation`, the model and the
     reward get its command of u (rl/kernel/input_compensation.py), and with a `wheel_integral` g of
-    u - g s (rl/kernel/wheel_integral.py), as in a real trial. With `sensor_noise` (one row of the four
-    state variables' noise per step) the feedback reads the model's state plus that row, and with a
-    `link_filter` c its link angle through the complementary filter (rl/kernel/link_filter.py), as a
-    policy on a plant's sensors does; the reward stays on the model's state."""
+    u - g s (rl/kernel/wheel_integral.py), as in a real trial."""
     delay_line = np.zeros(delay)
     x = start.copy()
-    sensing = sensor_noise.shape[0] > 0 or link_filter > 0.0
-    sensed = x.copy()
-    link_angle = 0.0
     work = model_step_work(plant, model)
     model_grid = model.grid
     observed = np.empty(plant.observed.shape[0])
@@ -86,16 +75,7 @@ def linear_feedback_cost(
     integrating, wheel_sum = wheel_integral != 0.0, 0.0
     cost = 0.0
     for k in range(plant.steps):
-        if sensing:
-            for i in range(4):
-                sensed[i] = x[i] + (sensor_noise[k, i] if sensor_noise.shape[0] > 0 else 0.0)
-            if link_filter > 0.0:
-                link_angle = sensed[0] if k == 0 else filtered_link_angle(
-                    link_angle, sensed[0], sensed[2], link_filter, plant.sample_time)
-                sensed[0] = link_angle
-            observe(sensed, plant.observed, observed)
-        else:
-            observe(x, plant.observed, observed)
+        observe(x, plant.observed, observed)
         drive = 0.0
         for j in range(observed.shape[0]):
             drive += gains[j] * observed[j]
@@ -114,36 +94,13 @@ def linear_feedback_cost(
     return cost
 
 
-class DesignSensors(NamedTuple):
-    """What a design's feedback reads in `linear_feedback_cost` (mbac's `linear_design_noise`): the model's
-    state plus `noise[r]` in the rollout with exploration row r, the link angle through `link_filter`."""
-    noise: np.ndarray  # (rows, steps, 4): each state variable's sensor noise, step by step
-    link_filter: float  # c of the policy's complementary filter; 0: none
-
-
-def design_sensors(noise_std: np.ndarray, link_filter: float, rows: int, steps: int,
-                   rng: np.random.Generator) -> DesignSensors:
-    """White Gaussian sensor noise of `noise_std` (one per state variable) for `rows` rollouts of `steps`."""
-    noise_std = np.asarray(noise_std, dtype=np.float64)
-    if noise_std.shape != (4,) or np.any(noise_std < 0) or not np.all(np.isfinite(noise_std)):
-        raise ValueError(f"a design's sensor noise is four finite standard deviations >= 0, not {noise_std.tolist()}")
-    return DesignSensors(rng.normal(0.0, 1.0, (rows, steps, 4)) * noise_std, float(link_filter))
-
-
 def design_cost(gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel,
                 explorations: np.ndarray, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
-                wheel_integral: float = 0.0, sensors: DesignSensors | None = None) -> float:
+                wheel_integral: float = 0.0) -> float:
     """The mean of `linear_feedback_cost` over the rows of `explorations` (the same sequences for every
-    candidate: common random numbers, so the search sees the gains' effect, not the draws'); with `sensors`,
-    each row's feedback reading the model through them (the same noise for every candidate too)."""
-    if sensors is None:
-        return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay, compensation,
-                                                   wheel_integral) for row in explorations]))
-    if sensors.noise.shape[0] != len(explorations) or sensors.noise.shape[1] < plant.steps:
-        raise ValueError(f"a design's sensor noise is one row of {plant.steps} steps or more per exploration")
-    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay, compensation, wheel_integral,
-                                               noise, sensors.link_filter)
-                          for row, noise in zip(explorations, sensors.noise)]))
+    candidate: common random numbers, so the search sees the gains' effect, not the draws')."""
+    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay, compensation, wheel_integral)
+                          for row in explorations]))
 
 
 class LinearDesign(NamedTuple):
@@ -154,11 +111,10 @@ class LinearDesign(NamedTuple):
 def linear_design(
     start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, model: LearnedModel, restarts: int,
     explorations: np.ndarray, rng: np.random.Generator, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
-    wheel_integral: float = 0.0, sensors: DesignSensors | None = None,
+    wheel_integral: float = 0.0,
 ) -> LinearDesign:
-    """The best gains by `design_cost` (over the rows of `explorations`, through `sensors` where given) found by
-    Nelder-Mead from each of `start_gains` and from `restarts` random scalings of the first (each gain times
-    exp(N(0, 1)))."""
+    """The best gains by `design_cost` (over the rows of `explorations`) found by Nelder-Mead from each of
+    `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1)))."""
     size = plant.observed.shape[0] + plant.memory_poles.shape[0]
     if not start_gains or any(np.shape(gains) != (size,) for gains in start_gains):
         raise ValueError(f"linear_design needs starts of one gain per observed variable and memory ({size})")
@@ -167,7 +123,7 @@ def linear_design(
     first = np.asarray(start_gains[0], dtype=np.float64)
     starts = [np.asarray(g, dtype=np.float64) for g in start_gains]
     starts += [first * np.exp(rng.normal(0.0, 1.0, size)) for _ in range(restarts)]
-    arguments = (start, plant, model, explorations, delay, compensation, wheel_integral, sensors)
+    arguments = (start, plant, model, explorations, delay, compensation, wheel_integral)
     best_gains, best_cost = first, design_cost(first, *arguments)
     for gains in starts:
         found = minimize(design_cost, gains, args=arguments, method="Nelder-Mead",

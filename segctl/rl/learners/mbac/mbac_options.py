@@ -105,14 +105,6 @@ class MbacOptions(StrictModel):
         "reward barely weighs may get a small gain; on a plant the link angle's offsets, times the link's gain "
         "over that one, park the wheel off zero")
 
-    linear_design_noise: list[Annotated[float, Field(ge=0, le=10)]] | None = Field(
-        None, min_length=4, max_length=4, description="standard deviations of the sensors' noise on alpha, beta, "
-        "alpha_dot and beta_dot (as their data sheet gives them) that linear_start's designs are searched with: "
-        "the design's feedback reads the model's state through that white noise and the policy's "
-        "link_angle_filter (common random numbers for every candidate). Which design the actor takes is still "
-        "judged without it. Why: in a model without sensors a stiff gain costs nothing, on a plant it passes the "
-        "sensor's noise, times the gain, to the motor; default none")
-
     linear_lqr: bool = Field(False, description="until a linear_start design has held in a real trial, the design is "
                              "the LQR of a linear model identified by least squares on the real transitions near the "
                              "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
