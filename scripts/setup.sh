@@ -30,8 +30,16 @@ install "torch==2.13.0" -e .
 # hundreds) would otherwise compile its sources again
 .venv/bin/python -m compileall -q segctl
 # compile the kernels once, into numba's cache: the first command (and every parallel test worker)
-# then loads them instead of compiling (segctl/warm.py); on one core, while the test tools install
+# then loads them instead of compiling (segctl/warm.py); on one core, while the test tools install.
+# SEGCTL_WARM_PROFILES names further CPU profiles (segctl/cpu_profile.py) to compile for meanwhile, on
+# the core the install leaves idle (CI's second pass runs under x86-64-v2)
 .venv/bin/python -m segctl.warm &
-warm=$!
+warms=("$!")
+for profile in ${SEGCTL_WARM_PROFILES:-}; do
+  SEGCTL_CPU_PROFILE="$profile" .venv/bin/python -m segctl.warm >/dev/null &
+  warms+=("$!")
+done
 install -e ".[dev]"
-wait "$warm" || { echo "setup failed: the kernels did not compile (python -m segctl.warm)" >&2; exit 1; }
+for warm in "${warms[@]}"; do
+  wait "$warm" || { echo "setup failed: the kernels did not compile (python -m segctl.warm)" >&2; exit 1; }
+done

@@ -19,10 +19,10 @@ from segctl.threads import fix_library_threads
 __version__ = "0.1.0"
 
 # before torch, numpy or numba load in any segctl process: the CPU profile, the thread settings, and
-# where numba keeps the kernels (a folder per version of their sources: segctl/kernel_cache.py)
+# where numba keeps the kernels (a folder per version of their sources and profile: segctl/kernel_cache.py)
 CPU_PROFILE = cpu_profile.apply()
 fix_library_threads()
-KERNEL_CACHE = kernel_cache.apply()
+KERNEL_CACHE = kernel_cache.apply(CPU_PROFILE)
 
 ENV_ID = "segctl/Segway-v1"
 """The observation is the observed variables; `segctl/Segway-v0` gives the full state (segway/env.py)."""

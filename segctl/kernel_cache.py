@@ -6,8 +6,11 @@ documented limitation): after an edit, or a `git pull`, of rl/kernel/updates.py 
 load from the cache as compiled against the old updates, and a run would compute with yesterday's
 equations without a word. So before numba loads, segctl points NUMBA_CACHE_DIR at a folder named by a
 hash of every source its kernels can reach (segway/, rl/, sae/ and compiled.py): a change there
-compiles afresh, a change elsewhere (the command line, the run store, the report) does not. A
-NUMBA_CACHE_DIR set by the user wins; where no cache folder can be made, numba's default stays.
+compiles afresh, a change elsewhere (the command line, the run store, the report) does not. The folder
+is named by the CPU profile too (segctl/cpu_profile.py): numba keeps every CPU's entries for a function in
+one index file, which two processes compiling for two profiles at once (CI's set-up) would each rewrite,
+one losing the other's kernels. A NUMBA_CACHE_DIR set by the user wins; where no cache folder can be
+made, numba's default stays.
 """
 
 from __future__ import annotations
@@ -19,9 +22,9 @@ from pathlib import Path
 
 KERNEL_SOURCES = ("segway", "rl", "sae", "compiled.py")
 """What compiled code can reach, relative to the package: the science packages and the decorator."""
-KEPT_VERSIONS = 4
-"""Kernel folders kept (the newest by use): older code's kernels go (numba tolerates a cache that
-disappears under a running process: it compiles again)."""
+KEPT_VERSIONS = 8
+"""Kernel folders kept (the newest by use; a version of the code has one per CPU profile used): older
+code's kernels go (numba tolerates a cache that disappears under a running process: it compiles again)."""
 
 
 def sources_digest(package: Path) -> str:
@@ -44,10 +47,10 @@ def cache_root() -> Path:
     return Path(base) / "segctl" / "kernels"
 
 
-def version_folder() -> Path | None:
-    """This code's kernel folder, made and marked as the newest in use, the oldest beyond
-    KEPT_VERSIONS removed; None where it cannot be made (a read-only home)."""
-    folder = cache_root() / sources_digest(Path(__file__).resolve().parent)
+def version_folder(profile: str) -> Path | None:
+    """This code's kernel folder for the CPU profile, made and marked as the newest in use, the oldest
+    beyond KEPT_VERSIONS removed; None where it cannot be made (a read-only home)."""
+    folder = cache_root() / f"{sources_digest(Path(__file__).resolve().parent)}-{profile}"
     try:
         folder.mkdir(parents=True, exist_ok=True)
         os.utime(folder)
@@ -57,11 +60,12 @@ def version_folder() -> Path | None:
     return folder
 
 
-def apply() -> str | None:
-    """Point numba at this code's kernel folder (unless the user set NUMBA_CACHE_DIR); the folder, or None."""
+def apply(profile: str) -> str | None:
+    """Point numba at this code's kernel folder for the CPU profile (unless the user set NUMBA_CACHE_DIR);
+    the folder, or None."""
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
-    folder = version_folder()
+    folder = version_folder(profile)
     if folder is None:  # numba's own default (beside the sources) stays
         return None
     os.environ["NUMBA_CACHE_DIR"] = str(folder)

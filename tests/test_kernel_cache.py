@@ -11,6 +11,7 @@ from pathlib import Path
 
 from conftest import REPO
 
+from segctl.cpu_profile import default_profile
 from segctl.kernel_cache import KEPT_VERSIONS, sources_digest, version_folder
 
 
@@ -33,9 +34,14 @@ def test_the_folder_changes_with_a_callee_and_not_with_the_command_line(tmp_path
 
 def test_a_process_uses_its_version_folder_unless_the_user_named_one(tmp_path: Path) -> None:
     show = [sys.executable, "-c", "import os, segctl; print(os.environ['NUMBA_CACHE_DIR'])"]
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "SEGCTL_CPU_PROFILE")}
+    version = sources_digest(REPO / "segctl")
     chosen = subprocess.run(show, cwd=REPO, capture_output=True, text=True, env={**env, "XDG_CACHE_HOME": str(tmp_path)})
-    assert chosen.stdout.strip() == str(tmp_path / "segctl" / "kernels" / sources_digest(REPO / "segctl"))
+    assert chosen.stdout.strip() == str(tmp_path / "segctl" / "kernels" / f"{version}-{default_profile()}")
+    # another CPU profile, another folder: two profiles compiling at once never rewrite each other's index
+    other = subprocess.run(show, cwd=REPO, capture_output=True, text=True,
+                           env={**env, "XDG_CACHE_HOME": str(tmp_path), "SEGCTL_CPU_PROFILE": "native"})
+    assert other.stdout.strip() == str(tmp_path / "segctl" / "kernels" / f"{version}-native")
     mine = subprocess.run(show, cwd=REPO, capture_output=True, text=True, env={**env, "NUMBA_CACHE_DIR": str(tmp_path / "x")})
     assert mine.stdout.strip() == str(tmp_path / "x")
 
@@ -47,7 +53,7 @@ def test_only_the_newest_versions_are_kept(tmp_path: Path, monkeypatch) -> None:
         old.mkdir(parents=True)
         os.utime(old, (1_000_000 + age, 1_000_000 + age))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    folder = version_folder()
+    folder = version_folder("native")
     kept = sorted(p.name for p in root.iterdir())
     assert folder.name in kept and len(kept) == KEPT_VERSIONS
     assert "old0" not in kept and "old1" not in kept and "old2" not in kept  # the least recently used went
