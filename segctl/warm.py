@@ -13,6 +13,7 @@ policies `evaluate` uses.
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -75,6 +76,12 @@ def warm_kernels(configs: Path) -> dict[str, float]:
 
 
 def main() -> None:
+    from segctl import cpu_profile
+
+    problem = cpu_profile.profile_problem(cpu_profile.chosen_profile())
+    if problem:  # as the CLI refuses: the kernels would be the host's, filed under the profile's name
+        print(f"error: {problem}", file=sys.stderr)
+        sys.exit(2)
     repo = Path(__file__).resolve().parents[1]
     started = time.perf_counter()
     seconds = warm_kernels(repo / "configs")

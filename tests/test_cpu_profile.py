@@ -35,6 +35,9 @@ def test_an_unknown_profile_is_refused_before_any_command() -> None:
     done = subprocess.run([sys.executable, "-m", "segctl.cli", "runs", "list"], cwd=REPO, env=env,
                           capture_output=True, text=True)
     assert done.returncode == 2 and "SEGCTL_CPU_PROFILE='pentium' is not a CPU profile" in done.stderr
+    # and before compiling kernels for it (scripts/setup.sh's SEGCTL_WARM_PROFILES)
+    warm = subprocess.run([sys.executable, "-m", "segctl.warm"], cwd=REPO, env=env, capture_output=True, text=True)
+    assert warm.returncode == 2 and "SEGCTL_CPU_PROFILE='pentium' is not a CPU profile" in warm.stderr
 
 
 def test_run_json_records_the_cpu_profile(runs_dir) -> None:
