@@ -38,12 +38,12 @@ A = np.array([[1.0, 0.02], [0.5, 1.0]])
 B = np.array([0.0, -0.1])
 
 
-def linear_model(low: float = -1e9, high: float = 1e9, b: np.ndarray = B) -> LearnedModel:
+def linear_model(low: float = -1e9, high: float = 1e9) -> LearnedModel:
     """A learned model whose linear part is A, b and whose RBF part is zero: y+ = A y + b u."""
     grid = RbfGrid.build([-1.0, -1.0], [1.0, 1.0], [3, 3], [0.5, 0.5], [3, 3])
     weights = np.zeros((1 + 2 + grid.size, 2, 2))
     weights[1:3, :, 0] = (A - np.eye(2)).T  # psi = (1, y, RBFs): W_0[1 + j, o] = (A - I)[o, j]
-    weights[0, :, 1] = b  # the input's constant term
+    weights[0, :, 1] = B  # the input's constant term
     return LearnedModel(weights, grid.record(), np.full(2, low), np.full(2, high), np.zeros(0), np.zeros(0),
                         np.zeros((0, 2)))
 
@@ -90,24 +90,6 @@ def test_a_model_delay_reaches_the_model_a_sample_late() -> None:
     assert delayed == pytest.approx(linear_feedback_cost(np.zeros(3), start, record, linear_model(), later, 0),
                                     rel=1e-12)
     assert delayed != pytest.approx(linear_feedback_cost(np.zeros(3), start, record, linear_model(), pushes, 0))
-
-
-def test_an_input_scale_moves_the_model_by_that_multiple_of_the_input() -> None:
-    """The model moved by u / 2 is the model whose b is b / 2 (a power of two: the same sums, bit for bit);
-    the reward still weighs the u commanded."""
-    record = plant()
-    start = np.array([-0.2, 0.0, 0.0, 0.0])
-    gains, pushes = np.array([-9.0, -0.5, -1.0]), np.random.default_rng(4).normal(0, 0.5, record.steps + 1)
-    weaker = linear_feedback_cost(gains, start, record, linear_model(), pushes, 1, input_scale=0.5)
-    assert weaker == linear_feedback_cost(gains, start, record, linear_model(b=0.5 * B), pushes, 1)
-    assert weaker != pytest.approx(linear_feedback_cost(gains, start, record, linear_model(), pushes, 1))
-    stronger = linear_feedback_cost(gains, start, record, linear_model(), pushes, 1, input_scale=2.0)
-    assert stronger == linear_feedback_cost(gains, start, record, linear_model(b=2.0 * B), pushes, 1)
-    both = design_cost(gains, start, record, linear_model(), pushes[None], 1, input_scales=(0.5, 2.0))
-    assert both == pytest.approx((weaker + stronger) / 2, rel=1e-15)
-    with pytest.raises(ValueError, match="positive input scales"):
-        linear_design([gains], start, record, linear_model(), 0, pushes[None], np.random.default_rng(0),
-                      input_scales=(0.0,))
 
 
 @pytest.mark.learning
@@ -296,9 +278,8 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_test="greedy"')
     assert_input_error(result, "learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
-                               "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost, "
-                               "learner.linear_design_weights and learner.linear_design_input_scales are for "
-                               "linear_start")
+                               "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost and "
+                               "learner.linear_design_weights are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel-linear.toml", "--set",
                         'learner.identified_wheel_angle="kinematic"', "--set", "learner.linear_lqr=true")
     assert_input_error(result, "learner.identified_wheel_angle = 'kinematic' is the identified model's column for "
@@ -307,10 +288,9 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
                         'learner.identified_wheel_angle="kinematic"', "--set", "learner.linear_lqr=false")
     assert_input_error(result, "with learner.linear_lqr or learner.wheel_integral")
     for override in ('learner.linear_centres="linear"', 'learner.linear_policy="untested"', "learner.linear_lqr=true",
-                     "learner.linear_confirm_cost=2", "learner.linear_design_weights=[1,1,1]",
-                     "learner.linear_design_input_scales=[0.8,1.25]"):
+                     "learner.linear_confirm_cost=2", "learner.linear_design_weights=[1,1,1]"):
         result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set", override)
-        assert_input_error(result, "learner.linear_design_input_scales are for linear_start")
+        assert_input_error(result, "learner.linear_design_weights are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", "learner.linear_lqr=false",
                         "--set", 'learner.identified_wheel_angle="fitted"', "--set", "learner.linear_lqr_search=true")
     assert_input_error(result, "learner.linear_lqr_search weighs a searched design against the identified LQR: set "

@@ -56,16 +56,14 @@ more than any step's reward, so a rollout that stays in the box always beats one
 @kernel
 def linear_feedback_cost(
     gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel, exploration: np.ndarray,
-    delay: int = 0, compensation: np.ndarray = NO_COMPENSATION, wheel_integral: float = 0.0, input_scale: float = 1.0,
+    delay: int = 0, compensation: np.ndarray = NO_COMPENSATION, wheel_integral: float = 0.0,
 ) -> float:
     """-(return) of u_k = sat(sat(-k'(y_k, h_k)) + Delta u_k) over plant.steps in the learned model from
     `start` (Eq. 2.1.15's exploration, `exploration[k]`), plus _CUT_COST for each step not run where the
     rollout leaves the model's trust box. With `delay`, each input reaches the model that many samples
     late (mbac's `learner.model_delay`; at rest before the first); with a `compensation`, the model and the
     reward get its command of u (rl/kernel/input_compensation.py), and with a `wheel_integral` g of
-    u - g s (rl/kernel/wheel_integral.py), as in a real trial. With an `input_scale`, the model is moved by
-    that multiple of each input (a motor stronger or weaker than the one the model learned; the reward
-    still weighs the input commanded)."""
+    u - g s (rl/kernel/wheel_integral.py), as in a real trial."""
     delay_line = np.zeros(delay)
     x = start.copy()
     work = model_step_work(plant, model)
@@ -90,7 +88,7 @@ def linear_feedback_cost(
         if integrating:
             wheel_sum += x[3]
         acting = applied_input(command, k, delay_line, 0.0, plant.u_max) if delay > 0 else command
-        if not model_step(x, input_scale * acting, plant, model, model_grid, work):
+        if not model_step(x, acting, plant, model, model_grid, work):
             return cost + _CUT_COST * (plant.steps - k)
         cost -= quadratic_reward_into(x, command, plant.observed, plant.state_weights, plant.input_weight, scratch)
     return cost
@@ -98,12 +96,11 @@ def linear_feedback_cost(
 
 def design_cost(gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel,
                 explorations: np.ndarray, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
-                wheel_integral: float = 0.0, input_scales: tuple[float, ...] = (1.0,)) -> float:
+                wheel_integral: float = 0.0) -> float:
     """The mean of `linear_feedback_cost` over the rows of `explorations` (the same sequences for every
-    candidate: common random numbers, so the search sees the gains' effect, not the draws') and over the
-    model moved by each of `input_scales` times the input (a design robust to the motor's spread)."""
-    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay, compensation, wheel_integral,
-                                               scale) for row in explorations for scale in input_scales]))
+    candidate: common random numbers, so the search sees the gains' effect, not the draws')."""
+    return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay, compensation, wheel_integral)
+                          for row in explorations]))
 
 
 class LinearDesign(NamedTuple):
@@ -114,11 +111,10 @@ class LinearDesign(NamedTuple):
 def linear_design(
     start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, model: LearnedModel, restarts: int,
     explorations: np.ndarray, rng: np.random.Generator, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
-    wheel_integral: float = 0.0, input_scales: tuple[float, ...] = (1.0,),
+    wheel_integral: float = 0.0,
 ) -> LinearDesign:
-    """The best gains by `design_cost` (over the rows of `explorations` and the `input_scales`) found by
-    Nelder-Mead from each of `start_gains` and from `restarts` random scalings of the first (each gain
-    times exp(N(0, 1)))."""
+    """The best gains by `design_cost` (over the rows of `explorations`) found by Nelder-Mead from each of
+    `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1)))."""
     size = plant.observed.shape[0] + plant.memory_poles.shape[0]
     if not start_gains or any(np.shape(gains) != (size,) for gains in start_gains):
         raise ValueError(f"linear_design needs starts of one gain per observed variable and memory ({size})")
@@ -127,9 +123,7 @@ def linear_design(
     first = np.asarray(start_gains[0], dtype=np.float64)
     starts = [np.asarray(g, dtype=np.float64) for g in start_gains]
     starts += [first * np.exp(rng.normal(0.0, 1.0, size)) for _ in range(restarts)]
-    if not input_scales or min(input_scales) <= 0:
-        raise ValueError(f"linear_design needs positive input scales, got {list(input_scales)}")
-    arguments = (start, plant, model, explorations, delay, compensation, wheel_integral, tuple(input_scales))
+    arguments = (start, plant, model, explorations, delay, compensation, wheel_integral)
     best_gains, best_cost = first, design_cost(first, *arguments)
     for gains in starts:
         found = minimize(design_cost, gains, args=arguments, method="Nelder-Mead",

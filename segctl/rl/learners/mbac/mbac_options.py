@@ -105,13 +105,6 @@ class MbacOptions(StrictModel):
         "reward barely weighs may get a small gain; on a plant the link angle's offsets, times the link's gain "
         "over that one, park the wheel off zero")
 
-    linear_design_input_scales: list[Annotated[float, Field(gt=0, le=10)]] = Field(
-        [1.0], min_length=1, max_length=8, description="linear_start's designs are searched on the mean return "
-        "of the model moved by each of these multiples of the input (a motor weaker or stronger than the one it "
-        "learned): a design with a gain margin. Which design the actor and the policy take is still judged on "
-        "the model as it is. Why: a realistic plant's parameters differ from draw to draw, and a design at the "
-        "edge of holding in the one model loses the draws beyond it")
-
     linear_lqr: bool = Field(False, description="until a linear_start design has held in a real trial, the design is "
                              "the LQR of a linear model identified by least squares on the real transitions near the "
                              "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
