@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import h5py
@@ -14,7 +15,9 @@ from segctl.config import TrainAcConfig, load_config, plant_file_overrides
 from segctl.rl.policies.policy import ObserverLqrPolicy, Trajectory, env_for, rollout
 from segctl.segway.plant import PlantConfig
 
-from conftest import CONFIGS, in_process, run_dirs
+from conftest import CONFIGS, REPO, in_process, run_dirs
+
+sys.path.insert(0, str(REPO))  # benchmarks/, as the scripts are run from the repository
 
 REALISTIC = CONFIGS / "plant-realistic.toml"
 
@@ -87,6 +90,17 @@ def test_evaluate_over_a_minute_on_drawn_plants(runs_dir: Path) -> None:
         assert handle["lqr/states"].shape == (2, 3001, 4)  # the first draw's rollouts, a minute each
     refused = in_process(runs_dir, "evaluate", "latest", "--plant", CONFIGS / "ac-link.toml")
     assert refused.returncode == 2 and "has no [plant] table" in refused.stderr
+    # the results files' summary over seeds, one line per seed (benchmarks/summarise_evaluations.py)
+    from benchmarks.summarise_evaluations import figure_line, groups, per_seed_line
+
+    from segctl.stats import describe
+
+    ((record,),) = groups(runs_dir).values()
+    first = json.loads((run_dirs(runs_dir, "train-ac")[0] / "summary.json").read_text())["first_balanced_trial"]
+    assert per_seed_line(record) == (f"{record['seed']} {'never' if first is None else first} 0.0 "
+                                     f"{round(summary['median_return_ratio'], 3)} "
+                                     f"{round(summary['policy_drift_wheel_rate'], 3)} -")  # ac-link: no design
+    assert figure_line("first_balanced_trial", describe([3.0]), 2).endswith("(1 of 2 seeds balanced)")
 
 
 def test_the_reference_return_on_an_imperfect_plant_is_the_observer_lqrs() -> None:
