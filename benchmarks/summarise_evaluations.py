@@ -60,6 +60,8 @@ def per_seed_line(record: dict) -> str:
 
 def figure_line(figure: str, stats: dict, seeds: int) -> str:
     """A figure's median, IQM and CI over seeds; the first balanced trial says how many of `seeds` had one."""
+    if not stats["n"]:
+        return f"{figure}: none (0 of {seeds} seeds)"
     line = f"{figure}: median {stats['median']:.4g}, IQM {stats['iqm']:.4g}, 95 % CI of the IQM {stats['iqm_ci95']}"
     if figure == "first_balanced_trial" and stats["n"] < seeds:
         line += f" ({stats['n']} of {seeds} seeds balanced)"
@@ -107,7 +109,7 @@ def main() -> None:
         print(f"{len(records)} seeds, horizon {row['horizon']}:")
         for figure in (*FIGURES, "first_balanced_trial"):
             d = row[figure]
-            if d["n"]:
+            if d["n"] or figure == "first_balanced_trial":  # no seed balanced: say so, not nothing
                 print("  " + figure_line(figure, d, len(records)))
         if args.per_seed:
             print("  per seed: seed, first balanced, held, median return ratio, wheel rate, confirmed design")

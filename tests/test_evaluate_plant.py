@@ -101,6 +101,7 @@ def test_evaluate_over_a_minute_on_drawn_plants(runs_dir: Path) -> None:
                                      f"{round(summary['median_return_ratio'], 3)} "
                                      f"{round(summary['policy_drift_wheel_rate'], 3)} -")  # ac-link: no design
     assert figure_line("first_balanced_trial", describe([3.0]), 2).endswith("(1 of 2 seeds balanced)")
+    assert figure_line("first_balanced_trial", describe([]), 2) == "first_balanced_trial: none (0 of 2 seeds)"
 
 
 def test_the_reference_return_on_an_imperfect_plant_is_the_observer_lqrs() -> None:
