@@ -81,7 +81,8 @@ def groups(store: Path) -> dict[str, list[dict]]:
         training = {k: v for k, v in read(trained / "config.json").items() if k not in IGNORED}
         evaluation = {k: v for k, v in read(run / "config.json").items() if k != "seed"}
         key = json.dumps({"training": training, "evaluation": evaluation}, sort_keys=True)
-        record = {figure: read(summary).get(figure) for figure in FIGURES}
+        figures = read(summary)
+        record = {figure: figures.get(figure) for figure in FIGURES}
         record["first_balanced_trial"] = read(trained / "summary.json").get("first_balanced_trial")
         record["seed"] = int(read(trained / "run.json")["seed"])
         record["design"] = confirmed_design(trained)
