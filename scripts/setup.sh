@@ -35,7 +35,9 @@ install "torch==2.13.0" -e .
 # the core the install leaves idle (CI's second pass runs under x86-64-v2)
 .venv/bin/python -m segctl.warm &
 warms=("$!")
+first=$(.venv/bin/python -c "import segctl; print(segctl.CPU_PROFILE)")
 for profile in ${SEGCTL_WARM_PROFILES:-}; do
+  [ "$profile" = "$first" ] && continue  # the warm above compiles it: two into one folder race on numba's index
   SEGCTL_CPU_PROFILE="$profile" .venv/bin/python -m segctl.warm >/dev/null &
   warms+=("$!")
 done
