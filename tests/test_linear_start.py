@@ -14,7 +14,7 @@ from segctl.config import TrainAcConfig, load_config
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.learned_model import LearnedModel
 from segctl.rl.learners.mbac import options
-from segctl.rl.learners.mbac.linear import bootstrap_models, design_plant, upright_model
+from segctl.rl.learners.mbac.linear import design_plant, upright_model
 from segctl.rl.learners.mbac.linear_start import (
     centre_values,
     design_cost,
@@ -99,17 +99,17 @@ def test_the_design_finds_a_feedback_that_balances_the_model() -> None:
     model = linear_model(-2.0, 2.0)
     weak = np.array([-6.0, -1.0, 0.0])
     explorations = np.vstack([np.zeros(401), np.random.default_rng(1).normal(0, 0.5, (2, 401))])
-    design = linear_design([weak], start, record, [model], 2, explorations, np.random.default_rng(0))
+    design = linear_design([weak], start, record, model, 2, explorations, np.random.default_rng(0))
     costs = [linear_feedback_cost(design.gains, start, record, model, row) for row in explorations]
     assert -design.model_return == pytest.approx(np.mean(costs)) and costs[1] != costs[0]  # the noise counts
-    assert -design.model_return < design_cost(weak, start, record, [model], explorations)
+    assert -design.model_return < design_cost(weak, start, record, model, explorations)
     assert max(costs) < 1e3  # it never leaves the box
-    again = linear_design([weak], start, record, [model], 2, explorations, np.random.default_rng(0))
+    again = linear_design([weak], start, record, model, 2, explorations, np.random.default_rng(0))
     np.testing.assert_array_equal(design.gains, again.gains)
     with pytest.raises(ValueError, match="one gain per observed variable and memory"):
-        linear_design([np.zeros(2)], start, record, [model], 0, explorations, np.random.default_rng(0))
+        linear_design([np.zeros(2)], start, record, model, 0, explorations, np.random.default_rng(0))
     with pytest.raises(ValueError, match="exploration sequences of 400 steps"):
-        linear_design([weak], start, record, [model], 0, np.zeros((1, 10)), np.random.default_rng(0))
+        linear_design([weak], start, record, model, 0, np.zeros((1, 10)), np.random.default_rng(0))
 
 
 def test_the_centre_values_follow_the_actors_order() -> None:
@@ -259,7 +259,7 @@ def test_the_upright_model_is_fitted_on_the_upright_transitions_only() -> None:
     store = {"mbac_upright_gram": np.zeros((10, 10)), "mbac_upright_cross": np.zeros((10, 2))}
     model = linear_model(-3.0, 3.0)
     opts = options(config)
-    fitted = upright_model(store, model, rows, targets, observations, opts, 1)
+    fitted = upright_model(store, model, rows, targets, observations, opts)
     m = fitted.weights.shape[0]
     assert fitted.weights.shape == (5, 2, 2) and m * 2 == 10
     predicted = rows[:, :m] @ fitted.weights[:, :, 0] + rows[:, m:] @ fitted.weights[:, :, 1]
@@ -268,48 +268,9 @@ def test_the_upright_model_is_fitted_on_the_upright_transitions_only() -> None:
     assert list(fitted.low) == [-0.4, -3.0] and list(fitted.high) == [0.4, 3.0]  # trusted only upright
 
 
-def test_the_design_models_refit_the_upright_model_on_bootstrapped_trials() -> None:
-    config = load_config(TrainAcConfig, LINK_MEMORY, ["learner.linear_design_models=8"])
-    opts, model = options(config), linear_model(-3.0, 3.0)
-    rng = np.random.default_rng(6)
-    observations = np.column_stack([rng.uniform(-0.3, 0.3, 201), rng.uniform(-3.0, 3.0, 201)])  # all upright
-    laws = [rng.normal(size=(10, 2)), rng.normal(size=(10, 2))]
-    trial_rows = [rng.normal(size=(200, 10)), rng.normal(size=(200, 10))]
-
-    def store_of(trials: list[tuple[np.ndarray, np.ndarray]]) -> tuple[dict[str, np.ndarray], object]:
-        store = {"mbac_upright_gram": np.zeros((10, 10)), "mbac_upright_cross": np.zeros((10, 2)),
-                 "mbac_upright_trial_gram": np.zeros((4, 10, 10)), "mbac_upright_trial_cross": np.zeros((4, 10, 2))}
-        for trial, (rows, targets) in enumerate(trials, start=1):
-            fitted = upright_model(store, model, rows, targets, observations, opts, trial)
-        return store, fitted
-
-    def predicted(fit: object, rows: np.ndarray) -> np.ndarray:
-        m = fit.weights.shape[0]
-        return rows[:, :m] @ fit.weights[:, :, 0] + rows[:, m:] @ fit.weights[:, :, 1]
-
-    one_store, one_fit = store_of([(trial_rows[0], trial_rows[0] @ laws[0])])
-    assert bootstrap_models(one_store, one_fit, opts, rng) == [one_fit]  # one trial: its refits are all the fit
-    same_store, same_fit = store_of([(trial_rows[0], trial_rows[0] @ laws[0])] * 2)
-    for refit in bootstrap_models(same_store, same_fit, opts, rng):  # the weights sum to n: the same fit
-        np.testing.assert_allclose(refit.weights, same_fit.weights, atol=1e-9)
-    two_store, two_fit = store_of([(rows, rows @ law) for rows, law in zip(trial_rows, laws)])
-    np.testing.assert_allclose(two_store["mbac_upright_trial_gram"][1], trial_rows[1].T @ trial_rows[1])
-    assert not np.any(two_store["mbac_upright_trial_gram"][2:])
-    refits = bootstrap_models(two_store, two_fit, opts, rng)
-    assert len(refits) == 8
-    errors = [np.abs(predicted(refit, trial_rows[0]) - trial_rows[0] @ laws[0]).mean() for refit in refits]
-    fitted_error = np.abs(predicted(two_fit, trial_rows[0]) - trial_rows[0] @ laws[0]).mean()
-    assert len({round(e, 6) for e in errors}) == 8  # drawn afresh: eight different weightings
-    assert min(errors) < fitted_error < max(errors)  # some weigh the first trial's law more, some less
-    assert all(np.array_equal(refit.low, two_fit.low) for refit in refits)  # trusted where the fit is
-
-
 def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.linear_start=false")
     assert_input_error(result, "learner.linear_upright is for linear_start")
-    result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.linear_upright=0",
-                        "--set", "learner.linear_design_models=4")
-    assert_input_error(result, "learner.linear_design_models refits the upright model (learner.linear_upright)")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", 'features.ranges="auto"')
     assert_input_error(result, "learner.linear_start designs a feedback of the observed variables")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.actor_average=0.01")

@@ -140,10 +140,6 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
                 **({"mbac_linear_lqr_tests": (1,)} if options(config).linear_lqr_patience else {}),
                 **({"mbac_upright_gram": (columns, columns), "mbac_upright_cross": (columns, dims)}
                    if options(config).linear_upright else {}),
-                # with linear_design_models: each real trial's own upright statistics, for the bootstrap refits
-                **({"mbac_upright_trial_gram": (config.trials, columns, columns),
-                    "mbac_upright_trial_cross": (config.trials, columns, dims)}
-                   if options(config).linear_design_models else {}),
                 }
                if options(config).linear_start else {}),
             # with linear_lqr or wheel_integral: the least-squares statistics of the identified linear model
@@ -197,9 +193,6 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
     if opts.linear_upright and (not opts.linear_start or config.observed[0] != "alpha"):
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
-    if opts.linear_design_models and not opts.linear_upright:
-        raise ValueError("learner.linear_design_models refits the upright model (learner.linear_upright) on "
-                         "bootstrapped trials: set learner.linear_upright above 0")
     if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold
                                   or opts.linear_centres != "saturated" or opts.linear_policy != "tested"
                                   or opts.linear_lqr or opts.linear_confirm_cost
@@ -251,10 +244,7 @@ def memory(config: TrainAcConfig) -> list[Need]:
     rows, dims = model_size(config)
     steps = int(round(config.trial.duration / config.trial.sample_time))
     return [Need("learner.model_counts (mbac's least squares)", (3.0 * 4 * rows * rows + 2 * steps * 2 * rows) * FLOAT,
-                 f"{2 * rows:.3g} least-squares columns")] + (
-        [Need("learner.linear_design_models (each trial's upright statistics)",
-              config.trials * 4.0 * rows * rows * FLOAT, f"{config.trials} trials of {2 * rows:.3g} columns")]
-        if options(config).linear_design_models else [])
+                 f"{2 * rows:.3g} least-squares columns")]
 
 
 def refit(
@@ -385,8 +375,7 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
         if opts.actor_average:
             average_actor(store["policy_actor"], learner.actor, store["mbac_averaged"], opts.actor_average)
     if opts.linear_start:
-        design_model = (upright_model(store, model, rows, targets, observations, opts, interval.trials_done)
-                        if opts.linear_upright else model)
+        design_model = upright_model(store, model, rows, targets, observations, opts) if opts.linear_upright else model
         metrics.update(start_linear(interval, design_model, start_state, opts))
         metrics.update(choose_policy(interval, design_model, start_state))
     metrics.update({"imagined_trials": opts.imagined_trials, "imagined_steps": imagined_steps,

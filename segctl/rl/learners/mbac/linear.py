@@ -13,12 +13,10 @@ if TYPE_CHECKING:
     from segctl.rl.learners.mbac.mbac_options import MbacOptions
 
 
-def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, observations: Any, opts: MbacOptions,
-                  trial: int) -> Any:
+def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, observations: Any, opts: MbacOptions) -> Any:
     """`linear_upright`: mbac's model refitted on the transitions with |alpha| < linear_upright only (kept as
     their own least-squares statistics), trusted only there. Why: in the full fit the falls, most of
-    the data, pull the linear part away from the upright, where a design must be right. With
-    `linear_design_models`, real trial number `trial`'s own statistics are kept as well."""
+    the data, pull the linear part away from the upright, where a design must be right."""
     import numpy as np
 
     from segctl.rl.kernel.learned_model import accumulate, least_squares_weights
@@ -26,39 +24,12 @@ def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, ob
 
     near = np.abs(observations[:-1, 0]) < opts.linear_upright
     accumulate(store["mbac_upright_gram"], store["mbac_upright_cross"], rows[near], targets[near])
-    if opts.linear_design_models:
-        accumulate(store["mbac_upright_trial_gram"][trial - 1], store["mbac_upright_trial_cross"][trial - 1],
-                   rows[near], targets[near])
     with single_blas_thread():
         weights = least_squares_weights(store["mbac_upright_gram"], store["mbac_upright_cross"], opts.ridge,
                                         len(opts.input_breaks))
     low, high = model.low.copy(), model.high.copy()
     low[0], high[0] = max(low[0], -opts.linear_upright), min(high[0], opts.linear_upright)
     return model._replace(weights=weights, low=low, high=high)
-
-
-def bootstrap_models(store: dict[str, Any], model: Any, opts: MbacOptions, rng: Any) -> list[Any]:
-    """`linear_design_models` refits of the upright model (`upright_model`'s, trusted where it is), each by
-    least squares on the trials' upright statistics weighted by a Bayesian bootstrap (Rubin 1981): weights
-    n Dirichlet(1, ..., 1) over the n trials that reached the upright band. [model] itself before two trials
-    have (one trial's refits are all the same fit)."""
-    import numpy as np
-
-    from segctl.rl.kernel.learned_model import least_squares_weights
-    from segctl.threads import single_blas_thread
-
-    grams, crosses = store["mbac_upright_trial_gram"], store["mbac_upright_trial_cross"]
-    reached = np.flatnonzero(np.einsum("tii->t", grams) > 0.0)
-    if len(reached) < 2:
-        return [model]
-    refits = []
-    for _ in range(opts.linear_design_models):
-        weights = len(reached) * rng.dirichlet(np.ones(len(reached)))
-        with single_blas_thread():
-            refits.append(model._replace(weights=least_squares_weights(
-                np.tensordot(weights, grams[reached], axes=1), np.tensordot(weights, crosses[reached], axes=1),
-                opts.ridge, len(opts.input_breaks))))
-    return refits
 
 
 def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
@@ -155,14 +126,13 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
            if opts.linear_lqr and patient and not np.any(store["mbac_linear_confirmed"]) else None)
 
     def judged(gains: np.ndarray) -> LinearDesign:  # a design's return in the model, on the reward
-        return LinearDesign(gains, -design_cost(gains, start_state, plant, [model], explorations, opts.model_delay,
+        return LinearDesign(gains, -design_cost(gains, start_state, plant, model, explorations, opts.model_delay,
                                                 learner.compensation, learner.wheel_integral))
 
     def search() -> LinearDesign:
         start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
-        models = bootstrap_models(store, model, opts, interval.rng) if opts.linear_design_models else [model]
         return judged(linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state,
-                                    searched, models, opts.linear_restarts, explorations, interval.rng,
+                                    searched, model, opts.linear_restarts, explorations, interval.rng,
                                     opts.model_delay, learner.compensation, learner.wheel_integral).gains)
 
     design = judged(lqr) if lqr is not None else search()

@@ -28,7 +28,6 @@ what it gained and lost: docs/mbac.md, item 11).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -95,14 +94,13 @@ def linear_feedback_cost(
     return cost
 
 
-def design_cost(gains: np.ndarray, start: np.ndarray, plant: PlantRecord, models: Sequence[LearnedModel],
+def design_cost(gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model: LearnedModel,
                 explorations: np.ndarray, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
                 wheel_integral: float = 0.0) -> float:
-    """The mean of `linear_feedback_cost` over `models` and the rows of `explorations` (the same models and
-    sequences for every candidate: common random numbers, so the search sees the gains' effect, not the
-    draws')."""
+    """The mean of `linear_feedback_cost` over the rows of `explorations` (the same sequences for every
+    candidate: common random numbers, so the search sees the gains' effect, not the draws')."""
     return float(np.mean([linear_feedback_cost(gains, start, plant, model, row, delay, compensation, wheel_integral)
-                          for model in models for row in explorations]))
+                          for row in explorations]))
 
 
 class LinearDesign(NamedTuple):
@@ -111,11 +109,11 @@ class LinearDesign(NamedTuple):
 
 
 def linear_design(
-    start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, models: Sequence[LearnedModel], restarts: int,
+    start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, model: LearnedModel, restarts: int,
     explorations: np.ndarray, rng: np.random.Generator, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
     wheel_integral: float = 0.0,
 ) -> LinearDesign:
-    """The best gains by `design_cost` (over `models` and the rows of `explorations`) found by Nelder-Mead from each of
+    """The best gains by `design_cost` (over the rows of `explorations`) found by Nelder-Mead from each of
     `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1)))."""
     size = plant.observed.shape[0] + plant.memory_poles.shape[0]
     if not start_gains or any(np.shape(gains) != (size,) for gains in start_gains):
@@ -125,9 +123,7 @@ def linear_design(
     first = np.asarray(start_gains[0], dtype=np.float64)
     starts = [np.asarray(g, dtype=np.float64) for g in start_gains]
     starts += [first * np.exp(rng.normal(0.0, 1.0, size)) for _ in range(restarts)]
-    if not len(models):
-        raise ValueError("linear_design needs a model to search in")
-    arguments = (start, plant, tuple(models), explorations, delay, compensation, wheel_integral)
+    arguments = (start, plant, model, explorations, delay, compensation, wheel_integral)
     best_gains, best_cost = first, design_cost(first, *arguments)
     for gains in starts:
         found = minimize(design_cost, gains, args=arguments, method="Nelder-Mead",

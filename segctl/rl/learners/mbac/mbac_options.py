@@ -105,14 +105,6 @@ class MbacOptions(StrictModel):
         "reward barely weighs may get a small gain; on a plant the link angle's offsets, times the link's gain "
         "over that one, park the wheel off zero")
 
-    linear_design_models: int = Field(
-        0, ge=0, le=16, description="with linear_upright: linear_start's designs are searched on the mean return "
-        "over this many refits of the upright model, each with the real trials weighted by a Bayesian bootstrap "
-        "(Dirichlet(1) weights, drawn afresh for each design); 0: on the model as fitted. Which design the actor "
-        "and the policy take is still judged on the model as fitted. Why: on a realistic plant each trial runs on "
-        "its own draw of the parameters, and a design at the edge of holding in the one fit loses the draws "
-        "beyond it; the refits spread as the trials' own plants do, and only where the data leave room")
-
     linear_lqr: bool = Field(False, description="until a linear_start design has held in a real trial, the design is "
                              "the LQR of a linear model identified by least squares on the real transitions near the "
                              "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
