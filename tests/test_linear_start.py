@@ -266,21 +266,11 @@ def test_the_upright_model_is_fitted_on_the_upright_transitions_only() -> None:
     np.testing.assert_allclose(predicted[near], targets[near], atol=1e-4)  # the upright law alone
     assert np.abs(predicted[~near] - targets[~near]).max() > 0.1
     assert list(fitted.low) == [-0.4, -3.0] and list(fitted.high) == [0.4, 3.0]  # trusted only upright
-    widened = options(load_config(TrainAcConfig, LINK_MEMORY, ["learner.linear_start=true", "learner.linear_upright=0.4",
-                                                             "learner.linear_upright_margin=true", "learner.trust_margin=0.1"]))
-    store = {"mbac_upright_gram": np.zeros((10, 10)), "mbac_upright_cross": np.zeros((10, 2))}
-    refitted = upright_model(store, model, rows, targets, observations, widened)
-    np.testing.assert_allclose(refitted.low, [-0.48, -3.0])  # the band and 0.1 of its width each side
-    np.testing.assert_allclose(refitted.high, [0.48, 3.0])
-    np.testing.assert_array_equal(refitted.weights, fitted.weights)  # the same fit, trusted further
 
 
 def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.linear_start=false")
     assert_input_error(result, "learner.linear_upright is for linear_start")
-    result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.linear_upright=0",
-                        "--set", "learner.linear_upright_margin=true")
-    assert_input_error(result, "learner.linear_upright_margin widens the upright model's band")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", 'features.ranges="auto"')
     assert_input_error(result, "learner.linear_start designs a feedback of the observed variables")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.actor_average=0.01")

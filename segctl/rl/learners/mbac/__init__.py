@@ -193,9 +193,6 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
     if opts.linear_upright and (not opts.linear_start or config.observed[0] != "alpha"):
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
-    if opts.linear_upright_margin and not opts.linear_upright:
-        raise ValueError("learner.linear_upright_margin widens the upright model's band (learner.linear_upright): "
-                         "set learner.linear_upright above 0")
     if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold
                                   or opts.linear_centres != "saturated" or opts.linear_policy != "tested"
                                   or opts.linear_lqr or opts.linear_confirm_cost

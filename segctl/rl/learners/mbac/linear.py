@@ -15,9 +15,8 @@ if TYPE_CHECKING:
 
 def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, observations: Any, opts: MbacOptions) -> Any:
     """`linear_upright`: mbac's model refitted on the transitions with |alpha| < linear_upright only (kept as
-    their own least-squares statistics), trusted only there (with `linear_upright_margin`, out to the band
-    widened by the trust margin). Why: in the full fit the falls, most of the data, pull the linear part
-    away from the upright, where a design must be right."""
+    their own least-squares statistics), trusted only there. Why: in the full fit the falls, most of
+    the data, pull the linear part away from the upright, where a design must be right."""
     import numpy as np
 
     from segctl.rl.kernel.learned_model import accumulate, least_squares_weights
@@ -29,8 +28,7 @@ def upright_model(store: dict[str, Any], model: Any, rows: Any, targets: Any, ob
         weights = least_squares_weights(store["mbac_upright_gram"], store["mbac_upright_cross"], opts.ridge,
                                         len(opts.input_breaks))
     low, high = model.low.copy(), model.high.copy()
-    bound = opts.linear_upright * (1.0 + 2.0 * opts.trust_margin) if opts.linear_upright_margin else opts.linear_upright
-    low[0], high[0] = max(low[0], -bound), min(high[0], bound)
+    low[0], high[0] = max(low[0], -opts.linear_upright), min(high[0], opts.linear_upright)
     return model._replace(weights=weights, low=low, high=high)
 
 

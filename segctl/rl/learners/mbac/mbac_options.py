@@ -72,12 +72,6 @@ class MbacOptions(StrictModel):
     linear_upright: float = Field(0.0, ge=0, le=3.2, description="linear_start designs in a model fitted only "
                                   "on transitions with |alpha| below this (rad), inside |alpha| <= it; 0: in mbac's "
                                   "own model")
-    linear_upright_margin: bool = Field(
-        False, description="with linear_upright: the upright model is trusted out to the band widened by "
-        "trust_margin times its width, as mbac's own model is trusted beyond its data; false: inside the band "
-        "itself. Why: a start near the band's edge (link-only's -0.39 rad in a band of 0.4) leaves it in the "
-        "model's first step on some fits; every design then scores alike, none is taken, and the run never "
-        "balances")
     linear_noisy_trials: int = Field(0, ge=0, le=100, description="imagined trials with the next real trial's "
                                      "exploration noise that linear_start's design is scored on, beside the greedy one")
     linear_horizon: float = Field(0.0, ge=0, le=600, description="seconds of the model linear_start scores a "
