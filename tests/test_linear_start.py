@@ -5,7 +5,6 @@ run that resumes bit for bit."""
 from __future__ import annotations
 
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,8 +14,7 @@ from segctl.config import TrainAcConfig, load_config
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.learned_model import LearnedModel
 from segctl.rl.learners.mbac import options
-from segctl.rl.learners import BetweenTrials
-from segctl.rl.learners.mbac.linear import choose_policy, confirm_linear, design_plant, upright_model
+from segctl.rl.learners.mbac.linear import design_plant, upright_model
 from segctl.rl.learners.mbac.linear_start import (
     centre_values,
     design_cost,
@@ -250,31 +248,6 @@ def test_an_untested_design_is_the_policy_at_once_a_tested_one_only_after_its_te
     assert np.abs(tested_policy - tested_actor).max() > 0.1
 
 
-def test_the_cheapest_policy_is_the_held_design_whose_test_cost_least() -> None:
-    """`linear_policy = "cheapest"`: of the designs whose test trials held the link, the policy takes the one
-    whose test cost least, not the last; a design whose test fell is not a candidate, however cheap."""
-    config = load_config(TrainAcConfig, CONFIGS / "mbac-link-wheel.toml", [
-        "learner.linear_start=true", "learner.linear_after_hold=false", 'learner.linear_test="greedy"',
-        'learner.linear_policy="cheapest"'])
-    trainer = Trainer(config, learner_settings(config))
-    store, steps = trainer.learner.arrays, trainer.learner.settings.steps
-    upright, fallen = np.zeros((steps + 1, 4)), np.full((steps + 1, 4), 1.0)
-    tests = [(np.array([5.0, 1.0, 0.5]), upright, 30.0), (np.array([6.0, 1.0, 0.5]), upright, 20.0),
-             (np.array([7.0, 1.0, 0.5]), fallen, 1.0), (np.array([8.0, 1.0, 0.5]), upright, 25.0)]
-    for trial, (gains, sensed, cost) in enumerate(tests, start=1):
-        store["mbac_linear_gains"][:], store["mbac_linear_pending"][0] = gains, 1.0
-        test = SimpleNamespace(sensed=sensed, rewards=np.full(steps, -cost / steps))
-        interval = BetweenTrials(trainer.learner, test, trainer.rng, config, trial)
-        assert confirm_linear(interval)["linear_confirmed"] == (sensed is upright)
-    np.testing.assert_array_equal(store["mbac_linear_confirmed"], tests[3][0])  # the last that held
-    np.testing.assert_array_equal(store["mbac_linear_cheapest"], tests[1][0])  # the cheapest that held
-    assert store["mbac_linear_cheapest_cost"][0] == pytest.approx(20.0)
-    assert choose_policy(interval, None, np.zeros(4))["linear_policy"]
-    settings = trainer.learner.settings
-    np.testing.assert_array_equal(store["policy_actor"], centre_values(settings.grid, tests[1][0],
-                                                                       settings.plant().u_max))
-
-
 def test_the_upright_model_is_fitted_on_the_upright_transitions_only() -> None:
     config = load_config(TrainAcConfig, LINK_MEMORY, ["learner.linear_start=true", "learner.linear_upright=0.4"])
     rng = np.random.default_rng(5)
@@ -298,9 +271,6 @@ def test_the_upright_model_is_fitted_on_the_upright_transitions_only() -> None:
 def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.linear_start=false")
     assert_input_error(result, "learner.linear_upright is for linear_start")
-    result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
-                        "learner.linear_start=true", "--set", 'learner.linear_policy="cheapest"')
-    assert_input_error(result, "learner.linear_policy = 'cheapest' compares the costs of the designs' test trials")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", 'features.ranges="auto"')
     assert_input_error(result, "learner.linear_start designs a feedback of the observed variables")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.actor_average=0.01")

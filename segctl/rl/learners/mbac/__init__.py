@@ -136,9 +136,6 @@ def arrays(config: TrainAcConfig) -> dict[str, tuple[int, ...]]:
                 "mbac_linear_confirmed": (len(config.features.counts),), "policy_actor": (config.features.size,),
                 # with linear_confirm_cost: the cost of the trial that confirmed the last design
                 **({"mbac_linear_confirmed_cost": (1,)} if options(config).linear_confirm_cost else {}),
-                # with linear_policy = "cheapest": the confirmed design whose test trial cost least, and that cost
-                **({"mbac_linear_cheapest": (len(config.features.counts),), "mbac_linear_cheapest_cost": (1,)}
-                   if options(config).linear_policy == "cheapest" else {}),
                 # with linear_lqr_patience: how many times the identified LQR has been taken for a test
                 **({"mbac_linear_lqr_tests": (1,)} if options(config).linear_lqr_patience else {}),
                 **({"mbac_upright_gram": (columns, columns), "mbac_upright_cross": (columns, dims)}
@@ -203,9 +200,6 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
                          "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost and "
                          "learner.linear_design_weights are for linear_start; set learner.linear_start = true")
-    if opts.linear_policy == "cheapest" and opts.linear_test != "greedy":
-        raise ValueError("learner.linear_policy = 'cheapest' compares the costs of the designs' test trials: set "
-                         "learner.linear_test = 'greedy' (a learning trial's cost includes its exploration)")
     if opts.linear_design_weights is not None and len(opts.linear_design_weights) != len(config.observed):
         raise ValueError(f"learner.linear_design_weights is one weight per observed variable ({len(config.observed)}: "
                          f"{', '.join(config.observed)}), got {len(opts.linear_design_weights)}")

@@ -65,10 +65,6 @@ def confirm_linear(interval: BetweenTrials) -> dict[str, Any]:
         metrics["linear_confirmed"] = confirmed
         if confirmed:
             store["mbac_linear_confirmed"][:] = store["mbac_linear_gains"]
-            if opts.linear_policy == "cheapest":
-                cost, cheapest = -float(np.sum(interval.trial.rewards)), store["mbac_linear_cheapest_cost"]
-                if not np.any(store["mbac_linear_cheapest"]) or cost < cheapest[0]:
-                    store["mbac_linear_cheapest"][:], cheapest[0] = store["mbac_linear_gains"], cost
         else:
             learner.actor[:] = store["mbac_linear_fallback"]
             store["mbac_linear_ready"][0] = 0.0
@@ -162,9 +158,8 @@ def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict
     """`linear_start`'s policy (greedy evaluations, policy.npz): the learning actor as imagination left it
     (before a design awaiting its test replaced it; with `linear_policy = "untested"` the design itself), or
     the last design that held in a real trial, whichever the model rates higher (greedy, from the task's start);
-    with `linear_policy = "held"` that design whenever there is one, and with "cheapest" the design that held
-    at the least cost of its test trial. Why "held": a model of noisy, delayed trials can rate an actor whose
-    wheel runs away above a design the plant has kept up for trials on end."""
+    with `linear_policy = "held"` that design whenever there is one. Why "held": a model of noisy, delayed
+    trials can rate an actor whose wheel runs away above a design the plant has kept up for trials on end."""
     import numpy as np
 
     from segctl.rl.learners.mbac import options
@@ -181,9 +176,8 @@ def choose_policy(interval: BetweenTrials, model: Any, start_state: Any) -> dict
         return {"linear_policy": untested_policy}
     greedy = np.zeros((1, design_steps(opts, settings.sample_time, settings.steps) + 1))
     plant = settings.plant()
-    kept = store["mbac_linear_cheapest"] if opts.linear_policy == "cheapest" else confirmed
-    design = centre_values(settings.grid, kept, plant.u_max, opts.linear_centres == "saturated")
-    chosen = opts.linear_policy in ("held", "cheapest") or actor_model_cost(
+    design = centre_values(settings.grid, confirmed, plant.u_max, opts.linear_centres == "saturated")
+    chosen = opts.linear_policy == "held" or actor_model_cost(
         learner, design, model, start_state, greedy, opts.model_delay) < actor_model_cost(
         learner, actor, model, start_state, greedy, opts.model_delay)
     if chosen:

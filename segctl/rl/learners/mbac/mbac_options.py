@@ -87,13 +87,11 @@ class MbacOptions(StrictModel):
     linear_after_hold: bool = Field(True, description="linear_start designs only once a real trial held the link "
                                     "upright for a while; false: a design after every real trial from the first (the "
                                     "next real trial still tests it before the policy may take it)")
-    linear_policy: Literal["tested", "untested", "held", "cheapest"] = Field(
+    linear_policy: Literal["tested", "untested", "held"] = Field(
         "tested", description="which linear_start designs the policy (greedy evaluations, policy.npz) may take: "
         "only one that held in a real trial, or a design as soon as the model rates it above the actor, as the "
         "identification recipe trusts its LQR (the next real trial still tests it; a failed test takes it back); "
-        "'held': once a design has held, the last that did, not weighed against the actor in the model; "
-        "'cheapest': of the designs that held, the one whose test trial cost least (the plant's verdict on the "
-        "catch, where the model's designs drift as it sharpens)")
+        "'held': once a design has held, the last that did, not weighed against the actor in the model")
 
     linear_confirm_cost: float = Field(0.0, ge=0, le=1e6, description="a design's test trial confirms it only "
                                        "if, beside the link's test, its cost (minus its return) is at most this "
