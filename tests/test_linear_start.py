@@ -268,9 +268,36 @@ def test_the_upright_model_is_fitted_on_the_upright_transitions_only() -> None:
     assert list(fitted.low) == [-0.4, -3.0] and list(fitted.high) == [0.4, 3.0]  # trusted only upright
 
 
+def test_the_model_can_learn_the_angle_the_policy_reads() -> None:
+    """`model_link_angle = "filtered"`: mbac's model is fitted on the link angle through the policy's filter, not
+    on the sensor's: its trust box on alpha is the filtered angle's range over the trial (the sensor's without)."""
+    from segctl.rl.kernel.link_filter import filtered_link_angles
+    from segctl.rl.learners import BetweenTrials
+    from segctl.rl.learners.mbac import between_trials
+    from segctl.rl.training import trial_plant
+
+    boxes = {}
+    for angle in ("sensed", "filtered"):
+        config = load_config(TrainAcConfig, CONFIGS / "mbac-link-memory-realistic-filtered.toml", [
+            f'learner.model_link_angle="{angle}"', "learner.imagined_trials=2", "learner.linear_restarts=0",
+            "learner.linear_horizon=1.0"])
+        learner = Trainer(config, learner_settings(config)).learner
+        steps = learner.settings.steps
+        trial = learner.greedy_trial(np.array(config.trial.start_state), trial_plant(config, "trial", 1, steps))
+        between_trials(BetweenTrials(learner, trial, np.random.default_rng(0), config, 1))
+        boxes[angle] = (learner.arrays["mbac_low"][0], learner.arrays["mbac_high"][0])
+    filtered = wrap_angle(filtered_link_angles(trial.sensed, 0.9, 0.02)[:, 0])
+    sensed = wrap_angle(trial.sensed[:, 0])
+    assert boxes["filtered"] == (pytest.approx(filtered.min()), pytest.approx(filtered.max()))
+    assert boxes["sensed"] == (pytest.approx(sensed.min()), pytest.approx(sensed.max()))
+    assert abs(boxes["filtered"][0] - boxes["sensed"][0]) + abs(boxes["filtered"][1] - boxes["sensed"][1]) > 1e-3
+
+
 def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.linear_start=false")
     assert_input_error(result, "learner.linear_upright is for linear_start")
+    result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", 'learner.model_link_angle="filtered"')
+    assert_input_error(result, "learner.model_link_angle = 'filtered' fits the model on the angle through the policy's")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", 'features.ranges="auto"')
     assert_input_error(result, "learner.linear_start designs a feedback of the observed variables")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.actor_average=0.01")

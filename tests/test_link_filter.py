@@ -11,21 +11,13 @@ from conftest import CONFIGS
 from segctl.config import TrainAcConfig, load_config
 from segctl.errors import InputError
 from segctl.rl.kernel.actor_critic import ActorCritic
+from segctl.rl.kernel.link_filter import filtered_link_angles
 from segctl.rl.learners.mbac.linear_start import centre_values
 from segctl.rl.policies.policy import RbfPolicy, env_for, load_policy, rollout, save_policy
 from segctl.rl.training import learner_settings
 from segctl.segway.control import delayed_lqr, discretise, linearise
 
 REALISTIC = CONFIGS / "mbac-link-wheel-realistic.toml"  # its kernels are warmed (segctl.warm) for CI
-
-
-def filtered_angles(measured: np.ndarray, weight: float, sample_time: float) -> np.ndarray:
-    """a_k = c (a_{k-1} + dt w_k) + (1 - c) alpha_k from the measured states, in numpy (a_0 = alpha_0)."""
-    angles = np.empty(len(measured))
-    angles[0] = measured[0, 0]
-    for k in range(1, len(measured)):
-        angles[k] = weight * (angles[k - 1] + sample_time * measured[k, 2]) + (1 - weight) * measured[k, 0]
-    return angles
 
 
 def balancing_learner(weight: float, more: tuple[str, ...] = ()) -> tuple[ActorCritic, TrainAcConfig]:
@@ -64,7 +56,8 @@ def test_the_policy_reads_the_filtered_angle_as_the_kernel_does(tmp_path) -> Non
     evaluated = rollout(policy, env, start, seed=7)
     trial = learner.greedy_trial(start, plant_draw=env.draw)
     np.testing.assert_allclose(evaluated.inputs, trial.inputs, atol=1e-9)
-    assert policy.link_angle == pytest.approx(filtered_angles(trial.measured[:-1], 0.9, 0.02)[-1], abs=1e-12)
+    # the policy file's filter, the kernel's and mbac's refiltering of a trial's measurements (model_link_angle)
+    assert policy.link_angle == pytest.approx(filtered_link_angles(trial.measured[:-1], 0.9, 0.02)[-1, 0], abs=1e-12)
     unfiltered = learner_settings(load_config(TrainAcConfig, REALISTIC, list(exact_encoders)))
     plain = ActorCritic(unfiltered, critic=learner.critic.copy(), actor=learner.actor.copy())
     plain.arrays["policy_actor"][:] = learner.actor
@@ -111,6 +104,8 @@ def test_bad_filters_are_refused(tmp_path) -> None:
         load_config(TrainAcConfig, CONFIGS / "ac-link.toml", ["link_angle_filter=0.9", 'observed=["alpha_dot"]'])
     with pytest.raises(InputError, match="link_angle_filter"):
         load_config(TrainAcConfig, REALISTIC, ["link_angle_filter=1.0"])
+    with pytest.raises(ValueError, match=r"a link-angle filter's weight is in \[0, 1\), not 1.0"):
+        filtered_link_angles(np.zeros((3, 4)), 1.0, 0.02)
     learner, config = balancing_learner(0.9)
     save_policy(tmp_path / "policy.npz", exported(learner, config))
     arrays = dict(np.load(tmp_path / "policy.npz"))

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from segctl.compiled import kernel
 
 
@@ -36,3 +38,13 @@ def check_link_filter(weight: float) -> None:
     """ValueError unless the weight is in [0, 1): what the kernels read unchecked."""
     if not (math.isfinite(weight) and 0.0 <= weight < 1.0):
         raise ValueError(f"a link-angle filter's weight is in [0, 1), not {weight}")
+
+
+def filtered_link_angles(sensed: np.ndarray, weight: float, sample_time: float) -> np.ndarray:
+    """A copy of a trial's sensed states (alpha, beta, alpha_dot, beta_dot by rows) with alpha replaced by the
+    filter's a_k along it, a_0 = alpha_0: the angle the policy read."""
+    check_link_filter(weight)
+    filtered = np.array(sensed, dtype=np.float64)
+    for k in range(1, filtered.shape[0]):
+        filtered[k, 0] = filtered_link_angle(filtered[k - 1, 0], sensed[k, 0], sensed[k, 2], weight, sample_time)
+    return filtered

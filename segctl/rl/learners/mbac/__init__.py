@@ -193,6 +193,9 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_start designs a feedback of the observed variables; it does not run on a code")
     if opts.linear_upright and (not opts.linear_start or config.observed[0] != "alpha"):
         raise ValueError("learner.linear_upright is for linear_start, with alpha the first observed variable")
+    if opts.model_link_angle == "filtered" and not config.link_angle_filter:
+        raise ValueError("learner.model_link_angle = 'filtered' fits the model on the angle through the policy's "
+                         "filter: set link_angle_filter above 0")
     if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold
                                   or opts.linear_centres != "saturated" or opts.linear_policy != "tested"
                                   or opts.linear_lqr or opts.linear_confirm_cost
@@ -312,7 +315,12 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     grid = model_grid(config, settings.grid)
     poles = np.array(opts.input_filters, dtype=np.float64)
     breaks = np.array(opts.input_breaks, dtype=np.float64)
-    observed = observed_variables(trial.sensed, settings.observed_indices)  # what the sensors reported
+    sensed = trial.sensed  # what the sensors reported, or with model_link_angle the angle through the policy's filter
+    if opts.model_link_angle == "filtered":
+        from segctl.rl.kernel.link_filter import filtered_link_angles
+
+        sensed = filtered_link_angles(trial.sensed, config.link_angle_filter, settings.sample_time)
+    observed = observed_variables(sensed, settings.observed_indices)
     coded = settings.encoder.enabled and opts.model_space == "code"
     if coded:  # the model lives in the code's space; the decoder reads the reward's variables from it
         variables, periodic = learner_observations(trial.sensed, settings), np.zeros(grid.dimensions, dtype=np.bool_)
@@ -361,8 +369,8 @@ def between_trials(interval: BetweenTrials) -> dict[str, Any]:
     imagined_returns, imagined_steps = [], 0
     for _ in range(opts.imagined_trials):
         if interval.rng.random() < opts.visited_starts:
-            k = interval.rng.integers(0, trial.sensed.shape[0])
-            start, started_model = trial.sensed[k], model._replace(hidden_start=hidden[k])
+            k = interval.rng.integers(0, sensed.shape[0])
+            start, started_model = sensed[k], model._replace(hidden_start=hidden[k])
         else:
             start, started_model = start_state, model
         exploration = exploration_sequence(config.learning, interval.trials_done, steps, interval.rng)

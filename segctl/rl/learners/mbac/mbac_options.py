@@ -124,6 +124,13 @@ class MbacOptions(StrictModel):
         "angle, beta: fitted as any variable's, or 'kinematic', what a wheel on flat ground is (no change depends "
         "on the angle, which moves by its own change only), one parameter fewer a row (needs beta observed)")
 
+    model_link_angle: Literal["sensed", "filtered"] = Field(
+        "sensed", description="the link angle in the model's data (its fits, its trust box, the starts of "
+        "imagined trials): what the sensor reported, or 'filtered', the angle the policy reads through the "
+        "config's link_angle_filter (rl/kernel/link_filter.py). Why: the sensor's noise is in both the "
+        "regressors and the one-step changes the least squares fits, which biases it (errors in variables); "
+        "through the filter the model learns the dynamics of what the policy acts on")
+
     imagined_actor: Literal["exploration", "lookahead"] = Field(
         "exploration", description="the actor's update in imagined trials: Algorithm 1's exploration gradient, or "
         "MLAC's lookahead gradient dQ/du through the model (rl/kernel/model_lookahead.py; not on a code)")
