@@ -13,7 +13,7 @@ from conftest import CONFIGS, assert_input_error, in_process
 from segctl.config import TrainAcConfig, load_config
 from segctl.rl.kernel.features import RbfGrid
 from segctl.rl.kernel.learned_model import LearnedModel
-from segctl.rl.learners.mbac import options
+from segctl.rl.learners.mbac import check_on_code, options
 from segctl.rl.learners.mbac.linear import design_plant, upright_model
 from segctl.rl.learners.mbac.linear_start import (
     centre_values,
@@ -298,6 +298,9 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     assert_input_error(result, "learner.linear_upright is for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", 'learner.model_link_angle="filtered"')
     assert_input_error(result, "learner.model_link_angle = 'filtered' fits the model on the angle through the policy's")
+    with pytest.raises(ValueError, match="learner.model_link_angle = 'filtered' refilters the observed link angle"):
+        check_on_code(load_config(TrainAcConfig, CONFIGS / "mbac-link.toml",
+                                  ["link_angle_filter=0.9", 'learner.model_link_angle="filtered"']))
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", 'features.ranges="auto"')
     assert_input_error(result, "learner.linear_start designs a feedback of the observed variables")
     result = in_process(runs_dir, "train-ac", "--config", LINK_MEMORY, "--set", "learner.actor_average=0.01")

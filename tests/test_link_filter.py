@@ -20,6 +20,15 @@ from segctl.segway.control import delayed_lqr, discretise, linearise
 REALISTIC = CONFIGS / "mbac-link-wheel-realistic.toml"  # its kernels are warmed (segctl.warm) for CI
 
 
+def filtered_angles(measured: np.ndarray, weight: float, sample_time: float) -> np.ndarray:
+    """a_k = c (a_{k-1} + dt w_k) + (1 - c) alpha_k from the measured states, in numpy (a_0 = alpha_0)."""
+    angles = np.empty(len(measured))
+    angles[0] = measured[0, 0]
+    for k in range(1, len(measured)):
+        angles[k] = weight * (angles[k - 1] + sample_time * measured[k, 2]) + (1 - weight) * measured[k, 0]
+    return angles
+
+
 def balancing_learner(weight: float, more: tuple[str, ...] = ()) -> tuple[ActorCritic, TrainAcConfig]:
     """The realistic link + wheel preset's learner with the filter, its actor the exact model's LQR as centre values."""
     config = load_config(TrainAcConfig, REALISTIC, [f"link_angle_filter={weight}", *more])
@@ -56,8 +65,10 @@ def test_the_policy_reads_the_filtered_angle_as_the_kernel_does(tmp_path) -> Non
     evaluated = rollout(policy, env, start, seed=7)
     trial = learner.greedy_trial(start, plant_draw=env.draw)
     np.testing.assert_allclose(evaluated.inputs, trial.inputs, atol=1e-9)
-    # the policy file's filter, the kernel's and mbac's refiltering of a trial's measurements (model_link_angle)
-    assert policy.link_angle == pytest.approx(filtered_link_angles(trial.measured[:-1], 0.9, 0.02)[-1, 0], abs=1e-12)
+    assert policy.link_angle == pytest.approx(filtered_angles(trial.measured[:-1], 0.9, 0.02)[-1], abs=1e-12)
+    refiltered = filtered_link_angles(trial.measured, 0.9, 0.02)  # mbac's model's angle (model_link_angle)
+    np.testing.assert_allclose(refiltered[:, 0], filtered_angles(trial.measured, 0.9, 0.02), atol=1e-12)
+    np.testing.assert_array_equal(refiltered[:, 1:], trial.measured[:, 1:])
     unfiltered = learner_settings(load_config(TrainAcConfig, REALISTIC, list(exact_encoders)))
     plain = ActorCritic(unfiltered, critic=learner.critic.copy(), actor=learner.actor.copy())
     plain.arrays["policy_actor"][:] = learner.actor

@@ -236,6 +236,9 @@ def check_on_code(config: TrainAcConfig) -> None:
     if opts.imagined_actor == "lookahead":
         raise ValueError("learner.imagined_actor = 'lookahead' needs the observed variables: its gradient does not "
                          "pass through an encoder")
+    if opts.model_link_angle == "filtered":
+        raise ValueError("learner.model_link_angle = 'filtered' refilters the observed link angle; it does not run "
+                         "on a code")
     if opts.model_space == "observed" and opts.model_ranges is None:
         raise ValueError("learner.model_space = 'observed' on a code needs learner.model_ranges (the observed "
                          "variables' ranges; the features' ranges are the code's)")
