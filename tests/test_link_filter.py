@@ -117,6 +117,8 @@ def test_bad_filters_are_refused(tmp_path) -> None:
         load_config(TrainAcConfig, REALISTIC, ["link_angle_filter=1.0"])
     with pytest.raises(ValueError, match=r"a link-angle filter's weight is in \[0, 1\), not 1.0"):
         filtered_link_angles(np.zeros((3, 4)), 1.0, 0.02)
+    with pytest.raises(ValueError, match=r"reads states of 4 variables by row, not an array of shape \(3, 2\)"):
+        filtered_link_angles(np.zeros((3, 2)), 0.9, 0.02)
     learner, config = balancing_learner(0.9)
     save_policy(tmp_path / "policy.npz", exported(learner, config))
     arrays = dict(np.load(tmp_path / "policy.npz"))

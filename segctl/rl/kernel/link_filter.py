@@ -41,9 +41,12 @@ def check_link_filter(weight: float) -> None:
 
 
 def filtered_link_angles(sensed: np.ndarray, weight: float, sample_time: float) -> np.ndarray:
-    """A copy of a trial's sensed states (alpha, beta, alpha_dot, beta_dot by rows) with alpha replaced by the
-    filter's a_k along it, a_0 = alpha_0: the angle the policy read."""
+    """A copy of a trial's sensed states (one row per sample: alpha, beta, alpha_dot, beta_dot) with alpha
+    replaced by the filter's a_k along it, a_0 = alpha_0: the angle the policy read."""
     check_link_filter(weight)
+    if np.ndim(sensed) != 2 or np.shape(sensed)[1] != 4:
+        raise ValueError("filtered_link_angles reads states of 4 variables by row, not an array of shape "
+                         f"{np.shape(sensed)}")
     filtered = np.array(sensed, dtype=np.float64)
     for k in range(1, filtered.shape[0]):
         filtered[k, 0] = filtered_link_angle(filtered[k - 1, 0], sensed[k, 0], sensed[k, 2], weight, sample_time)
