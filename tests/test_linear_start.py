@@ -25,7 +25,6 @@ from segctl.rl.learners.mbac.linear_start import (
     kinematic_wheel_angle,
     linear_design,
     linear_feedback_cost,
-    memory_loop_radius,
 )
 from segctl.rl.policies.policy import lqr_baseline
 from segctl.rl.training import Trainer, learner_settings
@@ -91,30 +90,6 @@ def test_a_model_delay_reaches_the_model_a_sample_late() -> None:
     assert delayed == pytest.approx(linear_feedback_cost(np.zeros(3), start, record, linear_model(), later, 0),
                                     rel=1e-12)
     assert delayed != pytest.approx(linear_feedback_cost(np.zeros(3), start, record, linear_model(), pushes, 0))
-
-
-def test_the_memory_loop_radius_is_how_the_memory_fed_back_alone_grows() -> None:
-    record = plant()  # one memory, rho = 0.9
-    for memory_gain in (-1.9, -1.0, 0.0, 3.0):
-        h = 1.0
-        for _ in range(50):  # h+ = rho h + (1 - rho) u, u = -k_h h
-            h = 0.9 * h + 0.1 * (-memory_gain * h)
-        radius = memory_loop_radius(np.array([-9.0, -0.3, memory_gain]), record)
-        assert abs(h) == pytest.approx(radius ** 50, rel=1e-9)
-    assert memory_loop_radius(np.array([-9.0, -0.3, -1.0]), record) == pytest.approx(1.0)  # an integrator
-
-
-def test_a_bounded_memory_loop_is_searched_inside_its_bound() -> None:
-    """The model's optimum has no memory gain (radius rho = 0.9); bounded at 0.85 the search must take
-    k_h >= 0.5, from a start outside the bound too."""
-    record = plant()
-    start, model, explorations = np.array([-0.3, 0.0, 0.0, 0.0]), linear_model(-2.0, 2.0), np.zeros((1, 401))
-    free = linear_design([np.array([-8.0, -2.0, -3.0])], start, record, model, 0, explorations, np.random.default_rng(0))
-    bounded = linear_design([np.array([-8.0, -2.0, -3.0])], start, record, model, 0, explorations,
-                            np.random.default_rng(0), memory_radius=0.85)
-    assert memory_loop_radius(free.gains, record) == pytest.approx(0.9, abs=1e-3)
-    assert memory_loop_radius(bounded.gains, record) <= 0.85 and bounded.gains[2] >= 0.5 - 1e-9
-    assert bounded.model_return < free.model_return and max(-bounded.model_return, -free.model_return) < 1e3
 
 
 @pytest.mark.learning
@@ -333,8 +308,8 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set",
                         'learner.linear_test="greedy"')
     assert_input_error(result, "learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
-                               "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost, "
-                               "learner.linear_design_weights and learner.linear_memory_radius are for linear_start")
+                               "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost and "
+                               "learner.linear_design_weights are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel-linear.toml", "--set",
                         'learner.identified_wheel_angle="kinematic"', "--set", "learner.linear_lqr=true")
     assert_input_error(result, "learner.identified_wheel_angle = 'kinematic' is the identified model's column for "
@@ -343,12 +318,9 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
                         'learner.identified_wheel_angle="kinematic"', "--set", "learner.linear_lqr=false")
     assert_input_error(result, "with learner.linear_lqr or learner.wheel_integral")
     for override in ('learner.linear_centres="linear"', 'learner.linear_policy="untested"', "learner.linear_lqr=true",
-                     "learner.linear_confirm_cost=2", "learner.linear_design_weights=[1,1,1]",
-                     "learner.linear_memory_radius=1.0"):
+                     "learner.linear_confirm_cost=2", "learner.linear_design_weights=[1,1,1]"):
         result = in_process(runs_dir, "train-ac", "--config", CONFIGS / "mbac-link-wheel.toml", "--set", override)
-        assert_input_error(result, "learner.linear_memory_radius are for linear_start")
-    result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", "learner.linear_memory_radius=1.0")
-    assert_input_error(result, "learner.linear_memory_radius bounds the loop of the input memory: set input_memory")
+        assert_input_error(result, "learner.linear_design_weights are for linear_start")
     result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", "learner.linear_lqr=false",
                         "--set", 'learner.identified_wheel_angle="fitted"', "--set", "learner.linear_lqr_search=true")
     assert_input_error(result, "learner.linear_lqr_search weighs a searched design against the identified LQR: set "

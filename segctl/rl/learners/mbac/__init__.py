@@ -199,13 +199,10 @@ def check(config: TrainAcConfig) -> None:
     if not opts.linear_start and (opts.linear_test != "learning" or not opts.linear_after_hold
                                   or opts.linear_centres != "saturated" or opts.linear_policy != "tested"
                                   or opts.linear_lqr or opts.linear_confirm_cost
-                                  or opts.linear_design_weights is not None or opts.linear_memory_radius):
+                                  or opts.linear_design_weights is not None):
         raise ValueError("learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
-                         "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost, "
-                         "learner.linear_design_weights and learner.linear_memory_radius are for linear_start; set "
-                         "learner.linear_start = true")
-    if opts.linear_memory_radius and not config.input_memory:
-        raise ValueError("learner.linear_memory_radius bounds the loop of the input memory: set input_memory")
+                         "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost and "
+                         "learner.linear_design_weights are for linear_start; set learner.linear_start = true")
     if opts.linear_design_weights is not None and len(opts.linear_design_weights) != len(config.observed):
         raise ValueError(f"learner.linear_design_weights is one weight per observed variable ({len(config.observed)}: "
                          f"{', '.join(config.observed)}), got {len(opts.linear_design_weights)}")

@@ -133,8 +133,7 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
         start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
         return judged(linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state,
                                     searched, model, opts.linear_restarts, explorations, interval.rng,
-                                    opts.model_delay, learner.compensation, learner.wheel_integral,
-                                    opts.linear_memory_radius).gains)
+                                    opts.model_delay, learner.compensation, learner.wheel_integral).gains)
 
     design = judged(lqr) if lqr is not None else search()
     if lqr is not None and opts.linear_lqr_search:

@@ -103,18 +103,6 @@ def design_cost(gains: np.ndarray, start: np.ndarray, plant: PlantRecord, model:
                           for row in explorations]))
 
 
-def memory_loop_radius(gains: np.ndarray, plant: PlantRecord) -> float:
-    """The spectral radius of the input memory fed back on itself alone: h+ = diag(rho) h + (1 - rho) u with
-    u = -k_h' h + (the rest of the drive). 1 makes the memory an integrator of the rest (one memory with
-    k_h = -1); above 1 the memory feeds itself, a slow mode only the link's loop holds back."""
-    poles = plant.memory_poles
-    if not poles.shape[0]:
-        return 0.0
-    memory_gains = gains[plant.observed.shape[0]:]
-    loop = np.diag(poles) - np.outer(1.0 - poles, memory_gains)
-    return float(np.max(np.abs(np.linalg.eigvals(loop))))
-
-
 class LinearDesign(NamedTuple):
     gains: np.ndarray
     model_return: float  # minus the candidate's `design_cost` in the model
@@ -123,12 +111,10 @@ class LinearDesign(NamedTuple):
 def linear_design(
     start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, model: LearnedModel, restarts: int,
     explorations: np.ndarray, rng: np.random.Generator, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
-    wheel_integral: float = 0.0, memory_radius: float = 0.0,
+    wheel_integral: float = 0.0,
 ) -> LinearDesign:
     """The best gains by `design_cost` (over the rows of `explorations`) found by Nelder-Mead from each of
-    `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1))). With a
-    `memory_radius` only gains whose `memory_loop_radius` is at most it: beyond it each candidate costs
-    more than any rollout can (as if it left the trust box at once), and more the further it is."""
+    `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1)))."""
     size = plant.observed.shape[0] + plant.memory_poles.shape[0]
     if not start_gains or any(np.shape(gains) != (size,) for gains in start_gains):
         raise ValueError(f"linear_design needs starts of one gain per observed variable and memory ({size})")
@@ -138,14 +124,9 @@ def linear_design(
     starts = [np.asarray(g, dtype=np.float64) for g in start_gains]
     starts += [first * np.exp(rng.normal(0.0, 1.0, size)) for _ in range(restarts)]
     arguments = (start, plant, model, explorations, delay, compensation, wheel_integral)
-
-    def searched_cost(gains: np.ndarray, *arguments: object) -> float:
-        excess = memory_loop_radius(gains, plant) - memory_radius if memory_radius > 0.0 else 0.0
-        return _CUT_COST * plant.steps * (1.0 + excess) if excess > 0.0 else design_cost(gains, *arguments)
-
-    best_gains, best_cost = first, searched_cost(first, *arguments)
+    best_gains, best_cost = first, design_cost(first, *arguments)
     for gains in starts:
-        found = minimize(searched_cost, gains, args=arguments, method="Nelder-Mead",
+        found = minimize(design_cost, gains, args=arguments, method="Nelder-Mead",
                          options={"maxfev": 400, "xatol": 1e-4, "fatol": 1e-6})
         if found.fun < best_cost:
             best_gains, best_cost = np.asarray(found.x), float(found.fun)

@@ -105,12 +105,6 @@ class MbacOptions(StrictModel):
         "reward barely weighs may get a small gain; on a plant the link angle's offsets, times the link's gain "
         "over that one, park the wheel off zero")
 
-    linear_memory_radius: float = Field(0.0, ge=0, le=10, description="linear_start searches only designs whose "
-                                        "input memory, fed back on itself alone, has a spectral radius at most this "
-                                        "(1: at most an integrator of the rest of the drive); 0: any. Why: a design "
-                                        "whose memory feeds itself (k_h below -1 on one memory) holds a slow mode "
-                                        "back with a stiff link gain, which a minute on a plant pays for")
-
     linear_lqr: bool = Field(False, description="until a linear_start design has held in a real trial, the design is "
                              "the LQR of a linear model identified by least squares on the real transitions near the "
                              "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
