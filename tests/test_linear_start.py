@@ -92,23 +92,6 @@ def test_a_model_delay_reaches_the_model_a_sample_late() -> None:
     assert delayed != pytest.approx(linear_feedback_cost(np.zeros(3), start, record, linear_model(), pushes, 0))
 
 
-def test_a_ranked_search_picks_among_its_optima_by_the_ranking() -> None:
-    """Ranked by its own cost the search is the plain one; ranked by the link gain's size it returns the
-    softest of the same optima (the first start's among them), at minus that ranking."""
-    record = plant()
-    start, model = np.array([-0.3, 0.0, 0.0, 0.0]), linear_model(-2.0, 2.0)
-    explorations = np.vstack([np.zeros(401), np.random.default_rng(1).normal(0, 0.5, (1, 401))])
-    weak = np.array([-6.0, -1.0, 0.0])
-    plain = linear_design([weak], start, record, model, 3, explorations, np.random.default_rng(0))
-    same = linear_design([weak], start, record, model, 3, explorations, np.random.default_rng(0),
-                         ranked=lambda gains: design_cost(gains, start, record, model, explorations))
-    np.testing.assert_array_equal(plain.gains, same.gains)
-    assert same.model_return == plain.model_return
-    softest = linear_design([weak], start, record, model, 3, explorations, np.random.default_rng(0),
-                            ranked=lambda gains: abs(gains[0]))
-    assert abs(softest.gains[0]) <= abs(weak[0]) and softest.model_return == -abs(softest.gains[0])
-
-
 @pytest.mark.learning
 def test_the_design_finds_a_feedback_that_balances_the_model() -> None:
     record = plant()
@@ -349,9 +332,6 @@ def test_linear_start_is_refused_where_it_cannot_run(runs_dir: Path) -> None:
     result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", "learner.linear_design_weights=[3,0.1,0.1]")
     assert_input_error(result, "learner.linear_design_weights is one weight per observed variable (4: alpha, "
                                "alpha_dot, beta, beta_dot), got 3")
-    result = in_process(runs_dir, "train-ac", "--config", FULL_LINEAR, "--set", 'learner.linear_design_choice="reward"')
-    assert_input_error(result, "learner.linear_design_choice = 'reward' ranks the optima of a search on "
-                               "learner.linear_design_weights by the reward: set the design weights")
 
 
 def test_a_policy_is_scored_in_the_model_without_learning() -> None:

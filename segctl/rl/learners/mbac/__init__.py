@@ -203,9 +203,6 @@ def check(config: TrainAcConfig) -> None:
         raise ValueError("learner.linear_test, learner.linear_after_hold, learner.linear_centres, "
                          "learner.linear_policy, learner.linear_lqr, learner.linear_confirm_cost and "
                          "learner.linear_design_weights are for linear_start; set learner.linear_start = true")
-    if opts.linear_design_choice != "searched" and opts.linear_design_weights is None:
-        raise ValueError("learner.linear_design_choice = 'reward' ranks the optima of a search on "
-                         "learner.linear_design_weights by the reward: set the design weights")
     if opts.linear_design_weights is not None and len(opts.linear_design_weights) != len(config.observed):
         raise ValueError(f"learner.linear_design_weights is one weight per observed variable ({len(config.observed)}: "
                          f"{', '.join(config.observed)}), got {len(opts.linear_design_weights)}")

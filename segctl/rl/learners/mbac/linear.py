@@ -125,20 +125,15 @@ def start_linear(interval: BetweenTrials, model: Any, start_state: Any, opts: Mb
                           kinematic_wheel_angle(plant, opts.identified_wheel_angle == "kinematic"))
            if opts.linear_lqr and patient and not np.any(store["mbac_linear_confirmed"]) else None)
 
-    def reward_cost(gains: np.ndarray) -> float:  # a design's cost in the model, on the reward
-        return design_cost(gains, start_state, plant, model, explorations, opts.model_delay, learner.compensation,
-                           learner.wheel_integral)
-
-    def judged(gains: np.ndarray) -> LinearDesign:
-        return LinearDesign(gains, -reward_cost(gains))
+    def judged(gains: np.ndarray) -> LinearDesign:  # a design's return in the model, on the reward
+        return LinearDesign(gains, -design_cost(gains, start_state, plant, model, explorations, opts.model_delay,
+                                                learner.compensation, learner.wheel_integral))
 
     def search() -> LinearDesign:
         start_gains = local_gains(settings.grid, learner.actor, np.asarray(settings.grid.spacings))
-        # linear_design_choice = "reward": the design weights shape the candidates, the reward picks among them
-        ranked = reward_cost if opts.linear_design_choice == "reward" else None
         return judged(linear_design([start_gains, kept.copy()] if np.any(kept) else [start_gains], start_state,
                                     searched, model, opts.linear_restarts, explorations, interval.rng,
-                                    opts.model_delay, learner.compensation, learner.wheel_integral, ranked).gains)
+                                    opts.model_delay, learner.compensation, learner.wheel_integral).gains)
 
     design = judged(lqr) if lqr is not None else search()
     if lqr is not None and opts.linear_lqr_search:

@@ -28,7 +28,7 @@ what it gained and lost: docs/mbac.md, item 11).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from scipy.optimize import minimize
@@ -111,12 +111,10 @@ class LinearDesign(NamedTuple):
 def linear_design(
     start_gains: list[np.ndarray], start: np.ndarray, plant: PlantRecord, model: LearnedModel, restarts: int,
     explorations: np.ndarray, rng: np.random.Generator, delay: int = 0, compensation: np.ndarray = NO_COMPENSATION,
-    wheel_integral: float = 0.0, ranked: Callable[[np.ndarray], float] | None = None,
+    wheel_integral: float = 0.0,
 ) -> LinearDesign:
     """The best gains by `design_cost` (over the rows of `explorations`) found by Nelder-Mead from each of
-    `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1))). With
-    `ranked`, a cost of its own, the search's optima (one from each start, and the first start) are ranked
-    by it instead: the search's Q shapes the candidates, `ranked` picks among them."""
+    `start_gains` and from `restarts` random scalings of the first (each gain times exp(N(0, 1)))."""
     size = plant.observed.shape[0] + plant.memory_poles.shape[0]
     if not start_gains or any(np.shape(gains) != (size,) for gains in start_gains):
         raise ValueError(f"linear_design needs starts of one gain per observed variable and memory ({size})")
@@ -126,15 +124,13 @@ def linear_design(
     starts = [np.asarray(g, dtype=np.float64) for g in start_gains]
     starts += [first * np.exp(rng.normal(0.0, 1.0, size)) for _ in range(restarts)]
     arguments = (start, plant, model, explorations, delay, compensation, wheel_integral)
-    optima = [(first, design_cost(first, *arguments))]
+    best_gains, best_cost = first, design_cost(first, *arguments)
     for gains in starts:
         found = minimize(design_cost, gains, args=arguments, method="Nelder-Mead",
                          options={"maxfev": 400, "xatol": 1e-4, "fatol": 1e-6})
-        optima.append((np.asarray(found.x), float(found.fun)))
-    if ranked is not None:
-        optima = [(gains, ranked(gains)) for gains, _ in optima]
-    gains, cost = min(optima, key=lambda optimum: optimum[1])  # the first of equals, as the search found them
-    return LinearDesign(gains, -cost)
+        if found.fun < best_cost:
+            best_gains, best_cost = np.asarray(found.x), float(found.fun)
+    return LinearDesign(best_gains, -best_cost)
 
 
 IDENTIFIED_ANGLE = 0.8

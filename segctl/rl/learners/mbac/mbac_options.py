@@ -105,11 +105,6 @@ class MbacOptions(StrictModel):
         "reward barely weighs may get a small gain; on a plant the link angle's offsets, times the link's gain "
         "over that one, park the wheel off zero")
 
-    linear_design_choice: Literal["searched", "reward"] = Field(
-        "searched", description="which of linear_start's search optima (one from each start) is the design: the "
-        "best on the search's own Q (linear_design_weights), or 'reward', the best of them on the reward. Why: a "
-        "stiffer Q gives optima that hold the plant's draws, and among them the reward prefers the softer")
-
     linear_lqr: bool = Field(False, description="until a linear_start design has held in a real trial, the design is "
                              "the LQR of a linear model identified by least squares on the real transitions near the "
                              "upright (the identification recipe's controller, rl/policies/sysid.py), not the "
