@@ -14,8 +14,9 @@ c dt b / (1 - c) in a (0.0018 rad at c = 0.9, dt = 0.02 s, b = 0.01 rad/s). c = 
 without it runs as before, bit for bit (the branch is not taken).
 
 The policy reads a in place of the measured angle in every trial on the plant (real and greedy) and in the
-policy file; the learner's data, the reward and the balance test stay on what the sensors report. Imagined
-trials run in the model's exact state, where there is no sensor to filter.
+policy file; the learner's data, the reward and the balance test stay on what the sensors report (mbac's
+model reads a too with `learner.model_link_angle = "filtered"`: `filtered_link_angles`). Imagined trials run
+in the model's exact state, where there is no sensor to filter.
 """
 
 from __future__ import annotations
